@@ -1,0 +1,33 @@
+# tomatovision: `make evaluate` (set-up + main job) and `make test` (set-up + tests) on a fresh machine.
+PY ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+export YOLO_OFFLINE := 1
+export YOLO_AUTOINSTALL := 0
+export YOLO_CONFIG_DIR := $(CURDIR)/.cache/ultralytics
+export MPLBACKEND := Agg
+
+.PHONY: install evaluate test bench clean-cache
+
+install: $(STAMP)
+
+# open3d needs Debian's libusb-1.0-0; CI runs as root, so install it when it is missing.
+$(STAMP): pyproject.toml
+	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
+	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libusb-1.0-0; \
+	  else echo "open3d needs libusb-1.0-0: run 'sudo apt-get install libusb-1.0-0'"; exit 1; fi; fi
+	test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+evaluate: install
+	$(BIN)/tomatovision dataset build tomato-synth-v1
+	$(BIN)/tomatovision dataset info tomato-synth-v1
+
+test: install
+	$(BIN)/python -m pytest tests
+
+bench: install
+	$(BIN)/python -m tomatovision.bench

@@ -1,0 +1,23 @@
+"""The ``tomatovision`` command line: one sub-module per command group."""
+from __future__ import annotations
+
+import click
+
+from .. import __version__
+
+
+@click.group()
+@click.version_option(__version__, prog_name="tomatovision")
+def main() -> None:
+    """Offline perception evaluation for tomato-harvesting robots."""
+
+
+def _register() -> None:
+    from . import dataset, evaluate, synth
+
+    main.add_command(synth.synth)
+    main.add_command(dataset.dataset)
+    main.add_command(evaluate.evaluate)
+
+
+_register()

@@ -1,0 +1,309 @@
+"""Load and validate a dataset folder (``tomatovision.data.load``)."""
+from __future__ import annotations
+
+import json
+import math
+from collections import defaultdict
+from pathlib import Path
+
+import cv2
+import numpy as np
+from PIL import Image
+
+from ..camera import CameraIntrinsics
+from ..frame import RGBDFrame
+from ..instances import CLASSES, Instance, Instances
+from ..labels import FruitLabel
+from .errors import DatasetError, Skip
+from .sample import Sample
+from .schema import ANNOTATIONS, INTRINSICS_FIELDS
+
+
+class Dataset:
+    """A validated dataset: image records, annotations grouped by image, lazy frame loading."""
+
+    def __init__(self, root: Path, doc: dict, images: list[dict], anns: dict[int, list[dict]],
+                 cat_names: dict[int, str], skipped: list[Skip], image_root: Path):
+        self.root, self.doc, self.images, self.anns = root, doc, images, anns
+        self.cat_names, self.skipped, self.image_root = cat_names, skipped, image_root
+        self.annotations_path = root / ANNOTATIONS
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+    def __getitem__(self, i: int) -> Sample:
+        return self.sample(self.images[i])
+
+    def __iter__(self):
+        for rec in self.images:
+            yield self.sample(rec)
+
+    @property
+    def has_depth(self) -> bool:
+        return all("depth_file" in r for r in self.images)
+
+    def split(self, name: str | None) -> "Dataset":
+        """The images of one split (all images if ``name`` is None or 'all')."""
+        if name in (None, "all"):
+            return self
+        imgs = [r for r in self.images if r.get("split") == name]
+        if not imgs:
+            raise DatasetError(self.annotations_path, "images[].split", f"no image in split {name!r}; "
+                               f"splits: {sorted({str(r.get('split')) for r in self.images})}")
+        return Dataset(self.root, self.doc, imgs, self.anns, self.cat_names, self.skipped, self.image_root)
+
+    def fruit_labels(self) -> list[tuple[int, FruitLabel]]:
+        """(image_id, label) of every fruit with a 3D label."""
+        out = []
+        for rec in self.images:
+            for a in self.anns.get(rec["id"], []):
+                if "fruit_3d" in a:
+                    out.append((rec["id"], FruitLabel.from_dict(a["fruit_3d"])))
+        return out
+
+    def coco_dict(self) -> dict:
+        """A plain COCO dict of this subset (for pycocotools / faster-coco-eval)."""
+        ids = {r["id"] for r in self.images}
+        return {"images": [dict(r) for r in self.images],
+                "annotations": [a for i in ids for a in self.anns.get(i, [])],
+                "categories": self.doc["categories"], "info": self.doc.get("info", {})}
+
+    def intrinsics(self, rec: dict) -> CameraIntrinsics:
+        if "intrinsics" in rec:
+            return CameraIntrinsics.from_dict(rec["intrinsics"])
+        return CameraIntrinsics(float(rec["width"]), float(rec["width"]), rec["width"] / 2, rec["height"] / 2,
+                                int(rec["width"]), int(rec["height"]), 1e-3, "unknown")
+
+    def sample(self, rec: dict) -> Sample:
+        intr = self.intrinsics(rec)
+        rgb = read_rgb(self.image_root / rec["file_name"], "file_name")
+        if "depth_file" in rec:
+            raw = read_depth(self.image_root / rec["depth_file"], "depth_file")
+            depth = raw.astype(np.float32) * np.float32(intr.depth_scale)
+        else:
+            depth = np.zeros((intr.height, intr.width), np.float32)
+        frame = RGBDFrame(rgb, depth, intr, rec["id"])
+        inst = Instances(image_size=(intr.height, intr.width))
+        fruits = []
+        for a in self.anns.get(rec["id"], []):
+            inst.append(Instance(self.cat_names[a["category_id"]], a["_rle"], tuple(a["bbox"]), a.get("score"),
+                                 a.get("fruit_id"), a["id"], a.get("attributes", {})))
+            if "fruit_3d" in a:
+                fruits.append(FruitLabel.from_dict(a["fruit_3d"]))
+        return Sample(rec["id"], frame, inst, fruits, rec.get("split"), rec["file_name"])
+
+    def report(self) -> str:
+        """What a lenient load skipped."""
+        if not self.skipped:
+            return "0 skipped"
+        return f"{len(self.skipped)} skipped:\n" + "\n".join(f"  {s}" for s in self.skipped)
+
+
+def read_rgb(path: Path, field: str) -> np.ndarray:
+    if not path.is_file():
+        raise DatasetError(path, field, "image file not found")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise DatasetError(path, field, "image cannot be decoded (corrupt or not an image)")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+def read_depth(path: Path, field: str) -> np.ndarray:
+    if not path.is_file():
+        raise DatasetError(path, field, "depth file not found")
+    d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if d is None:
+        raise DatasetError(path, field, "depth image cannot be decoded (corrupt or not an image)")
+    if d.dtype != np.uint16 or d.ndim != 2:
+        raise DatasetError(path, field, f"depth must be single-channel uint16, got {d.dtype} with shape {d.shape}")
+    return d
+
+
+def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Dataset:
+    """Load and validate a dataset folder (or its annotations.json).
+
+    strict=True raises DatasetError on the first bad input; strict=False skips each bad image or
+    annotation and records it in ``Dataset.skipped`` (see ``Dataset.report()``).
+    """
+    path = Path(path)
+    ann_path = path if path.suffix == ".json" else path / ANNOTATIONS
+    root = ann_path.parent
+    if not ann_path.is_file():
+        raise DatasetError(ann_path, "<file>", "annotations file not found")
+    try:
+        doc = json.loads(ann_path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(ann_path, "<json>", f"not valid JSON: {e}") from None
+    if not isinstance(doc, dict):
+        raise DatasetError(ann_path, "<json>", "top level must be an object")
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(doc.get(key), list):
+            raise DatasetError(ann_path, key, "missing or not a list")
+    image_root = Path(doc.get("info", {}).get("image_root", root))
+    if not image_root.is_absolute():
+        image_root = root / image_root
+    cat_names = _categories(ann_path, doc["categories"])
+    skipped: list[Skip] = []
+
+    def fail(file, field, msg):
+        if strict:
+            raise DatasetError(file, field, msg)
+        skipped.append(Skip(str(file), field, msg))
+
+    images, seen = [], set()
+    for k, rec in enumerate(doc["images"]):
+        where = f"images[{k}]"
+        if not isinstance(rec, dict) or not isinstance(rec.get("id"), int):
+            fail(ann_path, f"{where}.id", "missing or not an integer")
+            continue
+        if rec["id"] in seen:
+            raise DatasetError(ann_path, f"{where}.id", f"duplicate image id {rec['id']}")
+        seen.add(rec["id"])
+        try:
+            _check_image(ann_path, where, rec, image_root, check_images)
+        except DatasetError as e:
+            fail(e.file, e.field, e.message)
+            continue
+        images.append(rec)
+    kept = {r["id"]: r for r in images}
+
+    anns: dict[int, list[dict]] = defaultdict(list)
+    ann_ids, fruit_ids = set(), {}
+    for k, a in enumerate(doc["annotations"]):
+        where = f"annotations[{k}]"
+        if not isinstance(a, dict) or not isinstance(a.get("id"), int):
+            fail(ann_path, f"{where}.id", "missing or not an integer")
+            continue
+        where = f"annotations[{k}](id={a['id']})"
+        if a["id"] in ann_ids:
+            raise DatasetError(ann_path, f"{where}.id", f"duplicate annotation id {a['id']}")
+        ann_ids.add(a["id"])
+        if a.get("image_id") not in seen:
+            fail(ann_path, f"{where}.image_id", f"no image with id {a.get('image_id')!r}")
+            continue
+        if a["image_id"] not in kept:
+            continue  # its image was skipped (and reported) above
+        try:
+            _check_annotation(ann_path, where, a, kept[a["image_id"]], cat_names)
+        except DatasetError as e:
+            fail(e.file, e.field, e.message)
+            continue
+        if cat_names[a["category_id"]] == "fruit" and a.get("fruit_id") is not None:
+            if a["fruit_id"] in fruit_ids:
+                raise DatasetError(ann_path, f"{where}.fruit_id", f"duplicate fruit_id {a['fruit_id']}")
+            fruit_ids[a["fruit_id"]] = a["image_id"]
+        anns[a["image_id"]].append(a)
+
+    for img_id, lst in anns.items():
+        keep = []
+        for a in lst:
+            fid = a.get("fruit_id")
+            if cat_names[a["category_id"]] != "fruit" and fid is not None and fruit_ids.get(fid) != img_id:
+                fail(ann_path, f"annotations(id={a['id']}).fruit_id",
+                     f"dangling fruit_id {fid}: no fruit annotation with it in image {img_id}")
+                continue
+            keep.append(a)
+        anns[img_id] = keep
+    return Dataset(root, doc, images, dict(anns), cat_names, skipped, image_root)
+
+
+def _categories(ann_path: Path, cats: list) -> dict[int, str]:
+    out = {}
+    for k, c in enumerate(cats):
+        if not isinstance(c, dict) or not isinstance(c.get("id"), int) or not isinstance(c.get("name"), str):
+            raise DatasetError(ann_path, f"categories[{k}]", "needs an integer id and a string name")
+        if c["name"] not in CLASSES:
+            raise DatasetError(ann_path, f"categories[{k}].name", f"unknown category {c['name']!r}; known: {CLASSES}")
+        if c["id"] in out:
+            raise DatasetError(ann_path, f"categories[{k}].id", f"duplicate category id {c['id']}")
+        out[c["id"]] = c["name"]
+    return out
+
+
+def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_images: bool) -> None:
+    for key in ("file_name", "width", "height"):
+        if key not in rec:
+            raise DatasetError(ann_path, f"{where}.{key}", "missing")
+    w, h = rec["width"], rec["height"]
+    if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
+        raise DatasetError(ann_path, f"{where}.width/height", f"must be positive integers, got {w!r} x {h!r}")
+    if "depth_file" in rec:
+        intr = rec.get("intrinsics")
+        if not isinstance(intr, dict):
+            raise DatasetError(ann_path, f"{where}.intrinsics", "missing (an RGB-D image needs its intrinsics)")
+        for f in INTRINSICS_FIELDS:
+            v = intr.get(f)
+            if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+                raise DatasetError(ann_path, f"{where}.intrinsics.{f}", f"missing or not a finite number: {v!r}")
+            if f in ("fx", "fy", "depth_scale", "width", "height") and v <= 0:
+                raise DatasetError(ann_path, f"{where}.intrinsics.{f}", f"must be positive, got {v!r}")
+        if (intr["width"], intr["height"]) != (w, h):
+            raise DatasetError(ann_path, f"{where}.intrinsics.width/height",
+                               f"{intr['width']}x{intr['height']} differs from the image record's {w}x{h}")
+    if not check_images:
+        return
+    _check_png(image_root / rec["file_name"], "file_name", (w, h), depth=False)
+    if "depth_file" in rec:
+        _check_png(image_root / rec["depth_file"], "depth_file", (w, h), depth=True)
+
+
+def _check_png(path: Path, field: str, size: tuple[int, int], depth: bool) -> None:
+    if not path.is_file():
+        raise DatasetError(path, field, "file not found")
+    try:
+        with Image.open(path) as im:
+            im.verify()
+        with Image.open(path) as im:
+            mode, got = im.mode, im.size
+    except Exception as e:  # PIL raises many types for corrupt files
+        raise DatasetError(path, field, f"corrupt or not an image ({type(e).__name__}: {e})") from None
+    if got != size:
+        raise DatasetError(path, field, f"size {got[0]}x{got[1]} differs from the record's {size[0]}x{size[1]}")
+    if depth and mode not in ("I;16", "I;16B", "I;16L"):
+        raise DatasetError(path, field, f"depth must be single-channel uint16 PNG, got PIL mode {mode!r}")
+
+
+def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names: dict[int, str]) -> None:
+    from pycocotools import mask as mask_utils
+
+    if a.get("category_id") not in cat_names:
+        raise DatasetError(ann_path, f"{where}.category_id", f"unknown category id {a.get('category_id')!r}")
+    w, h = rec["width"], rec["height"]
+    bbox = a.get("bbox")
+    if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(b, (int, float)) for b in bbox)):
+        raise DatasetError(ann_path, f"{where}.bbox", f"must be [x, y, w, h], got {bbox!r}")
+    x, y, bw, bh = bbox
+    if not all(math.isfinite(b) for b in bbox) or bw < 0 or bh < 0:
+        raise DatasetError(ann_path, f"{where}.bbox", f"non-finite or negative size: {bbox}")
+    tol = 0.5
+    if x < -tol or y < -tol or x + bw > w + tol or y + bh > h + tol:
+        raise DatasetError(ann_path, f"{where}.bbox", f"{bbox} lies outside the {w}x{h} image")
+    seg = a.get("segmentation")
+    if isinstance(seg, dict):
+        if seg.get("size") != [h, w]:
+            raise DatasetError(ann_path, f"{where}.segmentation.size", f"{seg.get('size')} is not the image's [{h}, {w}]")
+        rle = dict(seg)
+        if isinstance(rle.get("counts"), list):
+            rle = mask_utils.frPyObjects(rle, h, w)
+        elif isinstance(rle.get("counts"), str):
+            rle["counts"] = rle["counts"].encode("ascii")
+        else:
+            raise DatasetError(ann_path, f"{where}.segmentation.counts", "must be an RLE string or list")
+    elif isinstance(seg, list) and seg:
+        for poly in seg:
+            pts = np.asarray(poly, dtype=float).reshape(-1, 2) if len(poly) % 2 == 0 and len(poly) >= 6 else None
+            if pts is None:
+                raise DatasetError(ann_path, f"{where}.segmentation", "polygon needs an even count of >= 6 numbers")
+            if (pts < -tol).any() or (pts[:, 0] > w + tol).any() or (pts[:, 1] > h + tol).any():
+                raise DatasetError(ann_path, f"{where}.segmentation", f"polygon lies outside the {w}x{h} image")
+        rle = mask_utils.merge(mask_utils.frPyObjects(seg, h, w))
+    else:
+        raise DatasetError(ann_path, f"{where}.segmentation", "missing (RLE dict or polygon list needed)")
+    if isinstance(rle["counts"], bytes):
+        rle = {**rle, "counts": rle["counts"].decode("ascii")}
+    a["_rle"] = rle
+    if "fruit_3d" in a:
+        try:
+            FruitLabel.from_dict(a["fruit_3d"])
+        except (KeyError, TypeError, ValueError) as e:
+            raise DatasetError(ann_path, f"{where}.fruit_3d", f"invalid 3D label: {e}") from None

@@ -1,0 +1,104 @@
+"""Instance annotations and predictions (COCO RLE masks, xywh boxes)."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterator
+
+import numpy as np
+from pycocotools import mask as mask_utils
+
+CLASSES = ("fruit", "peduncle", "main_stem", "calyx", "leaf")
+CORE_CLASSES = ("fruit", "peduncle", "main_stem")
+
+
+def encode_mask(mask: np.ndarray) -> dict:
+    """Binary (H, W) mask to a COCO RLE dict with a str ``counts`` (json-serialisable)."""
+    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    rle["counts"] = rle["counts"].decode("ascii")
+    return rle
+
+
+def decode_mask(rle: dict) -> np.ndarray:
+    """COCO RLE dict (str or bytes counts) to a boolean (H, W) mask."""
+    r = dict(rle)
+    if isinstance(r["counts"], str):
+        r["counts"] = r["counts"].encode("ascii")
+    return mask_utils.decode(r).astype(bool)
+
+
+def mask_bbox(mask: np.ndarray) -> tuple[float, float, float, float]:
+    """Tight xywh box of a binary mask in COCO pixel-edge coordinates; zeros when empty."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return (0.0, 0.0, 0.0, 0.0)
+    return (float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1))
+
+
+@dataclass
+class Instance:
+    """One object: class name, RLE mask, xywh box, score (None for ground truth), linked fruit_id."""
+
+    class_name: str
+    rle: dict
+    bbox: tuple[float, float, float, float]
+    score: float | None = None
+    fruit_id: int | None = None
+    id: int | None = None
+    attributes: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.class_name not in CLASSES:
+            raise ValueError(f"unknown class {self.class_name!r}; known: {CLASSES}")
+
+    @classmethod
+    def from_mask(cls, class_name: str, mask: np.ndarray, **kw) -> "Instance":
+        return cls(class_name, encode_mask(mask), mask_bbox(mask), **kw)
+
+    @property
+    def mask(self) -> np.ndarray:
+        return decode_mask(self.rle)
+
+    @property
+    def area(self) -> float:
+        r = dict(self.rle)
+        if isinstance(r["counts"], str):
+            r["counts"] = r["counts"].encode("ascii")
+        return float(mask_utils.area(r))
+
+
+@dataclass
+class Instances:
+    """The instances of one image, in order."""
+
+    items: list[Instance] = field(default_factory=list)
+    image_size: tuple[int, int] | None = None  # (height, width)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __iter__(self) -> Iterator[Instance]:
+        return iter(self.items)
+
+    def __getitem__(self, i: int) -> Instance:
+        return self.items[i]
+
+    def append(self, inst: Instance) -> None:
+        self.items.append(inst)
+
+    def of_class(self, name: str) -> list[Instance]:
+        return [i for i in self.items if i.class_name == name]
+
+    def class_mask(self, name: str) -> np.ndarray:
+        """Union of the masks of one class (H, W) bool."""
+        if self.image_size is None:
+            raise ValueError("image_size is needed to build an empty class mask")
+        out = np.zeros(self.image_size, bool)
+        for inst in self.of_class(name):
+            out |= inst.mask
+        return out
+
+    def by_fruit(self, fruit_id: int, name: str = "fruit") -> Instance | None:
+        for i in self.items:
+            if i.class_name == name and i.fruit_id == fruit_id:
+                return i
+        return None
