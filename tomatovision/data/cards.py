@@ -1,0 +1,69 @@
+"""Dataset cards (``datasets/*.yaml``): a generator recipe, its seed and splits, and the expected sha256."""
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+
+import yaml
+
+from .errors import DatasetError
+from .schema import ANNOTATIONS
+
+REPO = Path(__file__).resolve().parents[2]
+CARDS_DIR = REPO / "datasets"
+
+
+def cache_dir() -> Path:
+    """Where built datasets live (git-ignored): $TOMATOVISION_CACHE or <repo>/.cache/datasets."""
+    return Path(os.environ.get("TOMATOVISION_CACHE", REPO / ".cache" / "datasets"))
+
+
+def card_path(name: str) -> Path:
+    p = Path(name)
+    if p.suffix in (".yaml", ".yml") and p.is_file():
+        return p
+    p = CARDS_DIR / f"{name}.yaml"
+    if not p.is_file():
+        known = sorted(q.stem for q in CARDS_DIR.glob("*.yaml"))
+        raise DatasetError(p, "<card>", f"no dataset card named {name!r}; known cards: {known}")
+    return p
+
+
+def read_card(name: str) -> dict:
+    p = card_path(name)
+    try:
+        card = yaml.safe_load(p.read_text())
+    except yaml.YAMLError as e:
+        raise DatasetError(p, "<yaml>", f"not valid YAML: {e}") from None
+    for key in ("name", "generator", "seed", "frames", "splits"):
+        if key not in card:
+            raise DatasetError(p, key, "missing")
+    card["_path"] = str(p)
+    return card
+
+
+def built_path(name: str) -> Path:
+    return cache_dir() / read_card(name)["name"]
+
+
+def sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def resolve(arg: str | Path) -> Path:
+    """A dataset folder given as a path, or a card name / card yaml (must be built)."""
+    p = Path(arg)
+    if p.is_dir():
+        if not (p / ANNOTATIONS).is_file():
+            raise DatasetError(p / ANNOTATIONS, "<file>", "dataset folder has no annotations.json")
+        return p
+    out = built_path(str(arg))
+    if not (out / ANNOTATIONS).is_file():
+        raise DatasetError(out / ANNOTATIONS, "<file>",
+                           f"dataset {arg!r} is not built; run 'tomatovision dataset build {arg}'")
+    return out
