@@ -52,7 +52,9 @@ class Instance:
 
     @classmethod
     def from_mask(cls, class_name: str, mask: np.ndarray, **kw) -> "Instance":
-        return cls(class_name, encode_mask(mask), mask_bbox(mask), **kw)
+        rle = encode_mask(mask)
+        r = {**rle, "counts": rle["counts"].encode("ascii")}
+        return cls(class_name, rle, tuple(float(x) for x in mask_utils.toBbox(r)), **kw)
 
     @property
     def mask(self) -> np.ndarray:

@@ -1,0 +1,111 @@
+"""Generate a labelled RGB-D dataset from procedural scenes (``tomatovision synth``)."""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..camera import CameraIntrinsics
+from ..frame import RGBDFrame
+from ..instances import Instance, Instances
+from ..data.writer import DatasetWriter
+from .labels import fruit_label
+from .noise import DepthNoiseModel
+from .render import render
+from .scene import sample_scene
+
+MIN_AREA_PX = 12  # instances with fewer visible pixels are not annotated
+
+
+def frame_rng(seed: int, k: int) -> np.random.Generator:
+    """Per-frame generator: frames are independent, so parallel runs give the same bytes."""
+    return np.random.default_rng([int(seed), int(k)])
+
+
+def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8), noise_scale: float = 1.0):
+    """Sample, render and label frame ``k``: returns (RGBDFrame, Instances, [FruitLabel])."""
+    rng = frame_rng(seed, k)
+    intr = CameraIntrinsics.from_model(camera)
+    scene = sample_scene(rng, z_range=z_range)
+    r = render(scene, intr, DepthNoiseModel.for_camera(camera, noise_scale), rng)
+    counts = np.bincount(r.object_ids.ravel() + 1, minlength=len(r.objects) + 1)[1:]
+    inst = Instances(image_size=(intr.height, intr.width))
+    fruits = []
+    fruit_ids = {}
+    for gid, (kind, i) in enumerate(r.objects):  # fruits first (objects are ordered fruits, tubes, parts)
+        if kind != "fruit" or counts[gid] < MIN_AREA_PX:
+            continue
+        fid = image_id * 100 + i
+        fruit_ids[i] = fid
+        inst.append(Instance.from_mask("fruit", r.object_ids == gid, fruit_id=fid,
+                                       attributes={"ripeness": scene.fruits[i].ripeness}))
+        fruits.append(fruit_label(scene.fruits[i], scene, intr, int(counts[gid]), fid))
+    for gid, (kind, i) in enumerate(r.objects):
+        if kind == "fruit" or counts[gid] < MIN_AREA_PX:
+            continue
+        owner = scene.tubes[i].fruit_id if kind in ("peduncle", "main_stem") else scene.parts[i].fruit_id
+        inst.append(Instance.from_mask(kind, r.object_ids == gid, fruit_id=fruit_ids.get(owner)))
+    return RGBDFrame(r.rgb, r.depth, intr, image_id), inst, fruits
+
+
+def _work(args):
+    root, seed, k, camera, image_id, split, z_range, noise_scale = args
+    frame, inst, fruits = make_frame(seed, k, camera, image_id, z_range, noise_scale)
+    w = DatasetWriter.__new__(DatasetWriter)
+    w.root = Path(root)
+    rec = {"file_name": f"rgb/{image_id:06d}.png", "depth_file": f"depth/{image_id:06d}.png"}
+    w.write_pngs(frame, rec)
+    return image_id, split, frame.intrinsics, inst, fruits
+
+
+def assign_splits(n: int, fractions: dict[str, float], seed: int) -> list[str]:
+    """Deterministic split per frame from fractions (shuffled with the seed)."""
+    names = list(fractions)
+    cum = np.cumsum([fractions[s] for s in names])
+    cum = cum / cum[-1]
+    order = np.random.default_rng([int(seed), 7919]).permutation(n)
+    out = [""] * n
+    for rank, k in enumerate(order):
+        out[k] = names[int(np.searchsorted(cum, (rank + 0.5) / n))]
+    return out
+
+
+def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
+             splits: dict[str, float] | None = None, workers: int | None = None, z_range=(0.15, 0.8),
+             noise_scale: float = 1.0, progress: bool = True, info: dict | None = None) -> Path:
+    """Write ``frames`` labelled RGB-D frames to ``out`` (refuses to overwrite an existing dataset)."""
+    CameraIntrinsics.from_model(camera)  # validates the name
+    splits = splits or {"train": 0.7, "val": 0.15, "test": 0.15}
+    split_of = assign_splits(frames, splits, seed)
+    meta = {"generator": "tomatovision.synth", "version": __version__, "seed": seed, "camera": camera,
+            "frames": frames, "z_range": list(z_range), "noise_scale": noise_scale, **(info or {})}
+    writer = DatasetWriter(out, info=meta)
+    jobs = [(str(out), seed, k, camera, k + 1, split_of[k], tuple(z_range), noise_scale) for k in range(frames)]
+    workers = workers or min(os.cpu_count() or 1, 4)
+    from tqdm import tqdm
+
+    bar = tqdm(total=frames, desc="synth", unit="frame", disable=not progress)
+    if workers > 1 and frames > 1:
+        with mp.get_context("fork").Pool(workers) as pool:
+            results = pool.imap(_work, jobs, chunksize=4)
+            for res in results:
+                _record(writer, *res)
+                bar.update()
+    else:
+        for j in jobs:
+            _record(writer, *_work(j))
+            bar.update()
+    bar.close()
+    return writer.close()
+
+
+def _record(writer: DatasetWriter, image_id, split, intr, inst, fruits) -> None:
+    frame_stub = RGBDFrame.__new__(RGBDFrame)
+    frame_stub.intrinsics = intr
+    writer.record_image(frame_stub, image_id, split, None)
+    labels = {f.fruit_id: f for f in fruits}
+    for i in inst:
+        writer.record_instance(i, image_id, labels.get(i.fruit_id) if i.class_name == "fruit" else None)

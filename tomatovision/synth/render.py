@@ -1,0 +1,168 @@
+"""Ray-cast a Scene through a camera with open3d's RaycastingScene (Embree): RGB, metric depth, instance ids.
+
+Shading: Lambert (sun + camera-mounted light) plus Blinn-Phong specular, procedural texture, white balance,
+gamma, blur and sensor noise. Depth: exact z plus the camera's noise model (synth/noise.py).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import open3d as o3d
+
+from ..camera import CameraIntrinsics
+from .noise import DepthNoiseModel
+from .scene import Scene
+
+SPECULARITY = {"fruit": 1.0, "calyx": 0.15, "leaf": 0.35, "peduncle": 0.2, "main_stem": 0.2}
+
+
+@dataclass
+class Render:
+    rgb: np.ndarray  # uint8 (H, W, 3)
+    depth: np.ndarray  # float32 metres, noisy, 0 = invalid
+    depth_clean: np.ndarray  # float32 metres, exact (background plane included)
+    object_ids: np.ndarray  # int32 (H, W): index into ``objects``, -1 = background
+    objects: list[tuple[str, int]]  # (kind, index in scene.fruits / scene.tubes / scene.parts)
+
+
+def _rays(intr: CameraIntrinsics) -> np.ndarray:
+    d = intr.rays()
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _value_noise(rng, h, w, cells, octaves=3) -> np.ndarray:
+    out = np.zeros((h, w), np.float32)
+    amp = 1.0
+    for o in range(octaves):
+        g = rng.normal(size=(cells * 2**o + 1, int(cells * 2**o * w / h) + 1)).astype(np.float32)
+        out += amp * cv2.resize(g, (w, h), interpolation=cv2.INTER_CUBIC)
+        amp *= 0.5
+    return out / 1.75
+
+
+def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np.random.Generator) -> Render:
+    h, w = intr.height, intr.width
+    rc = o3d.t.geometry.RaycastingScene()
+    objects: list[tuple[str, int]] = []
+    from . import meshes
+
+    def add(verts, faces, tag):
+        rc.add_triangles(o3d.core.Tensor(np.ascontiguousarray(verts, np.float32)),
+                         o3d.core.Tensor(np.ascontiguousarray(faces, np.uint32)))
+        objects.append(tag)
+
+    for i, f in enumerate(scene.fruits):
+        add(*meshes.ellipsoid(f.center, f.rotation, f.semi_axes, 24), ("fruit", i))
+    for i, t in enumerate(scene.tubes):
+        add(*meshes.tube(t.points, t.radius, 12 if t.kind == "main_stem" else 8), (t.kind, i))
+    for i, p in enumerate(scene.parts):
+        add(p.verts, p.faces, (p.kind, i))
+
+    dirs = _rays(intr).astype(np.float32)
+    rays = np.concatenate([np.zeros_like(dirs), dirs], -1).reshape(-1, 6)
+    hit = rc.cast_rays(o3d.core.Tensor(rays))
+    t = hit["t_hit"].numpy().reshape(h, w)
+    gid = hit["geometry_ids"].numpy().reshape(h, w).astype(np.int64)
+    normals = hit["primitive_normals"].numpy().reshape(h, w, 3)
+    is_hit = np.isfinite(t)
+    gid = np.where(is_hit, gid, -1).astype(np.int32)
+    z = np.where(is_hit, t * dirs[..., 2], 0.0).astype(np.float32)
+
+    # shade only the hit pixels (flat index arrays)
+    idx = np.flatnonzero(is_hit)
+    g = gid.ravel()[idx]
+    dv = dirs.reshape(-1, 3)[idx]
+    p = dv * t.ravel()[idx, None]
+    n = normals.reshape(-1, 3)[idx]
+    obj_albedo = np.array([_albedo_of(scene, k, i) for k, i in objects], np.float32).reshape(-1, 3)
+    obj_spec = np.array([SPECULARITY[k] for k, _ in objects], np.float32)
+    alb = obj_albedo[g]
+    spk = obj_spec[g]
+    # smooth analytic normals on the fruits (the mesh is faceted) and calyx-shoulder colour
+    nf = len(scene.fruits)
+    fsel = g < nf  # fruits are the first objects
+    if fsel.any():
+        fi = g[fsel]
+        centers = np.array([f.center for f in scene.fruits], np.float32)
+        quads = np.array([f.quadric() for f in scene.fruits], np.float32)
+        axes = np.array([f.axis for f in scene.fruits], np.float32)
+        a0 = np.array([f.semi_axes[0] for f in scene.fruits], np.float32)
+        unripe = np.array([f.ripeness != "red" for f in scene.fruits], np.float32)
+        rel = p[fsel] - centers[fi]
+        nn = np.einsum("ni,nij->nj", rel, quads[fi])
+        n[fsel] = nn / np.linalg.norm(nn, axis=1, keepdims=True)
+        up = -(rel * axes[fi]).sum(1) / a0[fi]
+        shoulder = np.clip(up - 0.55, 0, 1)[:, None] * np.array([-0.15, 0.25, -0.02], np.float32)
+        alb[fsel] = np.clip(alb[fsel] + shoulder * unripe[fi, None], 0, 1)
+    ndv = -(n * dv).sum(1)
+    n[ndv < 0] *= -1
+    ndv = np.abs(ndv)
+
+    light = scene.light
+    tex = _value_noise(rng, h, w, int(rng.integers(6, 24))).ravel()[idx]
+    alb *= (1 + 0.10 * tex)[:, None]
+    L = np.asarray(light["direction"], np.float32)
+    L = -L / np.linalg.norm(L)  # direction toward the light
+    ndl = np.clip(n @ L, 0, None)
+    half = L[None, :] - dv
+    half /= np.linalg.norm(half, axis=1, keepdims=True)
+    ndh = np.clip((n * half).sum(1), 0, None)
+    spec_hit = spk * light["specular"] * np.exp(light["shininess"] * np.log(np.maximum(ndh, 1e-6)))
+    shade = light["ambient"] + light["diffuse"] * ndl + light["camera_light"] * ndv
+
+    # background: out-of-focus greenhouse texture on a plane
+    bgt = _value_noise(rng, h, w, int(rng.integers(3, 10)), 4)
+    bg_col = np.array([rng.uniform(0.03, 0.18), rng.uniform(0.08, 0.32), rng.uniform(0.02, 0.14)], np.float32)
+    bg_alt = np.array([rng.uniform(0.15, 0.7), rng.uniform(0.2, 0.65), rng.uniform(0.1, 0.55)], np.float32)
+    mix = np.clip(0.2 + 0.5 * bgt * rng.uniform(0.5, 1.5), 0, 1)[..., None]
+    lin = ((bg_col * (1 - mix) + bg_alt * mix) * rng.uniform(0.4, 1.0)).reshape(-1, 3)
+    lin[idx] = alb * shade[:, None] + spec_hit[:, None]
+    lin = lin.reshape(h, w, 3)
+    spec = np.zeros(h * w, np.float32)
+    spec[idx] = spec_hit
+    cos_inc = np.ones(h * w, np.float32)
+    cos_inc[idx] = ndv
+    z_clean = z.copy()
+    z_clean[~is_hit] = scene.background_z
+
+    # camera response: white balance, exposure, gamma, blur, noise
+    wb = rng.uniform(0.85, 1.15, 3).astype(np.float32)
+    img = np.clip(lin * wb * rng.uniform(0.75, 1.3), 0, 1) ** (1 / 2.2)
+    sigma = rng.uniform(0, 1.1)
+    if sigma > 0.3:
+        img = cv2.GaussianBlur(img, (0, 0), sigma)
+    img = img * 255 + rng.normal(0, rng.uniform(1, 5), img.shape)
+    rgb = np.clip(img, 0, 255).astype(np.uint8)
+
+    depth = _noisy_depth(z_clean, lin.mean(-1), spec.reshape(h, w), cos_inc.reshape(h, w), noise, rng)
+    return Render(rgb, depth, z_clean, gid, objects)
+
+
+def _albedo_of(scene: Scene, kind: str, i: int) -> np.ndarray:
+    if kind == "fruit":
+        return scene.fruits[i].albedo
+    if kind in ("peduncle", "main_stem"):
+        return scene.tubes[i].albedo
+    return scene.parts[i].albedo
+
+
+def _noisy_depth(z: np.ndarray, intensity, spec, cos_inc, noise: DepthNoiseModel, rng) -> np.ndarray:
+    """Apply the stereo noise model: z^2 RMS noise, holes (dark, specular, grazing, out of range), flying pixels."""
+    d = z.astype(np.float32).copy()
+    if noise.ideal:
+        return d
+    holes = (intensity < noise.dark_threshold) | (spec > noise.specular_threshold) | (cos_inc < noise.grazing_cos)
+    holes |= (d < noise.min_z) | (d > noise.max_z)
+    # flying pixels at depth discontinuities: a mix of the two sides
+    pad = np.pad(d, 1, mode="edge")
+    nb = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
+    far = nb[np.argmax(np.abs(nb - d), axis=0), np.arange(d.shape[0])[:, None], np.arange(d.shape[1])[None]]
+    edge = np.abs(far - d) > 0.02
+    fly = edge & (rng.random(d.shape) < noise.flying_prob)
+    mixw = rng.uniform(0.2, 0.8, d.shape).astype(np.float32)
+    d = np.where(fly, d * (1 - mixw) + far * mixw, d)
+    d = d + rng.normal(0, 1, d.shape).astype(np.float32) * noise.sigma_z(d).astype(np.float32)
+    d[holes] = 0
+    return d
