@@ -13,7 +13,8 @@ CORE_CLASSES = ("fruit", "peduncle", "main_stem")
 
 def encode_mask(mask: np.ndarray) -> dict:
     """Binary (H, W) mask to a COCO RLE dict with a str ``counts`` (json-serialisable)."""
-    rle = mask_utils.encode(np.asfortranarray(mask.astype(np.uint8)))
+    m = mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8)
+    rle = mask_utils.encode(np.asfortranarray(m))
     rle["counts"] = rle["counts"].decode("ascii")
     return rle
 

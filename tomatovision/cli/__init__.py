@@ -13,9 +13,11 @@ def main() -> None:
 
 
 def _register() -> None:
-    from . import dataset, evaluate, synth
+    from . import dataset, dataset_build, evaluate, synth
 
     main.add_command(synth.synth)
+    dataset.dataset.add_command(dataset_build.build)
+    dataset.dataset.add_command(dataset_build.path)
     main.add_command(dataset.dataset)
     main.add_command(evaluate.evaluate)
 

@@ -7,3 +7,133 @@ import click
 @click.group()
 def dataset() -> None:
     """Build, locate, summarise and draw datasets."""
+
+
+# --- info / show / import / export (tomatovision.data.summary, .draw, .importers, .yolo) ------------------
+
+def _open_dataset(arg: str, split: str | None = None):
+    """The dataset named by a folder or a built card, optionally one split; user errors as ClickException."""
+    from ..data import DatasetError, load
+    from ..data.cards import resolve
+
+    try:
+        return load(resolve(arg)).split(split)
+    except DatasetError as e:
+        raise click.ClickException(str(e)) from None
+
+
+def _run_user_step(fn, *args, **kw):
+    """Call fn; bad input (DatasetError), refusals to overwrite and bad arguments become clean CLI errors."""
+    from ..data import DatasetError
+
+    try:
+        return fn(*args, **kw)
+    except (DatasetError, FileExistsError, ValueError) as e:
+        raise click.ClickException(str(e)) from None
+
+
+def _category_map(pairs: tuple[str, ...]) -> dict | None:
+    out = {}
+    for p in pairs:
+        name, sep, cls = p.partition("=")
+        if not sep or not name:
+            raise click.BadParameter(f"{p!r} is not NAME=CLASS", param_hint="--map")
+        out[name] = None if cls.lower() in ("", "none", "drop") else cls
+    return out or None
+
+
+@dataset.command("info")
+@click.argument("dataset_arg", metavar="DIR|CARD")
+@click.option("--split", default=None, help="Only this split.")
+@click.option("--json", "as_json", is_flag=True, help="Print the statistics as JSON.")
+def info_cmd(dataset_arg: str, split: str | None, as_json: bool) -> None:
+    """Counts by class, split, peduncle category, approach, ripeness; fruit distances; visibility."""
+    import json
+
+    from ..data.summary import dataset_info, format_info
+
+    info = dataset_info(_open_dataset(dataset_arg, split))
+    click.echo(json.dumps(info, indent=2) if as_json else format_info(info))
+
+
+@dataset.command("show")
+@click.argument("dataset_arg", metavar="DIR|CARD")
+@click.option("--frame", "index", type=int, required=True, help="Image index (0-based) in the dataset or split.")
+@click.option("--out", "out", type=click.Path(dir_okay=False), required=True, help="PNG to write.")
+@click.option("--split", default=None, help="Index into this split.")
+def show_cmd(dataset_arg: str, index: int, out: str, split: str | None) -> None:
+    """Draw one frame: masks, boxes, fruit centres, approach marks, and its depth."""
+    from pathlib import Path
+
+    import cv2
+
+    from ..data.draw import show_frame
+
+    ds = _open_dataset(dataset_arg, split)
+    if not 0 <= index < len(ds):
+        raise click.BadParameter(f"{index} is not in 0..{len(ds) - 1}", param_hint="--frame")
+    img = _run_user_step(show_frame, ds[index])
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(out), cv2.cvtColor(img, cv2.COLOR_RGB2BGR)):
+        raise click.ClickException(f"{out}: cannot write the image (use a .png name)")
+    click.echo(f"wrote {out} ({img.shape[1]}x{img.shape[0]}, image id {ds.images[index]['id']})")
+
+
+_MAP_HELP = "Map a source category to one of ours: NAME=CLASS (CLASS 'none' drops it); repeatable."
+
+
+@dataset.group("import")
+def import_group() -> None:
+    """Import COCO or YOLO-segmentation datasets (RGB only; images are not copied)."""
+
+
+@import_group.command("coco")
+@click.option("--json", "json_path", type=click.Path(dir_okay=False), required=True, help="COCO annotation json.")
+@click.option("--images", "image_dir", type=click.Path(file_okay=False), required=True, help="Image folder.")
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output dataset folder.")
+@click.option("--split", default=None, help="Split name stored on every image (e.g. train).")
+@click.option("--map", "pairs", multiple=True, help=_MAP_HELP)
+@click.option("--overwrite", is_flag=True, help="Replace an existing annotations.json in --out.")
+@click.option("--lenient", is_flag=True, help="Skip and report bad images/annotations instead of failing.")
+def import_coco_cmd(json_path, image_dir, out, split, pairs, overwrite, lenient) -> None:
+    """Convert a COCO json (e.g. Laboro Tomato) to a tomatovision dataset."""
+    from ..data.importers import import_coco
+
+    click.echo(str(_run_user_step(import_coco, json_path, image_dir, out, category_map=_category_map(pairs),
+                                  split=split, overwrite=overwrite, strict=not lenient)))
+
+
+@import_group.command("yolo")
+@click.argument("root", type=click.Path(file_okay=False))
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output dataset folder.")
+@click.option("--map", "pairs", multiple=True, help=_MAP_HELP)
+@click.option("--overwrite", is_flag=True, help="Replace an existing annotations.json in --out.")
+@click.option("--lenient", is_flag=True, help="Skip and report bad images/labels instead of failing.")
+def import_yolo_cmd(root, out, pairs, overwrite, lenient) -> None:
+    """Convert an ultralytics segmentation dataset (data.yaml, images/, labels/) to a tomatovision dataset."""
+    from ..data.yolo import import_yolo_seg
+
+    click.echo(str(_run_user_step(import_yolo_seg, root, out, category_map=_category_map(pairs),
+                                  overwrite=overwrite, strict=not lenient)))
+
+
+@dataset.group("export")
+def export_group() -> None:
+    """Export a dataset to other formats."""
+
+
+@export_group.command("yolo")
+@click.argument("dataset_arg", metavar="DIR|CARD")
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output folder.")
+@click.option("--classes", default="fruit,peduncle,main_stem", show_default=True, help="Comma-separated, in index order.")
+@click.option("--split", "splits", multiple=True, help="Only these splits (repeatable); default all.")
+@click.option("--copy", is_flag=True, help="Copy images instead of symlinking them.")
+@click.option("--overwrite", is_flag=True, help="Write into a folder that already has a data.yaml.")
+def export_yolo_cmd(dataset_arg, out, classes, splits, copy, overwrite) -> None:
+    """Write the ultralytics segmentation layout with data.yaml (masks -> polygons)."""
+    from ..data.yolo import export_yolo_seg
+
+    ds = _open_dataset(dataset_arg)
+    names = tuple(c.strip() for c in classes.split(",") if c.strip())
+    click.echo(str(_run_user_step(export_yolo_seg, ds, out, classes=names, splits=splits or None, link=not copy,
+                                  overwrite=overwrite)))

@@ -5,5 +5,15 @@ import click
 
 
 @click.command()
-def synth() -> None:
-    """Generate a procedural RGB-D greenhouse dataset."""
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="Output dataset folder.")
+@click.option("--frames", default=100, show_default=True, type=click.IntRange(1))
+@click.option("--seed", default=0, show_default=True, type=int)
+@click.option("--camera", default="d405", show_default=True, type=click.Choice(["d405", "d435", "ideal"]))
+@click.option("--workers", default=None, type=click.IntRange(1), help="Processes (default: CPU count, max 4).")
+@click.option("--noise-scale", default=1.0, show_default=True, type=float, help="Multiplies the depth RMS.")
+def synth(out: str, frames: int, seed: int, camera: str, workers: int | None, noise_scale: float) -> None:
+    """Generate a procedural RGB-D greenhouse dataset with exact labels."""
+    from ..synth.generator import generate
+
+    path = generate(out, frames, seed, camera, workers=workers, noise_scale=noise_scale)
+    click.echo(f"wrote {frames} frames to {path.parent}")

@@ -67,3 +67,26 @@ def resolve(arg: str | Path) -> Path:
         raise DatasetError(out / ANNOTATIONS, "<file>",
                            f"dataset {arg!r} is not built; run 'tomatovision dataset build {arg}'")
     return out
+
+
+def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, str, str | None]:
+    """Generate a card's dataset into the cache (atomically); returns (path, sha256, expected sha256)."""
+    import shutil
+    import tempfile
+
+    from ..synth.generator import generate
+
+    card = read_card(name)
+    out = cache_dir() / card["name"]
+    if (out / ANNOTATIONS).is_file() and not force:
+        return out, sha256(out / ANNOTATIONS), card.get("sha256")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{card['name']}-", dir=out.parent))
+    gen = card["generator"]
+    generate(tmp, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
+             z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),
+             progress=progress, info={"card": card["name"]})
+    if out.exists():
+        shutil.rmtree(out)
+    tmp.rename(out)
+    return out, sha256(out / ANNOTATIONS), card.get("sha256")

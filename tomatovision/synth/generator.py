@@ -5,6 +5,7 @@ import multiprocessing as mp
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .. import __version__
@@ -32,6 +33,7 @@ def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8
     scene = sample_scene(rng, z_range=z_range)
     r = render(scene, intr, DepthNoiseModel.for_camera(camera, noise_scale), rng)
     counts = np.bincount(r.object_ids.ravel() + 1, minlength=len(r.objects) + 1)[1:]
+    ids_f = np.asfortranarray(r.object_ids)  # masks compared in Fortran order encode without a copy
     inst = Instances(image_size=(intr.height, intr.width))
     fruits = []
     fruit_ids = {}
@@ -40,18 +42,19 @@ def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8
             continue
         fid = image_id * 100 + i
         fruit_ids[i] = fid
-        inst.append(Instance.from_mask("fruit", r.object_ids == gid, fruit_id=fid,
+        inst.append(Instance.from_mask("fruit", ids_f == gid, fruit_id=fid,
                                        attributes={"ripeness": scene.fruits[i].ripeness}))
         fruits.append(fruit_label(scene.fruits[i], scene, intr, int(counts[gid]), fid))
     for gid, (kind, i) in enumerate(r.objects):
         if kind == "fruit" or counts[gid] < MIN_AREA_PX:
             continue
         owner = scene.tubes[i].fruit_id if kind in ("peduncle", "main_stem") else scene.parts[i].fruit_id
-        inst.append(Instance.from_mask(kind, r.object_ids == gid, fruit_id=fruit_ids.get(owner)))
+        inst.append(Instance.from_mask(kind, ids_f == gid, fruit_id=fruit_ids.get(owner)))
     return RGBDFrame(r.rgb, r.depth, intr, image_id), inst, fruits
 
 
 def _work(args):
+    cv2.setNumThreads(1)
     root, seed, k, camera, image_id, split, z_range, noise_scale = args
     frame, inst, fruits = make_frame(seed, k, camera, image_id, z_range, noise_scale)
     w = DatasetWriter.__new__(DatasetWriter)

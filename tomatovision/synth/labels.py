@@ -24,19 +24,21 @@ def approach_directions(f: Fruit) -> dict[str, np.ndarray]:
     return {"front": los, "left": across, "right": -across}
 
 
-def clearance(f: Fruit, direction: np.ndarray, scene: Scene, length: float = SWEEP_LENGTH_M) -> float:
-    """Smallest lateral gap (m) between the approach axis and any stem tube in front of the fruit along it.
+def clearance(f: Fruit, direction: np.ndarray, scene: Scene, length: float = SWEEP_LENGTH_M,
+              stop: float | None = None) -> float:
+    """Smallest lateral gap (m) between the approach axis and any stem tube in the swept region.
 
-    The end-effector moves along ``direction`` toward the centre; the swept region is the half-cylinder from
-    ``length`` outside up to the fruit's surface plane (axial offset -support). A tube at lateral distance rho
-    with radius r leaves a gap rho - r; the direction is free when the gap exceeds the end-effector radius.
+    The end-effector moves along ``direction`` toward the centre; the swept region is the cylinder around the
+    axis through the centre, from ``length`` outside up to the axial offset ``stop`` (default: the fruit's
+    surface plane, -support along the direction). A tube point at lateral distance rho with radius r leaves a
+    gap rho - r; the direction is free when the smallest gap exceeds the end-effector radius.
     """
-    s = f.support(direction)
+    stop = -f.support(direction) if stop is None else stop
     best = math.inf
     for t in scene.tubes:
         rel = t.points - f.center
         ax = rel @ direction
-        sel = (ax <= -s) & (ax >= -length)
+        sel = (ax <= stop) & (ax >= -length)
         if not sel.any():
             continue
         lat = np.linalg.norm(rel[sel] - np.outer(ax[sel], direction), axis=1) - t.radius
@@ -45,13 +47,21 @@ def clearance(f: Fruit, direction: np.ndarray, scene: Scene, length: float = SWE
 
 
 def approach_label(f: Fruit, scene: Scene, radius: float = EE_RADIUS_M) -> tuple[str, dict[str, float]]:
-    """front if its sweep is free, else the free side with the wider clearance, else blocked."""
-    gaps = {k: clearance(f, d, scene) for k, d in approach_directions(f).items()}
+    """front if its sweep is free, else the free side, else blocked.
+
+    When both sides are free the side with the wider gap up to the fruit's centre plane wins (the side away
+    from a peduncle that crosses the fruit's face), then the wider gap up to the surface, then left.
+    """
+    dirs = approach_directions(f)
+    gaps = {k: clearance(f, d, scene) for k, d in dirs.items()}
     if gaps["front"] > radius:
         label = "front"
     else:
-        side = max(("left", "right"), key=lambda k: gaps[k])
-        label = side if gaps[side] > radius else "blocked"
+        free = [k for k in ("left", "right") if gaps[k] > radius]
+        if len(free) == 2:
+            deep = {k: clearance(f, dirs[k], scene, stop=0.0) for k in free}
+            free.sort(key=lambda k: (-deep[k], -gaps[k]))
+        label = free[0] if free else "blocked"
     return label, {k: (round(v, 4) if math.isfinite(v) else 1.0) for k, v in gaps.items()}
 
 

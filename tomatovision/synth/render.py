@@ -27,19 +27,29 @@ class Render:
     objects: list[tuple[str, int]]  # (kind, index in scene.fruits / scene.tubes / scene.parts)
 
 
-def _rays(intr: CameraIntrinsics) -> np.ndarray:
-    d = intr.rays()
-    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+_RAYS: dict[CameraIntrinsics, tuple[np.ndarray, o3d.core.Tensor]] = {}
+
+
+def _rays(intr: CameraIntrinsics) -> tuple[np.ndarray, o3d.core.Tensor]:
+    """Unit ray directions (H, W, 3) float32 and the open3d ray tensor (origin at 0), cached per camera."""
+    if intr not in _RAYS:
+        d = intr.rays()
+        d = (d / np.linalg.norm(d, axis=-1, keepdims=True)).astype(np.float32)
+        rays = np.ascontiguousarray(np.concatenate([np.zeros_like(d), d], -1).reshape(-1, 6))
+        _RAYS[intr] = (d, o3d.core.Tensor(rays))
+    return _RAYS[intr]
 
 
 def _value_noise(rng, h, w, cells, octaves=3) -> np.ndarray:
-    out = np.zeros((h, w), np.float32)
+    """Smooth multi-octave noise (H, W) float32, about unit variance; built at 1/4 size then upsampled."""
+    hs, ws = h // 4, w // 4
+    out = np.zeros((hs, ws), np.float32)
     amp = 1.0
     for o in range(octaves):
-        g = rng.normal(size=(cells * 2**o + 1, int(cells * 2**o * w / h) + 1)).astype(np.float32)
-        out += amp * cv2.resize(g, (w, h), interpolation=cv2.INTER_CUBIC)
+        g = rng.standard_normal((cells * 2**o + 1, int(cells * 2**o * w / h) + 1), dtype=np.float32)
+        out += np.float32(amp) * cv2.resize(g, (ws, hs), interpolation=cv2.INTER_CUBIC)
         amp *= 0.5
-    return out / 1.75
+    return cv2.resize(out / np.float32(1.75), (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np.random.Generator) -> Render:
@@ -60,9 +70,8 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
     for i, p in enumerate(scene.parts):
         add(p.verts, p.faces, (p.kind, i))
 
-    dirs = _rays(intr).astype(np.float32)
-    rays = np.concatenate([np.zeros_like(dirs), dirs], -1).reshape(-1, 6)
-    hit = rc.cast_rays(o3d.core.Tensor(rays))
+    dirs, rays = _rays(intr)
+    hit = rc.cast_rays(rays)
     t = hit["t_hit"].numpy().reshape(h, w)
     gid = hit["geometry_ids"].numpy().reshape(h, w).astype(np.int64)
     normals = hit["primitive_normals"].numpy().reshape(h, w, 3)
@@ -113,11 +122,12 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
     shade = light["ambient"] + light["diffuse"] * ndl + light["camera_light"] * ndv
 
     # background: out-of-focus greenhouse texture on a plane
-    bgt = _value_noise(rng, h, w, int(rng.integers(3, 10)), 4)
+    bgt = _value_noise(rng, h // 4, w // 4, int(rng.integers(3, 10)), 4)
     bg_col = np.array([rng.uniform(0.03, 0.18), rng.uniform(0.08, 0.32), rng.uniform(0.02, 0.14)], np.float32)
     bg_alt = np.array([rng.uniform(0.15, 0.7), rng.uniform(0.2, 0.65), rng.uniform(0.1, 0.55)], np.float32)
-    mix = np.clip(0.2 + 0.5 * bgt * rng.uniform(0.5, 1.5), 0, 1)[..., None]
-    lin = ((bg_col * (1 - mix) + bg_alt * mix) * rng.uniform(0.4, 1.0)).reshape(-1, 3)
+    mix = np.clip(0.2 + 0.5 * bgt * np.float32(rng.uniform(0.5, 1.5)), 0, 1)[..., None]
+    bg_small = (bg_col * (1 - mix) + bg_alt * mix) * np.float32(rng.uniform(0.4, 1.0))
+    lin = cv2.resize(bg_small, (w, h), interpolation=cv2.INTER_LINEAR).reshape(-1, 3)
     lin[idx] = alb * shade[:, None] + spec_hit[:, None]
     lin = lin.reshape(h, w, 3)
     spec = np.zeros(h * w, np.float32)
@@ -129,12 +139,15 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
 
     # camera response: white balance, exposure, gamma, blur, noise
     wb = rng.uniform(0.85, 1.15, 3).astype(np.float32)
-    img = np.clip(lin * wb * rng.uniform(0.75, 1.3), 0, 1) ** (1 / 2.2)
+    gain = (wb * np.float32(rng.uniform(0.75, 1.3))).astype(np.float32)
+    img = cv2.pow(np.clip(lin * gain, 0, 1).astype(np.float32), 1 / 2.2)
     sigma = rng.uniform(0, 1.1)
     if sigma > 0.3:
         img = cv2.GaussianBlur(img, (0, 0), sigma)
-    img = img * 255 + rng.normal(0, rng.uniform(1, 5), img.shape)
-    rgb = np.clip(img, 0, 255).astype(np.uint8)
+    cv2.setRNGSeed(int(rng.integers(2**31)))  # cv2's fast Gaussian noise, seeded from the frame's generator
+    grain = np.empty(img.shape, np.float32)
+    cv2.randn(grain, 0.0, float(rng.uniform(1, 5)))
+    rgb = np.clip(img * np.float32(255) + grain, 0, 255).astype(np.uint8)
 
     depth = _noisy_depth(z_clean, lin.mean(-1), spec.reshape(h, w), cos_inc.reshape(h, w), noise, rng)
     return Render(rgb, depth, z_clean, gid, objects)
@@ -156,13 +169,17 @@ def _noisy_depth(z: np.ndarray, intensity, spec, cos_inc, noise: DepthNoiseModel
     holes = (intensity < noise.dark_threshold) | (spec > noise.specular_threshold) | (cos_inc < noise.grazing_cos)
     holes |= (d < noise.min_z) | (d > noise.max_z)
     # flying pixels at depth discontinuities: a mix of the two sides
-    pad = np.pad(d, 1, mode="edge")
-    nb = np.stack([pad[:-2, 1:-1], pad[2:, 1:-1], pad[1:-1, :-2], pad[1:-1, 2:]])
-    far = nb[np.argmax(np.abs(nb - d), axis=0), np.arange(d.shape[0])[:, None], np.arange(d.shape[1])[None]]
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    hi, lo = cv2.dilate(d, cross), cv2.erode(d, cross)
+    far = np.where(hi - d > d - lo, hi, lo)  # the 4-neighbour farthest in depth
     edge = np.abs(far - d) > 0.02
-    fly = edge & (rng.random(d.shape) < noise.flying_prob)
-    mixw = rng.uniform(0.2, 0.8, d.shape).astype(np.float32)
+    fly = edge & (rng.random(d.shape, dtype=np.float32) < noise.flying_prob)
+    mixw = np.float32(0.2) + np.float32(0.6) * rng.random(d.shape, dtype=np.float32)
     d = np.where(fly, d * (1 - mixw) + far * mixw, d)
-    d = d + rng.normal(0, 1, d.shape).astype(np.float32) * noise.sigma_z(d).astype(np.float32)
+    k = np.float32(noise.subpixel_px / (noise.fx * noise.baseline_m))
+    gauss = np.empty(d.shape, np.float32)
+    cv2.setRNGSeed(int(rng.integers(2**31)))
+    cv2.randn(gauss, 0.0, 1.0)
+    d = d + gauss * (d * d * k)
     d[holes] = 0
     return d

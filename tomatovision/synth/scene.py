@@ -133,7 +133,7 @@ def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, stem_x: float, stem_
             break
         attach = rachis[min(int(tt * 39), 39)]
         kind, axes = _sample_fruit_shape(rng)
-        cat = ("I", "II", "III")[rng.choice(3, p=[0.42, 0.30, 0.28])]
+        cat = ("I", "II", "III")[rng.choice(3, p=[0.5, 0.27, 0.23])]
         guess = attach + np.array([0.0, 0.05, 0.0])
         ped_dir = _peduncle_direction(cat, _unit(-guess), rng)
         p1 = attach - up * rng.uniform(0.012, 0.035) + rng.normal(size=3) * [0.006, 0.002, 0.006]

@@ -1,0 +1,290 @@
+"""Fruit-centre position from an RGB-D frame (soft-gripper-faster-rcnn-sphere-fit.txt, sec. III.B).
+
+Methods (all in the camera frame, metres):
+
+* ``bbox-mean`` (paper): the mean of the valid points of the region after a consensus filter, moved back along
+  its line of sight by the approximate radius ``r``. A depth camera sees only the front cap of the fruit: for a
+  sphere sampled uniformly over its image disk the cap's mean lies ``r / 3`` behind the front point, so this
+  correction overshoots the centre by about ``r / 3`` (the paper's method, kept as published).
+* ``cap-mean`` (ours): the same mean moved back by ``2 r / 3``, which removes that bias for a sphere.
+* ``sphere-lsq``: algebraic sphere fit (linear least squares) as the start, then geometric refinement with
+  ``scipy.optimize.least_squares`` and a robust loss; optional radius prior (soft penalty, or fixed radius when
+  ``prior_sigma_m == 0``). The paper tried this and found it sensitive to noise at range: the cap is a small,
+  shallow patch, so centre depth and radius trade off; the prior breaks that tie.
+* ``sphere-ransac``: RANSAC over 4-point minimal samples (seeded), then the same refinement on the inliers.
+
+Consensus filter ("outlier measurements can be easily filtered out through consensus criterion"): open3d
+statistical outlier removal, then 1-D clustering of depth by gaps (gap > max(4 mm, r/4)) keeping the cluster
+with the most points (the fruit, for a box around it).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..frame import RGBDFrame
+from ..instances import mask_bbox
+from .pointcloud import box_mask, region_points, remove_outliers
+
+METHODS = ("bbox-mean", "cap-mean", "sphere-lsq", "sphere-ransac")
+REGIONS = ("mask", "box")
+MIN_POINTS = 10
+CAP_MEDIAN = 1.0 - math.sqrt(0.5)  # median depth of a sphere's visible cap, behind the front point, in radii
+
+
+@dataclass
+class PositionResult:
+    """Estimated fruit centre (x, y, z) metres and radius; ``center`` is None when ok is False."""
+
+    center: tuple[float, float, float] | None
+    radius_m: float
+    n_points: int  # valid points in the region
+    n_inliers: int  # points the estimate used / explains (consensus set, or |residual| <= 3 sigma)
+    ok: bool
+    reason: str
+    method: str
+    region: str
+    truncated: bool = False  # the region touches the image border (box radius less reliable)
+    extra: dict = field(default_factory=dict)
+
+
+def _fail(method, region, reason, n=0, truncated=False) -> PositionResult:
+    return PositionResult(None, 0.0, n, 0, False, reason, method, region, truncated)
+
+
+def box_radius(bbox, z: float, intrinsics, shape) -> tuple[float, bool]:
+    """Approximate radius (m) from a COCO box at median cap depth ``z``: r = k (z + 0.707 r), k = 0.5 mean(w/fx, h/fy).
+
+    Box sides on the image border are ignored when the other side is not (a cut fruit); returns (r, truncated).
+    """
+    x, y, w, h = (float(t) for t in bbox)
+    cut_x = x <= 0 or x + w >= shape[1]
+    cut_y = y <= 0 or y + h >= shape[0]
+    kx, ky = w / intrinsics.fx, h / intrinsics.fy
+    if cut_x and not cut_y:
+        k = 0.5 * ky
+    elif cut_y and not cut_x:
+        k = 0.5 * kx
+    elif cut_x and cut_y:
+        k = 0.5 * max(kx, ky)
+    else:
+        k = 0.25 * (kx + ky)
+    k = min(k, 0.9)
+    return k * z / (1.0 - math.sqrt(0.5) * k), bool(cut_x or cut_y)
+
+
+def depth_consensus(z: np.ndarray, gap: float) -> np.ndarray:
+    """Boolean keep-mask of the largest cluster of depths separated by jumps larger than ``gap``."""
+    order = np.argsort(z)
+    zs = z[order]
+    breaks = np.nonzero(np.diff(zs) > gap)[0]
+    starts = np.concatenate([[0], breaks + 1])
+    ends = np.concatenate([breaks + 1, [len(zs)]])
+    k = int(np.argmax(ends - starts))
+    keep = np.zeros(len(z), bool)
+    keep[order[starts[k]:ends[k]]] = True
+    return keep
+
+
+def algebraic_sphere(p: np.ndarray) -> tuple[np.ndarray, float] | None:
+    """Linear least-squares sphere |p|^2 + D.p + G = 0 (centred for conditioning); None when degenerate."""
+    if len(p) < 4:
+        return None
+    mu = p.mean(0)
+    q = p - mu
+    a = np.c_[q, np.ones(len(q))]
+    b = -(q * q).sum(1)
+    sol, *_ = np.linalg.lstsq(a, b, rcond=None)
+    if np.linalg.matrix_rank(a) < 4:
+        return None
+    c = -0.5 * sol[:3]
+    r2 = float(c @ c - sol[3])
+    if not np.isfinite(r2) or r2 <= 0:
+        return None
+    return c + mu, math.sqrt(r2)
+
+
+def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -> np.ndarray:
+    """Residuals of points to a sphere: ``normal`` = |p - c| - r; ``ray`` = that over |n . ray| (clipped at 0.2).
+
+    ``ray`` approximates the depth error along each pixel's ray (the sensor's noise direction), which makes the
+    least-squares fit the maximum-likelihood fit under per-pixel depth noise.
+    """
+    d = p - c
+    dist = np.linalg.norm(d, axis=1)
+    res = dist - r
+    if kind == "normal":
+        return res
+    ray = p / p[:, 2:3]
+    cos = np.abs((d * ray).sum(1)) / np.maximum(dist, 1e-12)
+    return res / np.maximum(cos, 0.2)
+
+
+def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: float | None = None,
+                  prior_sigma_m: float = 0.003, residual: str = "ray", loss: str = "soft_l1",
+                  f_scale_m: float | None = None) -> tuple[np.ndarray, float, float]:
+    """Geometric sphere refinement with scipy least_squares; returns (centre, radius, robust residual SD).
+
+    With a radius prior the cost adds ``((r - r_prior) / prior_sigma_m)^2`` (in units of the residual SD);
+    ``prior_sigma_m == 0`` fixes the radius at the prior.
+    """
+    fixed = radius_prior is not None and prior_sigma_m == 0
+    sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c0, r0, residual)))), 2e-4)
+    x0 = np.asarray(c0, float) if fixed else np.r_[c0, r0]
+
+    def fun(x, sigma):
+        c, r = (x, radius_prior) if fixed else (x[:3], x[3])
+        res = sphere_residuals(p, c, r, residual)
+        if radius_prior is not None and not fixed:
+            res = np.r_[res, sigma * (r - radius_prior) / prior_sigma_m]
+        return res
+
+    x = x0
+    for _ in range(2):  # second pass with the residual scale of the first
+        fs = f_scale_m if f_scale_m is not None else 3.0 * sig
+        sol = least_squares(fun, x, args=(sig,), loss=loss, f_scale=fs, x_scale="jac", method="trf")
+        x = sol.x
+        c, r = (x, radius_prior) if fixed else (x[:3], x[3])
+        sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c, r, residual)))), 1e-5)
+    return np.asarray(c, float), float(r), sig
+
+
+def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, iters: int,
+                  radius_range: tuple[float, float], residual: str) -> tuple[np.ndarray, float, np.ndarray] | None:
+    """RANSAC sphere from 4-point minimal samples; (centre, radius, inlier mask) of the best model or None."""
+    n = len(p)
+    best, best_count, best_cost = None, 0, np.inf
+    need = iters
+    i = 0
+    while i < min(need, iters):
+        i += 1
+        s = p[rng.choice(n, 4, replace=False)]
+        a = np.c_[2 * (s[1:] - s[0])]
+        b = (s[1:] ** 2).sum(1) - (s[0] ** 2).sum()
+        if abs(np.linalg.det(a)) < 1e-12 * max(1.0, np.abs(a).max() ** 3):
+            continue
+        c = np.linalg.solve(a, b)
+        r = float(np.linalg.norm(s[0] - c))
+        if not (radius_range[0] <= r <= radius_range[1]) or c[2] <= np.median(s[:, 2]):
+            continue
+        res = np.abs(sphere_residuals(p, c, r, residual))
+        inl = res <= threshold
+        cnt = int(inl.sum())
+        cost = float(np.minimum(res, threshold).sum())
+        if cnt > best_count or (cnt == best_count and cost < best_cost):
+            best, best_count, best_cost = (c, r, inl), cnt, cost
+            w = cnt / n
+            need = int(math.ceil(math.log(0.01) / math.log(max(1e-12, 1 - w ** 4)))) if w < 1 else 1
+            need = max(need, 50)
+    return best
+
+
+def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=None, method: str = "bbox-mean",
+                      region: str = "mask", radius_prior: float | None = None, seed: int = 0,
+                      prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
+                      loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float = 0.002,
+                      ransac_iters: int = 500, radius_range: tuple[float, float] = (0.004, 0.12)) -> PositionResult:
+    """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
+
+    region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
+    radius_prior: fruit radius (m) if known; else the box gives one (:func:`box_radius`) for the mean methods.
+    residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
+    Returns ok=False with a reason (centre None) for an empty region, no/too few valid points or a fit outside
+    ``radius_range`` / in front of the surface; never NaN.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if region not in REGIONS:
+        raise ValueError(f"region must be one of {REGIONS}, got {region!r}")
+    if residual not in ("ray", "normal"):
+        raise ValueError(f"residual must be 'ray' or 'normal', got {residual!r}")
+    shape = frame.depth.shape
+    if mask is not None:
+        mask = np.asarray(mask).astype(bool)
+        if mask.shape != shape:
+            return _fail(method, region, f"mask shape {mask.shape} != depth shape {shape}")
+    if bbox is None and mask is not None and mask.any():
+        bbox = mask_bbox(mask)
+    if region == "mask":
+        if mask is None:
+            return _fail(method, region, "region 'mask' needs a mask")
+        sel = mask
+    else:
+        if bbox is None:
+            return _fail(method, region, "region 'box' needs a bbox (or a mask to take it from)")
+        sel = box_mask(bbox, shape)
+    if not sel.any():
+        return _fail(method, region, "empty region")
+    truncated = bool(sel[0].any() or sel[-1].any() or sel[:, 0].any() or sel[:, -1].any())
+    intr = frame.intrinsics
+    pts = region_points(frame.depth, intr, sel)
+    n_all = len(pts)
+    if n_all < MIN_POINTS:
+        return _fail(method, region, f"{n_all} valid depth points in the region (< {MIN_POINTS})", n_all, truncated)
+
+    if outlier_removal:
+        pts = pts[remove_outliers(pts)]
+    z_med = float(np.median(pts[:, 2]))
+    if radius_prior is not None:
+        if not (np.isfinite(radius_prior) and radius_prior > 0):
+            raise ValueError(f"radius_prior must be a positive number of metres, got {radius_prior!r}")
+        r_est = float(radius_prior)
+    elif bbox is not None:
+        r_est, _ = box_radius(bbox, z_med, intr, shape)
+    else:
+        r_est = 0.03
+    keep = depth_consensus(pts[:, 2], max(0.004, 0.25 * r_est))
+    pts = pts[keep]
+    if len(pts) < MIN_POINTS:
+        return _fail(method, region, f"{len(pts)} points after the consensus filter (< {MIN_POINTS})", n_all,
+                     truncated)
+    if radius_prior is None and bbox is not None:
+        r_est, _ = box_radius(bbox, float(np.median(pts[:, 2])), intr, shape)
+
+    extra = {"radius_box_m": r_est}
+    if method in ("bbox-mean", "cap-mean"):
+        m = pts.mean(0)
+        shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
+        c = m + shift * m / np.linalg.norm(m)
+        return PositionResult(tuple(float(t) for t in c), r_est, n_all, len(pts), True, "", method, region,
+                              truncated, extra)
+
+    rng = np.random.default_rng(seed)
+    if method == "sphere-ransac":
+        lo, hi = radius_range
+        if radius_prior is not None:
+            lo, hi = max(lo, 0.5 * radius_prior), min(hi, 1.5 * radius_prior)
+        best = ransac_sphere(pts, rng, ransac_threshold_m, ransac_iters, (lo, hi), residual)
+        if best is None:
+            return _fail(method, region, "RANSAC found no plausible sphere", n_all, truncated)
+        c0, r0, inl = best
+        fit_pts = pts[inl]
+        if len(fit_pts) < MIN_POINTS:
+            return _fail(method, region, f"RANSAC kept {len(fit_pts)} inliers (< {MIN_POINTS})", n_all, truncated)
+    else:
+        fit_pts = pts
+        init = algebraic_sphere(pts)
+        if init is None or not (radius_range[0] <= init[1] <= radius_range[1]) or init[0][2] <= z_med:
+            m = pts.mean(0)
+            init = (m + (2.0 * r_est / 3.0) * m / np.linalg.norm(m), r_est)
+            extra["init"] = "cap-mean"
+        else:
+            extra["init"] = "algebraic"
+        c0, r0 = init
+    c, r, sig = refine_sphere(fit_pts, np.asarray(c0, float), float(r0), radius_prior=radius_prior,
+                              prior_sigma_m=prior_sigma_m, residual=residual, loss=loss, f_scale_m=f_scale_m)
+    if not (np.all(np.isfinite(c)) and math.isfinite(r)):
+        return _fail(method, region, "sphere fit diverged", n_all, truncated)
+    res = np.abs(sphere_residuals(pts, c, r, residual))
+    n_in = int((res <= (ransac_threshold_m if method == "sphere-ransac" else 3.0 * sig)).sum())
+    extra["residual_sd_m"] = sig
+    if not (radius_range[0] <= r <= radius_range[1]):
+        out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm outside {radius_range}", n_all, truncated)
+        out.extra = extra
+        return out
+    if c[2] <= float(np.median(pts[:, 2])):
+        return _fail(method, region, "fitted centre in front of the measured surface", n_all, truncated)
+    return PositionResult(tuple(float(t) for t in c), r, n_all, n_in, True, "", method, region, truncated, extra)
