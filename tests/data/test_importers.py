@@ -111,7 +111,8 @@ def test_import_coco_peduncle_and_stem_names_and_category_map(laboro, tmp_path):
         doc["categories"] += [{"id": 7, "name": "Peduncle"}, {"id": 8, "name": "main stem"}, {"id": 9, "name": "weed"}]
         doc["annotations"] += [
             {"id": 5, "image_id": 10, "category_id": 7, "segmentation": [[5.0, 5.0, 8.0, 5.0, 8.0, 12.0, 5.0, 12.0]]},
-            {"id": 6, "image_id": 10, "category_id": 8, "segmentation": [[70.0, 0.0, 73.0, 0.0, 73.0, 59.0, 70.0, 59.0]]},
+            {"id": 6, "image_id": 10, "category_id": 8,
+             "segmentation": [[70.0, 0.0, 73.0, 0.0, 73.0, 59.0, 70.0, 59.0]]},
             {"id": 7, "image_id": 11, "category_id": 9, "segmentation": [[1.0, 1.0, 9.0, 1.0, 9.0, 9.0]]},
         ]
     _edit(ann, add)

@@ -125,7 +125,8 @@ def export_group() -> None:
 @export_group.command("yolo")
 @click.argument("dataset_arg", metavar="DIR|CARD")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output folder.")
-@click.option("--classes", default="fruit,peduncle,main_stem", show_default=True, help="Comma-separated, in index order.")
+@click.option("--classes", default="fruit,peduncle,main_stem", show_default=True,
+              help="Comma-separated, in class-index order.")
 @click.option("--split", "splits", multiple=True, help="Only these splits (repeatable); default all.")
 @click.option("--copy", is_flag=True, help="Copy images instead of symlinking them.")
 @click.option("--overwrite", is_flag=True, help="Write into a folder that already has a data.yaml.")

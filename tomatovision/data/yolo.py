@@ -16,6 +16,7 @@ from typing import Sequence
 import cv2
 import numpy as np
 import yaml
+from scipy.spatial import cKDTree
 
 from ..instances import CORE_CLASSES, decode_mask, encode_mask
 from .errors import DatasetError, Skip
@@ -35,12 +36,13 @@ def mask_to_polygon(mask: np.ndarray) -> np.ndarray | None:
     contours, _ = cv2.findContours(mask.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
     if not contours:
         return None
-    parts = sorted((c.reshape(-1, 2).astype(np.float64) for c in contours), key=lambda c: -cv2.contourArea(
-        c.astype(np.float32)) - len(c) * 1e-9)
+    parts = [c.reshape(-1, 2).astype(np.float64) for c in contours]
+    parts.sort(key=lambda c: (-cv2.contourArea(c.astype(np.float32)), -len(c)))
     poly = parts[0]
     for part in parts[1:]:
-        d = ((poly[:, None, :] - part[None, :, :]) ** 2).sum(-1)
-        j, k = np.unravel_index(np.argmin(d), d.shape)
+        dist, near = cKDTree(poly).query(part)
+        k = int(np.argmin(dist))
+        j = int(near[k])
         loop = np.roll(part, -k, axis=0)
         poly = np.concatenate([poly[:j + 1], loop, loop[:1], poly[j:]])
     while len(poly) < 3:
