@@ -10,4 +10,4 @@ generator:
 seed: 20261213
 frames: 400
 splits: {train: 0.7, val: 0.15, test: 0.15}
-sha256: null
+sha256: a993755c3dc24d6616fb8dea03488e1953efa57a40b0b67cd627082793615db5

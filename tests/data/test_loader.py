@@ -110,7 +110,8 @@ def _delete_cat_id(doc):
 
 
 def _dup_fruit(doc):
-    _ann(doc, 2)["fruit_id"] = 1
+    a = _ann(doc, 2)
+    a["fruit_id"] = a["fruit_3d"]["fruit_id"] = 1
 
 
 def _poly_outside(doc):

@@ -102,7 +102,7 @@ class Dataset:
 def read_rgb(path: Path, field: str) -> np.ndarray:
     if not path.is_file():
         raise DatasetError(path, field, "image file not found")
-    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise DatasetError(path, field, "image cannot be decoded (corrupt or not an image)")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
@@ -139,7 +139,10 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Da
     for key in ("images", "annotations", "categories"):
         if not isinstance(doc.get(key), list):
             raise DatasetError(ann_path, key, "missing or not a list")
-    image_root = Path(doc.get("info", {}).get("image_root", root))
+    info = doc.get("info", {})
+    if not isinstance(info, dict) or not isinstance(info.get("image_root", ""), str):
+        raise DatasetError(ann_path, "info", "must be an object (with a string image_root, if any)")
+    image_root = Path(info.get("image_root", root))
     if not image_root.is_absolute():
         image_root = root / image_root
     cat_names = _categories(ann_path, doc["categories"])
@@ -178,7 +181,7 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Da
         if a["id"] in ann_ids:
             raise DatasetError(ann_path, f"{where}.id", f"duplicate annotation id {a['id']}")
         ann_ids.add(a["id"])
-        if a.get("image_id") not in seen:
+        if not _is_int(a.get("image_id")) or a["image_id"] not in seen:
             fail(ann_path, f"{where}.image_id", f"no image with id {a.get('image_id')!r}")
             continue
         if a["image_id"] not in kept:
@@ -227,10 +230,13 @@ def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_
     w, h = rec["width"], rec["height"]
     if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
         raise DatasetError(ann_path, f"{where}.width/height", f"must be positive integers, got {w!r} x {h!r}")
-    if "depth_file" in rec:
+    for key in ("file_name", "depth_file"):
+        if key in rec and not (isinstance(rec[key], str) and rec[key]):
+            raise DatasetError(ann_path, f"{where}.{key}", f"must be a non-empty string, got {rec[key]!r}")
+    if "depth_file" in rec or "intrinsics" in rec:
         intr = rec.get("intrinsics")
         if not isinstance(intr, dict):
-            raise DatasetError(ann_path, f"{where}.intrinsics", "missing (an RGB-D image needs its intrinsics)")
+            raise DatasetError(ann_path, f"{where}.intrinsics", "missing or not an object (RGB-D images need it)")
         for f in INTRINSICS_FIELDS:
             v = intr.get(f)
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
@@ -255,6 +261,8 @@ def _check_png(path: Path, field: str, size: tuple[int, int], depth: bool) -> No
             im.verify()
         with Image.open(path) as im:
             mode, got = im.mode, im.size
+            if im.format != "PNG":  # verify() checks PNG CRCs but not JPEG data: decode it
+                im.load()
     except Exception as e:  # PIL raises many types for corrupt files
         raise DatasetError(path, field, f"corrupt or not an image ({type(e).__name__}: {e})") from None
     if got != size:
@@ -266,8 +274,12 @@ def _check_png(path: Path, field: str, size: tuple[int, int], depth: bool) -> No
 def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names: dict[int, str]) -> None:
     from pycocotools import mask as mask_utils
 
-    if a.get("category_id") not in cat_names:
+    if not _is_int(a.get("category_id")) or a["category_id"] not in cat_names:
         raise DatasetError(ann_path, f"{where}.category_id", f"unknown category id {a.get('category_id')!r}")
+    if a.get("fruit_id") is not None and not _is_int(a["fruit_id"]):
+        raise DatasetError(ann_path, f"{where}.fruit_id", f"must be an integer, got {a['fruit_id']!r}")
+    if a.get("score") is not None and not (_is_num(a["score"]) and math.isfinite(a["score"])):
+        raise DatasetError(ann_path, f"{where}.score", f"must be a finite number, got {a['score']!r}")
     w, h = rec["width"], rec["height"]
     bbox = a.get("bbox")
     if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(b, (int, float)) for b in bbox)):
@@ -284,14 +296,23 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
             raise DatasetError(ann_path, f"{where}.segmentation.size", f"{seg.get('size')} is not the image's [{h}, {w}]")
         rle = dict(seg)
         if isinstance(rle.get("counts"), list):
+            if not all(_is_int(c) and c >= 0 for c in rle["counts"]) or sum(rle["counts"]) != h * w:
+                raise DatasetError(ann_path, f"{where}.segmentation.counts",
+                                   f"run lengths must be >= 0 and sum to {h * w}")
             rle = mask_utils.frPyObjects(rle, h, w)
         elif isinstance(rle.get("counts"), str):
             rle["counts"] = rle["counts"].encode("ascii")
+            try:
+                mask_utils.decode(rle)
+            except ValueError:
+                raise DatasetError(ann_path, f"{where}.segmentation.counts", "malformed RLE string") from None
         else:
             raise DatasetError(ann_path, f"{where}.segmentation.counts", "must be an RLE string or list")
     elif isinstance(seg, list) and seg:
         for poly in seg:
-            pts = np.asarray(poly, dtype=float).reshape(-1, 2) if len(poly) % 2 == 0 and len(poly) >= 6 else None
+            ok = (isinstance(poly, list) and len(poly) >= 6 and len(poly) % 2 == 0
+                  and all(_is_num(x) and math.isfinite(x) for x in poly))
+            pts = np.asarray(poly, dtype=float).reshape(-1, 2) if ok else None
             if pts is None:
                 raise DatasetError(ann_path, f"{where}.segmentation", "polygon needs an even count of >= 6 numbers")
             if (pts < -tol).any() or (pts[:, 0] > w + tol).any() or (pts[:, 1] > h + tol).any():
@@ -304,6 +325,24 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
     a["_rle"] = rle
     if "fruit_3d" in a:
         try:
-            FruitLabel.from_dict(a["fruit_3d"])
+            lab = FruitLabel.from_dict(a["fruit_3d"])
         except (KeyError, TypeError, ValueError) as e:
             raise DatasetError(ann_path, f"{where}.fruit_3d", f"invalid 3D label: {e}") from None
+        for key in ("center", "semi_axes", "growth_axis"):
+            if len(getattr(lab, key)) != 3 or not all(math.isfinite(x) for x in getattr(lab, key)):
+                raise DatasetError(ann_path, f"{where}.fruit_3d.{key}", "must be 3 finite numbers")
+        for key in ("phi_deg", "theta_deg", "visible_fraction", "distance_m", "radius_m", "peduncle_angle_deg"):
+            v = getattr(lab, key)
+            if not (_is_num(v) and math.isfinite(v)):
+                raise DatasetError(ann_path, f"{where}.fruit_3d.{key}", f"must be a finite number, got {v!r}")
+        if lab.fruit_id != a.get("fruit_id"):
+            raise DatasetError(ann_path, f"{where}.fruit_3d.fruit_id",
+                               f"{lab.fruit_id!r} differs from the annotation's fruit_id {a.get('fruit_id')!r}")
+
+
+def _is_int(x) -> bool:
+    return isinstance(x, int) and not isinstance(x, bool)
+
+
+def _is_num(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)

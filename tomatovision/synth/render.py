@@ -40,6 +40,16 @@ def _rays(intr: CameraIntrinsics) -> tuple[np.ndarray, o3d.core.Tensor]:
     return _RAYS[intr]
 
 
+# greenhouse background palette (linear RGB): dark foliage, stems and soil; light sky, plastic, glass and concrete
+BG_DARK = [(0.06, 0.16, 0.05), (0.10, 0.22, 0.07), (0.16, 0.26, 0.10), (0.12, 0.10, 0.07), (0.05, 0.07, 0.04)]
+BG_LIGHT = [(0.65, 0.70, 0.72), (0.55, 0.56, 0.50), (0.40, 0.52, 0.30), (0.35, 0.30, 0.22), (0.75, 0.75, 0.70)]
+
+
+def _pick(palette, rng) -> np.ndarray:
+    c = np.asarray(palette[int(rng.integers(len(palette)))], np.float32)
+    return np.clip(c * rng.uniform(0.8, 1.2, 3).astype(np.float32), 0, 1)
+
+
 def _value_noise(rng, h, w, cells, octaves=3) -> np.ndarray:
     """Smooth multi-octave noise (H, W) float32, about unit variance; built at 1/4 size then upsampled."""
     hs, ws = h // 4, w // 4
@@ -123,10 +133,21 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
 
     # background: out-of-focus greenhouse texture on a plane
     bgt = _value_noise(rng, h // 4, w // 4, int(rng.integers(3, 10)), 4)
-    bg_col = np.array([rng.uniform(0.03, 0.18), rng.uniform(0.08, 0.32), rng.uniform(0.02, 0.14)], np.float32)
-    bg_alt = np.array([rng.uniform(0.15, 0.7), rng.uniform(0.2, 0.65), rng.uniform(0.1, 0.55)], np.float32)
+    bg_col = _pick(BG_DARK, rng)
+    bg_alt = _pick(BG_LIGHT, rng)
     mix = np.clip(0.2 + 0.5 * bgt * np.float32(rng.uniform(0.5, 1.5)), 0, 1)[..., None]
-    bg_small = (bg_col * (1 - mix) + bg_alt * mix) * np.float32(rng.uniform(0.4, 1.0))
+    bg_small = (bg_col * (1 - mix) + bg_alt * mix) * np.float32(rng.uniform(0.25, 0.85))
+    for _ in range(int(rng.integers(0, 6))):  # far stems, wires and foliage of the next rows
+        x0 = int(rng.integers(0, bg_small.shape[1]))
+        col = tuple(float(c) for c in _pick(BG_DARK, rng) * rng.uniform(0.5, 1.2))
+        cv2.line(bg_small, (x0, 0), (x0 + int(rng.integers(-15, 16)), bg_small.shape[0]), col,
+                 int(rng.integers(1, 4)))
+    for _ in range(int(rng.integers(0, 12))):
+        c = (int(rng.integers(0, bg_small.shape[1])), int(rng.integers(0, bg_small.shape[0])))
+        col = tuple(float(v) for v in _pick(BG_DARK + BG_LIGHT, rng))
+        cv2.ellipse(bg_small, c, (int(rng.integers(3, 14)), int(rng.integers(2, 7))), float(rng.uniform(0, 180)),
+                    0, 360, col, -1)
+    bg_small = cv2.GaussianBlur(bg_small, (0, 0), float(rng.uniform(0.8, 2.5)))
     lin = cv2.resize(bg_small, (w, h), interpolation=cv2.INTER_LINEAR).reshape(-1, 3)
     lin[idx] = alb * shade[:, None] + spec_hit[:, None]
     lin = lin.reshape(h, w, 3)
@@ -141,9 +162,21 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
     wb = rng.uniform(0.85, 1.15, 3).astype(np.float32)
     gain = (wb * np.float32(rng.uniform(0.75, 1.3))).astype(np.float32)
     img = cv2.pow(np.clip(lin * gain, 0, 1).astype(np.float32), 1 / 2.2)
+    img = np.clip((img - np.float32(0.45)) * np.float32(rng.uniform(0.95, 1.45)) + np.float32(0.45), 0, 1)
+    hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV)  # colour variation: hue shift, saturation scale
+    hsv[..., 0] = (hsv[..., 0] + np.float32(rng.uniform(-8, 8))) % 360
+    hsv[..., 1] = np.clip(hsv[..., 1] * np.float32(rng.uniform(0.7, 1.25)), 0, 1)
+    img = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
     sigma = rng.uniform(0, 1.1)
     if sigma > 0.3:
         img = cv2.GaussianBlur(img, (0, 0), sigma)
+    if rng.random() < 0.2:  # motion blur of a moving arm
+        n = int(rng.integers(3, 10))
+        k = np.zeros((n, n), np.float32)
+        k[n // 2] = 1.0 / n
+        rot = cv2.getRotationMatrix2D(((n - 1) / 2, (n - 1) / 2), float(rng.uniform(0, 180)), 1.0)
+        k = cv2.warpAffine(k, rot, (n, n))
+        img = cv2.filter2D(img, -1, k / max(k.sum(), 1e-6))
     cv2.setRNGSeed(int(rng.integers(2**31)))  # cv2's fast Gaussian noise, seeded from the frame's generator
     grain = np.empty(img.shape, np.float32)
     cv2.randn(grain, 0.0, float(rng.uniform(1, 5)))

@@ -196,7 +196,7 @@ def sample_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7)) 
             sc.parts.append(Part("leaf", v, fc, _jitter(alb, rng, 0.08)))
     sc.background_z = float(stem_z + rng.uniform(0.2, 1.5))
     sc.light.update(direction=_unit([rng.uniform(-1, 1), rng.uniform(-1.2, 0.3), rng.uniform(-1, -0.2)]),
-                    ambient=float(rng.uniform(0.25, 0.5)), diffuse=float(rng.uniform(0.5, 0.9)),
+                    ambient=float(rng.uniform(0.15, 0.4)), diffuse=float(rng.uniform(0.5, 1.0)),
                     specular=float(rng.uniform(0.15, 0.6)), shininess=float(rng.uniform(15, 70)),
                     camera_light=float(rng.uniform(0.0, 0.35)))
     return sc

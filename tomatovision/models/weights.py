@@ -1,0 +1,154 @@
+"""Shipped checkpoints (``weights/manifest.json``): look-up, sha256 and class-list checks, save / load.
+
+A manifest entry: ``name``, ``model`` (registry name), ``file`` (relative to ``weights/``), ``architecture``,
+``classes``, ``input_size``, ``dataset`` (``card``, ``split``), ``command`` (how it was trained), ``sha256``,
+``metrics`` (what it reached), ``default`` (the one ``models.get(model)`` loads).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+
+from .base import ModelError
+
+REPO = Path(__file__).resolve().parents[2]
+CHECKPOINT_FORMAT = "tomatovision-checkpoint/1"
+REQUIRED = ("name", "model", "file", "architecture", "classes", "input_size", "dataset", "command", "sha256",
+            "metrics")
+
+
+class WeightsError(ModelError):
+    """A checkpoint is missing, corrupt, differs from its manifest sha256, or has other classes."""
+
+
+def weights_dir() -> Path:
+    """$TOMATOVISION_WEIGHTS or <repo>/weights."""
+    return Path(os.environ.get("TOMATOVISION_WEIGHTS", REPO / "weights"))
+
+
+def manifest_path(root: Path | None = None) -> Path:
+    return (root or weights_dir()) / "manifest.json"
+
+
+def sha256(path: str | Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def read_manifest(root: Path | None = None) -> list[dict]:
+    """The manifest's entries ([] when there is no manifest); WeightsError naming the field when malformed."""
+    p = manifest_path(root)
+    if not p.is_file():
+        return []
+    try:
+        doc = json.loads(p.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise WeightsError(f"{p}: not valid JSON: {e}") from None
+    entries = doc.get("weights") if isinstance(doc, dict) else None
+    if not isinstance(entries, list):
+        raise WeightsError(f"{p}: weights: missing or not a list")
+    for k, e in enumerate(entries):
+        missing = [f for f in REQUIRED if not isinstance(e, dict) or f not in e]
+        if missing:
+            raise WeightsError(f"{p}: weights[{k}]: missing {missing}")
+    return entries
+
+
+def write_entry(entry: dict, root: Path | None = None) -> Path:
+    """Add or replace (by name) one manifest entry; a new default unsets the model's other defaults."""
+    missing = [f for f in REQUIRED if f not in entry]
+    if missing:
+        raise WeightsError(f"manifest entry {entry.get('name')!r}: missing {missing}")
+    entries = [e for e in read_manifest(root) if e["name"] != entry["name"]]
+    if entry.get("default"):
+        for e in entries:
+            if e["model"] == entry["model"]:
+                e["default"] = False
+    entries.append(entry)
+    entries.sort(key=lambda e: (e["model"], e["name"]))
+    p = manifest_path(root)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps({"weights": entries}, indent=2) + "\n")
+    return p
+
+
+def entries_for(model: str, root: Path | None = None) -> list[dict]:
+    return [e for e in read_manifest(root) if e["model"] == model]
+
+
+def default_entry(model: str, root: Path | None = None) -> dict | None:
+    """The manifest entry ``models.get(model)`` loads by default (the one marked default, else the only one)."""
+    es = entries_for(model, root)
+    marked = [e for e in es if e.get("default")]
+    if marked:
+        return marked[0]
+    return es[0] if len(es) == 1 else None
+
+
+def resolve(model: str, weights: str | Path | None, root: Path | None = None) -> tuple[Path | None, dict | None]:
+    """(checkpoint path, manifest entry or None) for ``weights``: None -> the model's default shipped entry,
+    a manifest name -> that entry, a path -> that file (with its entry when the manifest lists the same file)."""
+    root = root or weights_dir()
+    if weights is None:
+        e = default_entry(model, root)
+        return (None, None) if e is None else (root / e["file"], e)
+    by_name = {e["name"]: e for e in read_manifest(root)}
+    if str(weights) in by_name:
+        e = by_name[str(weights)]
+        if e["model"] != model:
+            raise WeightsError(f"weights {weights!r} are for model {e['model']!r}, not {model!r}")
+        return root / e["file"], e
+    p = Path(weights)
+    if not p.is_file():
+        raise WeightsError(f"{p}: weights file not found (and no manifest entry named {str(weights)!r}; "
+                           f"known: {sorted(by_name)})")
+    for e in by_name.values():
+        if (root / e["file"]).resolve() == p.resolve():
+            return p, e
+    return p, None
+
+
+def verify(path: Path, entry: dict | None) -> None:
+    """Refuse a missing file or one whose sha256 differs from its manifest entry."""
+    if not Path(path).is_file():
+        raise WeightsError(f"{path}: weights file not found")
+    if entry is not None:
+        got = sha256(path)
+        if got != entry["sha256"]:
+            raise WeightsError(f"{path}: sha256 {got} differs from the manifest's {entry['sha256']} "
+                               f"(entry {entry['name']!r}): the file is corrupt or was replaced; "
+                               f"run 'make weights' to retrain it")
+
+
+def check_classes(path: Path, got, expected) -> None:
+    """Refuse a checkpoint whose class list differs from the expected one."""
+    if list(got) != list(expected):
+        raise WeightsError(f"{path}: checkpoint classes {list(got)} differ from the expected {list(expected)}")
+
+
+def load_torch(path: Path):
+    """``torch.load`` on the CPU with ``weights_only``; WeightsError for a corrupt or non-checkpoint file."""
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # torch raises RuntimeError / UnpicklingError / EOFError / zipfile errors
+        raise WeightsError(f"{path}: cannot read the checkpoint (corrupt or not a torch file): "
+                           f"{type(e).__name__}: {e}") from None
+
+
+def save_checkpoint(path: Path, state_dict: dict, meta: dict, half: bool = True) -> Path:
+    """Save ``{format, **meta, state_dict}`` (floating tensors as fp16 when ``half``) to ``path``."""
+    import torch
+
+    sd = {k: (v.detach().cpu().half() if half and v.is_floating_point() else v.detach().cpu())
+          for k, v in state_dict.items()}
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"format": CHECKPOINT_FORMAT, **meta, "state_dict": sd}, path)
+    return path
