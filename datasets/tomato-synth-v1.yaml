@@ -10,4 +10,4 @@ generator:
 seed: 20261213
 frames: 400
 splits: {train: 0.7, val: 0.15, test: 0.15}
-sha256: a993755c3dc24d6616fb8dea03488e1953efa57a40b0b67cd627082793615db5
+sha256: 970edd8dda45aa00a764ca2e0aa351b4ec7db550e9b5b6bf648a97352198c224

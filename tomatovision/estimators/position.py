@@ -14,8 +14,8 @@ Methods (all in the camera frame, metres):
 * ``sphere-ransac``: RANSAC over 4-point minimal samples (seeded), then the same refinement on the inliers.
 
 Consensus filter ("outlier measurements can be easily filtered out through consensus criterion"): open3d
-statistical outlier removal, then 1-D clustering of depth by gaps (gap > max(4 mm, r/4)) keeping the cluster
-with the most points (the fruit, for a box around it).
+statistical outlier removal, then 1-D clustering of depth by gaps (gap > max(4 mm, r/4, 4 sigma), sigma from
+:func:`depth_noise_sigma`) keeping the cluster with the most points (the fruit, for a box around it).
 """
 from __future__ import annotations
 
@@ -76,6 +76,21 @@ def box_radius(bbox, z: float, intrinsics, shape) -> tuple[float, bool]:
     return k * z / (1.0 - math.sqrt(0.5) * k), bool(cut_x or cut_y)
 
 
+def depth_noise_sigma(depth: np.ndarray, region: np.ndarray) -> float:
+    """Robust per-pixel depth-noise SD (m) in a region from horizontal second differences (model-free).
+
+    ``d2 = z[v, u] - (z[v, u-1] + z[v, u+1]) / 2`` has SD ``sqrt(1.5) sigma`` for white noise; the surface's own
+    curvature adds ~ (pixel footprint)^2 / R, negligible for a fruit. Returns 0.0 with fewer than 10 triples.
+    """
+    z = np.asarray(depth, dtype=np.float64)
+    ok = np.asarray(region, bool) & (z > 0)
+    trip = ok[:, 1:-1] & ok[:, :-2] & ok[:, 2:]
+    if trip.sum() < 10:
+        return 0.0
+    d2 = (z[:, 1:-1] - 0.5 * (z[:, :-2] + z[:, 2:]))[trip]
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(1.5))
+
+
 def depth_consensus(z: np.ndarray, gap: float) -> np.ndarray:
     """Boolean keep-mask of the largest cluster of depths separated by jumps larger than ``gap``."""
     order = np.argsort(z)
@@ -108,19 +123,23 @@ def algebraic_sphere(p: np.ndarray) -> tuple[np.ndarray, float] | None:
 
 
 def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -> np.ndarray:
-    """Residuals of points to a sphere: ``normal`` = |p - c| - r; ``ray`` = that over |n . ray| (clipped at 0.2).
+    """Residuals of points to a sphere: ``normal`` = |p - c| - r; ``ray`` = z_obs - z of the sphere's front
+    intersection with the point's pixel ray (rays that miss get the smooth penalty of a closest approach).
 
-    ``ray`` approximates the depth error along each pixel's ray (the sensor's noise direction), which makes the
-    least-squares fit the maximum-likelihood fit under per-pixel depth noise.
+    ``ray`` is the depth error along each pixel's ray, the sensor's noise direction, so its least-squares fit is
+    the maximum-likelihood fit under per-pixel depth noise; ``normal`` is biased when the noise is along the rays.
     """
-    d = p - c
-    dist = np.linalg.norm(d, axis=1)
-    res = dist - r
     if kind == "normal":
-        return res
-    ray = p / p[:, 2:3]
-    cos = np.abs((d * ray).sum(1)) / np.maximum(dist, 1e-12)
-    return res / np.maximum(cos, 0.2)
+        return np.linalg.norm(p - c, axis=1) - r
+    z = p[:, 2]
+    d = p / z[:, None]  # unit-z rays
+    qa = (d * d).sum(1)
+    qb = d @ c
+    qc = float(c @ c - r * r)
+    disc = qb * qb - qa * qc
+    t0 = qb / qa
+    sq = np.sqrt(np.abs(disc)) / qa
+    return np.where(disc >= 0, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq)
 
 
 def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: float | None = None,
@@ -185,12 +204,14 @@ def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, ite
 def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=None, method: str = "bbox-mean",
                       region: str = "mask", radius_prior: float | None = None, seed: int = 0,
                       prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
-                      loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float = 0.002,
+                      loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
                       ransac_iters: int = 500, radius_range: tuple[float, float] = (0.004, 0.12)) -> PositionResult:
     """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
 
     region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
     radius_prior: fruit radius (m) if known; else the box gives one (:func:`box_radius`) for the mean methods.
+    ransac_threshold_m: inlier band of sphere-ransac; default max(1 mm, 2.5 sigma) with sigma from
+        :func:`depth_noise_sigma` of the region.
     residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
     Returns ok=False with a reason (centre None) for an empty region, no/too few valid points or a fit outside
     ``radius_range`` / in front of the surface; never NaN.
@@ -236,7 +257,8 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         r_est, _ = box_radius(bbox, z_med, intr, shape)
     else:
         r_est = 0.03
-    keep = depth_consensus(pts[:, 2], max(0.004, 0.25 * r_est))
+    sigma = depth_noise_sigma(frame.depth, sel)
+    keep = depth_consensus(pts[:, 2], max(0.004, 0.25 * r_est, 4.0 * sigma))
     pts = pts[keep]
     if len(pts) < MIN_POINTS:
         return _fail(method, region, f"{len(pts)} points after the consensus filter (< {MIN_POINTS})", n_all,
@@ -244,7 +266,7 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     if radius_prior is None and bbox is not None:
         r_est, _ = box_radius(bbox, float(np.median(pts[:, 2])), intr, shape)
 
-    extra = {"radius_box_m": r_est}
+    extra = {"radius_box_m": r_est, "noise_sigma_m": sigma}
     if method in ("bbox-mean", "cap-mean"):
         m = pts.mean(0)
         shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
@@ -253,11 +275,12 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
                               truncated, extra)
 
     rng = np.random.default_rng(seed)
+    thr = ransac_threshold_m if ransac_threshold_m is not None else max(0.001, 2.5 * sigma)
     if method == "sphere-ransac":
         lo, hi = radius_range
         if radius_prior is not None:
             lo, hi = max(lo, 0.5 * radius_prior), min(hi, 1.5 * radius_prior)
-        best = ransac_sphere(pts, rng, ransac_threshold_m, ransac_iters, (lo, hi), residual)
+        best = ransac_sphere(pts, rng, thr, ransac_iters, (lo, hi), residual)
         if best is None:
             return _fail(method, region, "RANSAC found no plausible sphere", n_all, truncated)
         c0, r0, inl = best
@@ -279,7 +302,7 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     if not (np.all(np.isfinite(c)) and math.isfinite(r)):
         return _fail(method, region, "sphere fit diverged", n_all, truncated)
     res = np.abs(sphere_residuals(pts, c, r, residual))
-    n_in = int((res <= (ransac_threshold_m if method == "sphere-ransac" else 3.0 * sig)).sum())
+    n_in = int((res <= (thr if method == "sphere-ransac" else 3.0 * sig)).sum())
     extra["residual_sd_m"] = sig
     if not (radius_range[0] <= r <= radius_range[1]):
         out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm outside {radius_range}", n_all, truncated)

@@ -118,9 +118,12 @@ def _peduncle_direction(category: str, to_cam: np.ndarray, rng) -> np.ndarray:
     return _unit(np.cos(alpha) * to_cam + np.sin(alpha) * w)
 
 
-def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, stem_x: float, stem_z: float,
+def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, z_max: float, stem_x: float, stem_z: float,
            n: int, ped_albedo, stem_albedo) -> None:
-    """One truss: a rachis from the main stem toward ``focus`` and fruits hanging from it on peduncles."""
+    """One truss: a rachis from the main stem toward ``focus`` and fruits hanging from it on peduncles.
+
+    Fruit centres are kept between ``z_min`` and ``z_max`` metres from the camera.
+    """
     up = np.array([0.0, -1.0, 0.0])
     start = np.array([stem_x, focus[1] - rng.uniform(0.06, 0.12), stem_z])
     end = focus + np.array([rng.normal() * 0.03, -rng.uniform(0.03, 0.07), rng.normal() * 0.02])
@@ -140,7 +143,7 @@ def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, stem_x: float, stem_
         calyx = p1 - ped_dir * rng.uniform(0.012, 0.03)
         calyx_dir = _unit(ped_dir + rng.uniform(0.2, 1.2) * up)  # the fruit hangs from its peduncle
         c = calyx - calyx_dir * axes[0]
-        if c[2] - max(axes) < z_min or any(
+        if not z_min <= np.linalg.norm(c) <= z_max or any(
                 np.linalg.norm(c - f.center) < max(axes) + max(f.semi_axes) + 0.002 for f in sc.fruits):
             continue
         rot = _rotation_from_axis(-calyx_dir, rng)
@@ -158,17 +161,17 @@ def sample_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7)) 
     """Sample a greenhouse view in the camera frame: 1-2 trusses on a main stem, leaves, background."""
     sc = Scene()
     sc.light["ripeness_p"] = rng.dirichlet([2, 1, 1.5])
-    zc = rng.uniform(z_range[0] + 0.03, z_range[1])
+    zc = rng.uniform(z_range[0] + 0.04, z_range[1] - 0.06)
     half_w = 0.7 * zc  # half width of the view at that depth (D405 ~ 73 deg HFOV)
     focus = np.array([rng.uniform(-0.35, 0.35) * half_w, rng.uniform(-0.1, 0.45) * half_w, zc])
     stem_albedo = _jitter((0.28, 0.42, 0.16), rng, 0.15)
     ped_albedo = _jitter((0.33, 0.50, 0.18), rng, 0.15)
     stem_z = zc + rng.uniform(0.07, 0.14)
     stem_x = focus[0] + rng.choice([-1, 1]) * rng.uniform(0.06, 0.2)
-    _truss(sc, rng, focus, z_range[0], stem_x, stem_z, int(rng.integers(*n_fruit)), ped_albedo, stem_albedo)
+    _truss(sc, rng, focus, *z_range, stem_x, stem_z, int(rng.integers(*n_fruit)), ped_albedo, stem_albedo)
     if rng.random() < 0.5:  # a second truss, higher or lower on the same stem
         f2 = focus + np.array([rng.normal() * 0.08, rng.choice([-1, 1]) * rng.uniform(0.12, 0.25), rng.normal() * 0.03])
-        _truss(sc, rng, f2, z_range[0], stem_x, stem_z, int(rng.integers(*n_fruit)), ped_albedo, stem_albedo)
+        _truss(sc, rng, f2, *z_range, stem_x, stem_z, int(rng.integers(*n_fruit)), ped_albedo, stem_albedo)
 
     ys = np.linspace(-1.5 * zc - 0.3, 1.5 * zc + 0.3, 40)
     wob = rng.uniform(0.005, 0.03)

@@ -1,0 +1,162 @@
+"""``faster-rcnn``: torchvision Faster R-CNN with two classes, tomato (= ``fruit``) and background
+(soft-gripper-faster-rcnn-sphere-fit.txt, section III.A).
+
+``mobilenet_v3_large_fpn`` is the CPU default; ``resnet50_fpn`` is the paper's network. Nothing is ever
+downloaded (``weights=None, weights_backbone=None``): a model is trained here or loaded from a checkpoint,
+including torchvision's COCO file ``fasterrcnn_resnet50_fpn_coco-258fb6c6.pth``, whose 91-class box
+predictor is replaced by a freshly initialised two-class one, as the paper did before fine-tuning.
+A detector has no mask: each instance's mask is its filled box (``attributes["mask_from"] = "box"``).
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..frame import RGBDFrame
+from ..instances import Instance, Instances
+from . import weights as W
+from .base import Model, ModelError, as_rgb
+
+CLASSES = ("fruit",)
+ARCHITECTURES = {"mobilenet_v3_large_fpn": "fasterrcnn_mobilenet_v3_large_fpn",
+                 "resnet50_fpn": "fasterrcnn_resnet50_fpn"}
+COCO_NUM_CLASSES = 91
+# Hyper-parameters that change the network's behaviour (kept in every checkpoint's meta); the RoI and
+# proposal counts are below torchvision's defaults because an image holds ~5 fruits and the CPU is slow.
+DEFAULT_CONFIG = dict(min_size=416, max_size=1333, box_batch_size_per_image=128, rpn_pre_nms_top_n_train=1200,
+                      rpn_post_nms_top_n_train=600, rpn_pre_nms_top_n_test=600, rpn_post_nms_top_n_test=300,
+                      box_detections_per_img=100)
+
+
+def arch_name(arch: str) -> str:
+    """Short architecture name (``mobilenet_v3_large_fpn`` | ``resnet50_fpn``); accepts torchvision's names."""
+    a = arch.removeprefix("fasterrcnn_")
+    if a not in ARCHITECTURES:
+        raise ModelError(f"unknown Faster R-CNN architecture {arch!r}; known: {sorted(ARCHITECTURES)}")
+    return a
+
+
+def build(arch: str = "mobilenet_v3_large_fpn", num_classes: int = len(CLASSES) + 1, score_min: float = 0.05,
+          **config):
+    """A randomly initialised torchvision Faster R-CNN (no download: weights and backbone weights are None)."""
+    import torchvision.models.detection as D
+
+    cfg = {**DEFAULT_CONFIG, **config}
+    fn = getattr(D, ARCHITECTURES[arch_name(arch)])
+    return fn(weights=None, weights_backbone=None, num_classes=num_classes, box_score_thresh=score_min, **cfg)
+
+
+def infer_architecture(state_dict: dict) -> str:
+    """``resnet50_fpn`` or ``mobilenet_v3_large_fpn`` from a state dict's backbone key layout."""
+    keys = state_dict.keys()
+    if any(k.startswith("backbone.body.layer1.") for k in keys):
+        return "resnet50_fpn"
+    if any(k.startswith("backbone.body.0.") for k in keys):
+        return "mobilenet_v3_large_fpn"
+    raise ModelError("state dict has neither a ResNet-50 nor a MobileNetV3 backbone (backbone.body.*)")
+
+
+def replace_head(model, num_classes: int = len(CLASSES) + 1, seed: int = 0) -> None:
+    """Swap the box predictor for a freshly initialised ``num_classes`` one (seeded), as for COCO weights."""
+    import torch
+    from torchvision.models.detection.faster_rcnn import FastRCNNPredictor
+
+    in_features = model.roi_heads.box_predictor.cls_score.in_features
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(seed)
+        model.roi_heads.box_predictor = FastRCNNPredictor(in_features, num_classes)
+
+
+def read_checkpoint(path: Path) -> tuple[dict, dict]:
+    """(state_dict, meta) of a tomatovision checkpoint, a training ``last.pt`` or a bare torchvision state dict."""
+    obj = W.load_torch(path)
+    if isinstance(obj, dict) and obj.get("format") == W.CHECKPOINT_FORMAT:
+        return obj["state_dict"], {k: v for k, v in obj.items() if k != "state_dict"}
+    if isinstance(obj, dict) and isinstance(obj.get("model"), dict) and "meta" in obj:
+        return obj["model"], dict(obj["meta"])
+    if isinstance(obj, dict) and obj and all(hasattr(v, "shape") for v in obj.values()):
+        return obj, {}
+    raise W.WeightsError(f"{path}: not a Faster R-CNN checkpoint (expected a state dict or a tomatovision "
+                         f"checkpoint)")
+
+
+class FasterRCNN(Model):
+    """Faster R-CNN fruit detector; ``predict`` returns ``fruit`` instances with box-shaped masks."""
+
+    name = "faster-rcnn"
+    classes = CLASSES
+
+    def __init__(self, weights: str | Path | None = None, arch: str | None = None, device: str | None = None,
+                 score_threshold: float | None = None, score_min: float = 0.05, seed: int = 0, **config):
+        import torch
+
+        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
+        self.score_min = score_min
+        self.head_replaced = False
+        path, entry = W.resolve(self.name, weights)
+        meta: dict = {}
+        if path is None:  # untrained network (training starts here)
+            self.arch = arch_name(arch or "mobilenet_v3_large_fpn")
+            torch.manual_seed(seed)
+            self.net = build(self.arch, score_min=score_min, **config)
+        else:
+            W.verify(path, entry)
+            sd, meta = read_checkpoint(path)
+            found = infer_architecture(sd)
+            if arch is not None and arch_name(arch) != found:
+                raise W.WeightsError(f"{path}: holds a {found} network, not the requested {arch_name(arch)}")
+            self.arch = found
+            n_cls = int(sd["roi_heads.box_predictor.cls_score.weight"].shape[0])
+            if "classes" in meta:
+                W.check_classes(path, meta["classes"], CLASSES)
+            if entry is not None:
+                W.check_classes(path, entry["classes"], CLASSES)
+            cfg = {**{k: meta[k] for k in DEFAULT_CONFIG if k in meta}, **config}
+            if n_cls == COCO_NUM_CLASSES and not meta:
+                self.net = build(self.arch, num_classes=COCO_NUM_CLASSES, score_min=score_min, **cfg)
+                self._load(path, sd)
+                replace_head(self.net, seed=seed)
+                self.head_replaced = True
+            elif n_cls == len(CLASSES) + 1:
+                self.net = build(self.arch, score_min=score_min, **cfg)
+                self._load(path, sd)
+            else:
+                raise W.WeightsError(f"{path}: box predictor has {n_cls} classes; expected {len(CLASSES) + 1} "
+                                     f"(background + {list(CLASSES)}) or COCO's {COCO_NUM_CLASSES}")
+        self.meta = meta
+        self.weights_path = None if path is None else str(path)
+        self.score_threshold = float(score_threshold if score_threshold is not None
+                                     else meta.get("score_threshold", 0.5))
+        self.net.to(self.device).eval()
+
+    def _load(self, path: Path, sd: dict) -> None:
+        try:
+            self.net.load_state_dict(sd, strict=True)
+        except RuntimeError as e:
+            raise W.WeightsError(f"{path}: state dict does not fit a {self.arch} Faster R-CNN: "
+                                 f"{str(e).splitlines()[0]}") from None
+
+    def predict(self, frame: RGBDFrame | np.ndarray) -> Instances:
+        """Fruit boxes scoring >= ``score_min``, best first."""
+        import torch
+
+        rgb = as_rgb(frame)
+        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255).to(self.device)
+        self.net.eval()
+        with torch.inference_mode():
+            out = self.net([x])[0]
+        return detections_to_instances(out["boxes"].cpu().numpy(), out["scores"].cpu().numpy(), rgb.shape[:2])
+
+
+def detections_to_instances(boxes_xyxy: np.ndarray, scores: np.ndarray, size: tuple[int, int]) -> Instances:
+    """xyxy boxes (pixel edges) and scores to ``fruit`` Instances whose masks are the filled boxes."""
+    h, w = size
+    out = Instances(image_size=(h, w))
+    for (x1, y1, x2, y2), s in zip(boxes_xyxy, scores):
+        m = np.zeros((h, w), bool)
+        m[int(np.floor(max(y1, 0))):int(np.ceil(min(y2, h))), int(np.floor(max(x1, 0))):int(np.ceil(min(x2, w)))] = True
+        inst = Instance.from_mask("fruit", m, score=float(s), attributes={"mask_from": "box"})
+        inst.bbox = (float(x1), float(y1), float(x2 - x1), float(y2 - y1))
+        out.append(inst)
+    return out

@@ -1,0 +1,135 @@
+"""Train the ``faster-rcnn`` fruit detector from scratch (or from a checkpoint) on a tomatovision dataset.
+
+Resumable: every epoch writes ``<out>/last.pt`` (model, optimiser, schedule, epoch); ``resume=True`` goes on
+from it. The end result is ``<out>/model.pt``, an fp16 tomatovision checkpoint that ``models.get`` loads.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..data import DatasetError, load
+from ..data.cards import resolve
+from ..models import weights as W
+from ..models.faster_rcnn import CLASSES, DEFAULT_CONFIG, FasterRCNN
+from . import append_log, resolve_device
+
+LAST = "last.pt"
+FINAL = "model.pt"
+
+
+def load_boxes(data, split: str = "train", max_frames: int | None = None):
+    """(rgb uint8 list, xyxy float32 box arrays, dataset path) of the fruit boxes of one split."""
+    path = resolve(data)
+    ds = load(path).split(split)
+    images, boxes = [], []
+    for k, s in enumerate(ds):
+        if max_frames is not None and k >= max_frames:
+            break
+        b = [(x, y, x + w, y + h) for x, y, w, h in (i.bbox for i in s.instances.of_class("fruit"))
+             if w >= 1 and h >= 1]
+        images.append(s.frame.rgb)
+        boxes.append(np.asarray(b, np.float32).reshape(-1, 4))
+    if not images:
+        raise DatasetError(path, "images[].split", f"split {split!r} has no image")
+    return images, boxes, path
+
+
+def _batch(images, boxes, idx, rng, device):
+    """Tensors of one batch with a random horizontal flip and brightness / contrast jitter."""
+    import torch
+
+    xs, ts = [], []
+    for i in idx:
+        img = images[i].astype(np.float32) / 255.0
+        b = boxes[i].copy()
+        if rng.random() < 0.5:
+            img = img[:, ::-1]
+            w = img.shape[1]
+            b[:, [0, 2]] = w - b[:, [2, 0]]
+        img = np.clip((img - 0.5) * rng.uniform(0.8, 1.2) + 0.5 + rng.uniform(-0.1, 0.1), 0, 1)
+        xs.append(torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).to(device))
+        ts.append({"boxes": torch.from_numpy(b).to(device), "labels": torch.ones(len(b), dtype=torch.int64,
+                                                                                 device=device)})
+    return xs, ts
+
+
+def lr_factor(it: int, total: int, warmup: int) -> float:
+    """Linear warm-up then cosine decay to 5 % of the base rate."""
+    if it < warmup:
+        return (it + 1) / warmup
+    p = (it - warmup) / max(1, total - warmup)
+    return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(p, 1.0)))
+
+
+def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: float = 1e-3,
+          arch: str = "mobilenet_v3_large_fpn", weights=None, device: str | None = None, resume: bool = False,
+          seed: int = 0, threads: int | None = 2, split: str = "train", max_frames: int | None = None,
+          progress: bool = True, command: str = "") -> Path:
+    """Train and return the path of ``<out>/model.pt``; ``imgsz`` is torchvision's ``min_size`` (short side)."""
+    import torch
+    from tqdm import tqdm
+
+    if threads:
+        torch.set_num_threads(threads)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    dev = resolve_device(device)
+    images, boxes, data_path = load_boxes(data, split, max_frames)
+    model = FasterRCNN(weights=weights, arch=None if weights else arch, device=dev, seed=seed, min_size=imgsz)
+    net = model.net
+    params = [p for p in net.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
+    steps = math.ceil(len(images) / batch)
+    total, warmup = epochs * steps, min(200, max(1, epochs * steps // 10))
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: lr_factor(it, total, warmup))
+    meta = {"model": "faster-rcnn", "architecture": f"fasterrcnn_{model.arch}", "classes": list(CLASSES),
+            **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz, "dataset": str(data),
+            "dataset_path": str(data_path), "split": split, "epochs": epochs, "batch": batch, "lr": lr,
+            "seed": seed, "command": command, "init_weights": None if weights is None else str(weights)}
+    start = 0
+    if resume and (out / LAST).is_file():
+        ck = W.load_torch(out / LAST)
+        net.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        start = int(ck["epoch"]) + 1
+        print(f"resuming from {out / LAST} at epoch {start}/{epochs}", file=sys.stderr)
+    log = out / "train_log.jsonl"
+    t0 = time.time()
+    for epoch in range(start, epochs):
+        net.train()
+        rng = np.random.default_rng([seed, epoch])
+        order = rng.permutation(len(images))
+        sums: dict[str, float] = {}
+        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, file=sys.stderr,
+                   mininterval=5)
+        for k in bar:
+            xs, ts = _batch(images, boxes, order[k * batch:(k + 1) * batch], rng, dev)
+            losses = net(xs, ts)
+            loss = sum(losses.values())
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"loss is {float(loss)} at epoch {epoch + 1}, step {k}: lower --lr")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(params, 10.0)
+            opt.step()
+            sched.step()
+            for name, v in losses.items():
+                sums[name] = sums.get(name, 0.0) + float(v)
+            sums["loss"] = sums.get("loss", 0.0) + float(loss)
+            bar.set_postfix(loss=f"{sums['loss'] / (k + 1):.3f}")
+        rec = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "elapsed_s": round(time.time() - t0, 1),
+               **{n: round(v / steps, 4) for n, v in sums.items()}}
+        append_log(log, rec)
+        print(rec, file=sys.stderr, flush=True)
+        torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+                    "epoch": epoch, "meta": meta}, out / f"{LAST}.tmp")
+        (out / f"{LAST}.tmp").replace(out / LAST)
+    if start >= epochs and (out / LAST).is_file() and not resume:
+        pass
+    return W.save_checkpoint(out / FINAL, net.state_dict(), {**meta, "train_time_s": round(time.time() - t0, 1)})
