@@ -119,7 +119,8 @@ def _window(e: RotatedRect, shape: tuple[int, int]) -> tuple[slice, slice]:
 
 
 def behind_fruit(fruit_mask: np.ndarray, e_base: RotatedRect, depth: np.ndarray, sel: np.ndarray,
-                 intrinsics: CameraIntrinsics | None, margin_m: float) -> tuple[np.ndarray, np.ndarray]:
+                 intrinsics: CameraIntrinsics | None, margin_m: float,
+                 support: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Which peduncle pixels ``sel`` (bool, image-shaped) lie behind the fruit (``method="ellipse-depth"``).
 
     The fruit's front surface is modelled as a sphere cap over E_base: with ``z_med`` the median valid fruit
@@ -130,8 +131,9 @@ def behind_fruit(fruit_mask: np.ndarray, e_base: RotatedRect, depth: np.ndarray,
     ``z > z_s + margin_m``. Without intrinsics the test is ``z > z_med + margin_m``.
 
     Invalid peduncle depth (0): the pixel takes the median valid depth of its connected peduncle component
-    (thin stems often lose pixels); a component with no valid depth at all is kept (not behind), the safe
-    choice for the front approach. Returns (behind, unresolved) boolean maps, unresolved = no depth at all.
+    (components of ``support``, default ``sel``; thin stems often lose pixels); a component with no valid depth
+    at all is kept (not behind), the safe choice for the front approach; so is everything when the fruit has
+    no valid depth. Returns (behind, unresolved) boolean maps, unresolved = no depth to decide by.
     """
     behind = np.zeros(sel.shape, bool)
     unresolved = np.zeros(sel.shape, bool)
@@ -141,15 +143,15 @@ def behind_fruit(fruit_mask: np.ndarray, e_base: RotatedRect, depth: np.ndarray,
         return behind, unresolved
     z_med = float(np.median(fz))
     z = depth.astype(np.float64).copy()
-    n, lab = cv2.connectedComponents(sel.astype(np.uint8), connectivity=8)
-    for k in range(1, n):
+    sup = (sel if support is None else (support | sel)).astype(np.uint8)
+    n, lab = cv2.connectedComponents(sup, connectivity=8)
+    for k in np.unique(lab[sel & (depth <= 0)]):
         comp = lab == k
         vals = depth[comp & (depth > 0)]
-        hole = comp & ~(depth > 0)
         if vals.size:
-            z[hole] = float(np.median(vals))
+            z[comp & (depth <= 0)] = float(np.median(vals))
         else:
-            unresolved |= comp
+            unresolved |= comp & sel
     v, u = np.nonzero(sel & ~unresolved)
     if u.size == 0:
         return behind, unresolved
@@ -232,7 +234,9 @@ def classify_approach(fruit_mask: np.ndarray, peduncle_mask: np.ndarray, *, dept
     if method == "ellipse-depth" and p_in.any():
         sel = np.zeros(fruit.shape, bool)
         sel[rows, cols] = p_in
-        behind, unresolved = behind_fruit(fruit, e_base, depth, sel, intrinsics, depth_margin_m)
+        sup = np.zeros(fruit.shape, bool)
+        sup[rows, cols] = p
+        behind, unresolved = behind_fruit(fruit, e_base, depth, sel, intrinsics, depth_margin_m, sup)
         res.n_behind = int(behind.sum())
         res.extra["n_no_depth"] = int(unresolved.sum())
         p_in = p_in & ~behind[rows, cols]

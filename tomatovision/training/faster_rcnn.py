@@ -120,8 +120,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
             opt.step()
             sched.step()
             for name, v in losses.items():
-                sums[name] = sums.get(name, 0.0) + float(v)
-            sums["loss"] = sums.get("loss", 0.0) + float(loss)
+                sums[name] = sums.get(name, 0.0) + v.item()
+            sums["loss"] = sums.get("loss", 0.0) + loss.item()
             bar.set_postfix(loss=f"{sums['loss'] / (k + 1):.3f}")
         rec = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "elapsed_s": round(time.time() - t0, 1),
                **{n: round(v / steps, 4) for n, v in sums.items()}}
@@ -130,6 +130,4 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
         torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                     "epoch": epoch, "meta": meta}, out / f"{LAST}.tmp")
         (out / f"{LAST}.tmp").replace(out / LAST)
-    if start >= epochs and (out / LAST).is_file() and not resume:
-        pass
     return W.save_checkpoint(out / FINAL, net.state_dict(), {**meta, "train_time_s": round(time.time() - t0, 1)})

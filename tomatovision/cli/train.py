@@ -1,0 +1,58 @@
+"""``tomatovision train yolo-seg|faster-rcnn --data DIR|CARD --epochs E --imgsz S --out DIR [--resume]``."""
+from __future__ import annotations
+
+import shlex
+import sys
+
+import click
+
+from ..data import DatasetError
+from ..models.base import ModelError
+
+
+def _command() -> str:
+    return "tomatovision train " + " ".join(shlex.quote(a) for a in sys.argv[1:][-64:]) if sys.argv else ""
+
+
+def _run(fn, **kw):
+    try:
+        path = fn(**kw)
+    except (DatasetError, ModelError, FloatingPointError) as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(f"wrote {path}")
+
+
+@click.group()
+def train() -> None:
+    """Train a model (CPU by default, the GPU where present; resumable with --resume)."""
+
+
+@train.command("faster-rcnn")
+@click.option("--data", required=True, help="dataset folder or card name (built)")
+@click.option("--epochs", default=30, show_default=True, type=click.IntRange(1))
+@click.option("--imgsz", default=416, show_default=True, type=click.IntRange(64),
+              help="short side the network resizes to (torchvision min_size)")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
+@click.option("--arch", default="mobilenet_v3_large_fpn", show_default=True,
+              type=click.Choice(["mobilenet_v3_large_fpn", "resnet50_fpn"]))
+@click.option("--weights", default=None, help="initial checkpoint (e.g. torchvision's COCO file); default: scratch")
+@click.option("--batch", default=4, show_default=True, type=click.IntRange(1))
+@click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(0, min_open=True))
+@click.option("--split", default="train", show_default=True)
+@click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
+@click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
+@click.option("--no-progress", is_flag=True)
+def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, device, threads, seed, resume,
+                no_progress):
+    """Train the Faster R-CNN fruit detector (from scratch unless --weights)."""
+    from ..training.faster_rcnn import train as run
+
+    _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, lr=lr, arch=arch, weights=weights,
+         device=device, resume=resume, seed=seed, threads=threads, split=split, progress=not no_progress,
+         command=_command())
+
+
+if __name__ == "__main__":
+    train()

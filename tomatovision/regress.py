@@ -1,0 +1,148 @@
+"""Accuracy-regression suites: run a suite, compare each metric with its baseline, exit 1 on any regression.
+
+A suite (``eval/suites/*.toml``) names the data and the stages to run with their parameters; a baseline
+(``eval/baselines/*.json``) gives, per metric path (``stage.key.key``), its ``expected`` value, its
+``direction`` (``higher`` or ``lower`` is better) and the ``allowed`` change in the bad direction.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+
+class SuiteError(ValueError):
+    """A suite or baseline file is invalid: names the file and the field."""
+
+    def __init__(self, file, field: str, message: str):
+        super().__init__(f"{file}: {field}: {message}")
+
+
+@dataclass
+class Check:
+    metric: str
+    expected: float
+    direction: str
+    allowed: float
+    now: float | None
+
+    @property
+    def ok(self) -> bool:
+        if self.now is None or not math.isfinite(self.now):
+            return False
+        if self.direction == "higher":
+            return self.now >= self.expected - self.allowed
+        return self.now <= self.expected + self.allowed
+
+    @property
+    def verdict(self) -> str:
+        if self.now is None:
+            return "MISSING"
+        return "ok" if self.ok else "REGRESSED"
+
+
+def read_suite(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        raise SuiteError(path, "<file>", "suite file not found")
+    try:
+        suite = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise SuiteError(path, "<toml>", str(e)) from None
+    for key in ("name", "data", "baseline", "stages"):
+        if key not in suite:
+            raise SuiteError(path, key, "missing")
+    if not isinstance(suite["stages"], dict) or not suite["stages"]:
+        raise SuiteError(path, "stages", "needs at least one [stages.NAME] table")
+    suite["_path"] = str(path)
+    base = Path(suite["baseline"])  # relative to the suite file
+    suite["_baseline_path"] = str(base if base.is_absolute() else path.parent / base)
+    return suite
+
+
+def read_baseline(path: str | Path) -> dict[str, dict]:
+    path = Path(path)
+    if not path.is_file():
+        raise SuiteError(path, "<file>", "baseline not found (create it with --update-baseline)")
+    try:
+        doc = json.loads(path.read_text())
+    except json.JSONDecodeError as e:
+        raise SuiteError(path, "<json>", str(e)) from None
+    metrics = doc.get("metrics")
+    if not isinstance(metrics, dict):
+        raise SuiteError(path, "metrics", "missing or not an object")
+    for name, m in metrics.items():
+        for key in ("expected", "direction", "allowed"):
+            if key not in m:
+                raise SuiteError(path, f"metrics.{name}.{key}", "missing")
+        if m["direction"] not in ("higher", "lower"):
+            raise SuiteError(path, f"metrics.{name}.direction", f"must be 'higher' or 'lower', got {m['direction']!r}")
+    return metrics
+
+
+def flatten(d: dict, prefix: str = "") -> dict[str, float]:
+    """Nested metrics to dotted paths (numbers only)."""
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}.{k}" if prefix else str(k)
+        if isinstance(v, dict):
+            out.update(flatten(v, key))
+        elif isinstance(v, (int, float)) and not isinstance(v, bool):
+            out[key] = float(v)
+    return out
+
+
+def compare(metrics: dict, baseline: dict[str, dict]) -> list[Check]:
+    flat = flatten(metrics)
+    return [Check(name, float(b["expected"]), b["direction"], float(b["allowed"]), flat.get(name))
+            for name, b in baseline.items()]
+
+
+def format_checks(checks: list[Check]) -> str:
+    w = max([len(c.metric) for c in checks] + [6])
+    lines = [f"{'metric':<{w}}  {'baseline':>9}  {'now':>9}  {'allowed':>9}  verdict", "-" * (w + 45)]
+    for c in checks:
+        now = "-" if c.now is None else f"{c.now:9.4f}"
+        sign = "-" if c.direction == "higher" else "+"
+        lines.append(f"{c.metric:<{w}}  {c.expected:9.4f}  {now:>9}  {sign}{c.allowed:<8.4f}  {c.verdict}")
+    return "\n".join(lines)
+
+
+def update_baseline(path: str | Path, metrics: dict, old: dict[str, dict] | None, suite: dict) -> dict:
+    """Write the current values as the new expected values (keeps directions and allowances)."""
+    flat = flatten(metrics)
+    spec = suite.get("metrics", {})
+    out = {}
+    names = list(spec) if spec else list(old or {})
+    for name in names:
+        if name not in flat:
+            raise SuiteError(suite["_path"], f"metrics.{name}", "the suite did not produce this metric")
+        prev = (old or {}).get(name, {})
+        s = spec.get(name, {})
+        out[name] = {"expected": round(flat[name], 6), "direction": s.get("direction", prev.get("direction", "higher")),
+                     "allowed": s.get("allowed", prev.get("allowed", 0.02))}
+    doc = {"suite": suite["name"], "metrics": out}
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    Path(path).write_text(json.dumps(doc, indent=1) + "\n")
+    return out
+
+
+def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None = None,
+              progress: bool = False) -> tuple[list[Check], dict]:
+    """Run a suite's stages and compare with (or, with ``update``, rewrite) its baseline."""
+    from .runner import run_stages
+
+    suite = read_suite(path)
+    old = None
+    if Path(suite["_baseline_path"]).is_file():
+        old = read_baseline(suite["_baseline_path"])
+    elif not update:
+        read_baseline(suite["_baseline_path"])  # raises the clear error
+    metrics = run_stages(suite["data"], suite["stages"], split=suite.get("split", "test"), out_dir=out_dir,
+                         progress=progress)
+    if update:
+        base = update_baseline(suite["_baseline_path"], metrics, old, suite)
+        return compare(metrics, base), metrics
+    return compare(metrics, old), metrics

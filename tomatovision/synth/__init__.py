@@ -1,0 +1,1 @@
+"""Procedural RGB-D greenhouse generator (scene -> ray casting -> labels -> dataset)."""
