@@ -7,6 +7,8 @@ export YOLO_OFFLINE := 1
 export YOLO_AUTOINSTALL := 0
 export YOLO_CONFIG_DIR := $(CURDIR)/.cache/ultralytics
 export MPLBACKEND := Agg
+# numpy/scipy work here is many small solves: BLAS threads only add contention on 2 cores
+export OPENBLAS_NUM_THREADS := 1
 
 .PHONY: install evaluate test bench clean-cache
 

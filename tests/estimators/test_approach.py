@@ -52,19 +52,21 @@ def test_e_in_e_out_are_scaled_e_base(fruit):
     assert (w1 / w0, h1 / h0) == pytest.approx((0.85, 0.85)) and (w2 / w0, h2 / h0) == pytest.approx((1.15, 1.15))
 
 
-def _strip(u0, u1, v0=40, v1=200):
+def _strip(u0, u1, v0=40, v1=125):
+    """A vertical peduncle strip, by default hanging from above the fruit to its middle (mask stays whole)."""
     m = np.zeros((H, W), bool)
     m[v0:v1, u0:u1] = True
     return m
 
 
 def test_strip_on_left_half_gives_right(fruit):
-    ped = _strip(135, 141)  # crosses the fruit left of its centre (cx = 160.3)
+    ped = _strip(135, 141)  # over the fruit left of its centre (cx = 160.3)
     r = classify_approach(fruit & ~ped, ped)
     assert r.ok and r.label == "right" and r.rule == "one-side"
     assert r.n_in > 50 and r.n_left > r.n_in and r.n_right == 0
-    m = classify_approach(fruit[:, ::-1] & ~ped, ped[:, ::-1] * 0 + _strip(W - 141 + 0, W - 135 + 0))
-    assert m.label == "left" and m.n_left == 0 and m.n_right > 50
+    mped = ped[:, ::-1]  # the mirror image: strip on the right half
+    m = classify_approach(fruit[:, ::-1] & ~mped, mped)
+    assert m.label == "left" and m.n_left == 0 and m.n_right == r.n_left
 
 
 def test_peduncle_outside_e_out_is_front(fruit):
@@ -83,7 +85,7 @@ def test_peduncle_in_ring_between_e_in_and_e_out_is_front(fruit):
 
 
 def test_both_sides_approach_from_fewer_pixels(fruit):
-    ped = _strip(130, 142) | _strip(170, 174)  # 12 px wide on the left, 4 px wide on the right
+    ped = _strip(140, 152) | _strip(170, 174)  # 12 px wide on the left, 4 px wide on the right
     r = classify_approach(fruit & ~ped, ped)
     assert r.rule == "fewer-pixels" and r.n_left > 2 * r.n_right > 0 and r.label == "right"
 
@@ -94,16 +96,17 @@ def test_in_threshold(fruit):
     assert classify_approach(fruit, ped).label == "right"
     r = classify_approach(fruit, ped, min_in_px=5)
     assert r.label == "front" and r.n_in == 4 and r.in_threshold == 5
-    area_in = np.pi * 0.85 ** 2 * 90 * 64 / 4
     r = classify_approach(fruit, ped, min_in_frac=0.01)
-    assert r.in_threshold == int(np.ceil(0.01 * area_in)) and r.label == "front"
+    area_in = np.pi * r.e_in[1][0] * r.e_in[1][1] / 4  # ~ pi * 0.85^2 * 89 * 63 / 4 = 3180 px
+    assert area_in == pytest.approx(3180, rel=0.01)
+    assert r.in_threshold == int(np.ceil(0.01 * area_in)) == 32 and r.label == "front"
 
 
 def test_neighbourhood_touching_ignores_detached_pieces(fruit):
-    left = _strip(135, 139)  # crosses the fruit (touches it)
+    left = _strip(135, 139)  # over the fruit (touches it)
     v, u = np.mgrid[:H, :W]
     r2 = ellipse_radius2(FRUIT_E, u.astype(float), v.astype(float))
-    blob = (r2 > 1.07 ** 2) & (r2 <= 1.15 ** 2) & (u > 170)  # detached arc on the right inside E_out
+    blob = (r2 > 1.09 ** 2) & (r2 <= 1.13 ** 2) & (u > 170)  # detached arc (>= 2.9 px gap) inside E_out
     ped = left | blob
     cls = classify_approach(fruit & ~left, ped)
     tch = classify_approach(fruit & ~left, ped, neighbourhood="touching")
@@ -116,7 +119,7 @@ def sphere_scene():
     """A rendered 30 mm sphere at 0.35 m and a vertical peduncle strip over its left half."""
     hits = ray_ellipsoid((0.0, 0.0, 0.35), (0.03, 0.03, 0.03), (0, 1, 0), INTR)
     fruit = hits.mask
-    ped = _strip(140, 146, 60, 180)
+    ped = _strip(140, 146, 60, 120)
     return fruit, hits.depth.copy(), ped
 
 
@@ -162,6 +165,16 @@ def test_depth_variant_without_intrinsics_uses_median_margin(sphere_scene):
     assert classify_approach(fruit, ped, depth=d, method="ellipse-depth").label == "front"
 
 
+def test_split_fruit_mask_needs_hull_outline(fruit):
+    ped = _strip(135, 141, 20, 220)  # crosses the whole fruit: the visible fruit mask falls in two pieces
+    largest = classify_approach(fruit & ~ped, ped)
+    hull = classify_approach(fruit & ~ped, ped, outline="hull")
+    assert largest.e_base[0][0] > 165  # fitted to the right piece only
+    cx, cy, major, minor, ang = canonical(hull.e_base)
+    assert (cx, cy) == pytest.approx((160.3, 121.7), abs=1.0) and ang == pytest.approx(35.0, abs=2.0)
+    assert hull.label == "right" and hull.n_right == 0
+
+
 def test_fits_agree_on_label(fruit):
     ped = _strip(175, 181)
     labels = {f: classify_approach(fruit & ~ped, ped, fit=f).label for f in ("fitEllipse", "ams", "direct")}
@@ -190,7 +203,7 @@ def test_fruit_cut_by_border_gives_valid_result():
     e = ((12.0, 120.0), (70.0, 60.0), 0.0)  # centre 12 px from the left edge
     fruit = ellipse_mask(e)
     ped = np.zeros((H, W), bool)
-    ped[60:180, 30:34] = True  # right of the mask centre
+    ped[60:120, 30:34] = True  # from above to the middle, right of the mask centre
     r = classify_approach(fruit & ~ped, ped)
     assert r.ok and r.truncated and r.label in ("left", "right")
     assert all(np.isfinite(x) for x in (*r.e_base[0], *r.e_base[1], r.e_base[2]))
@@ -201,6 +214,5 @@ def test_draw_marks_ellipses_without_touching_input(fruit):
     img = np.zeros((H, W, 3), np.uint8)
     out = r.draw(img)
     assert img.sum() == 0 and out.shape == img.shape
-    (cx, cy), (w, h), _ = r.e_out
     assert (out[..., 2] > 0).sum() > 100  # E_base / E_out outlines drawn
     assert classify_approach(np.zeros((H, W), bool), np.zeros((H, W), bool)).draw(img).sum() == 0

@@ -10,6 +10,9 @@ from .. import __version__
 @click.version_option(__version__, prog_name="tomatovision")
 def main() -> None:
     """Offline perception evaluation for tomato-harvesting robots."""
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(1, user_api="blas")  # many small solves: BLAS threads only add contention
 
 
 def _register() -> None:

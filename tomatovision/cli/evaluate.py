@@ -1,4 +1,4 @@
-"""``tomatovision evaluate ...``"""
+"""``tomatovision evaluate approach|pose|position``: score the estimators against the labels (docs/evaluation.md)."""
 from __future__ import annotations
 
 import click
@@ -7,3 +7,90 @@ import click
 @click.group()
 def evaluate() -> None:
     """Score estimators and models against the labels."""
+
+
+def _common(f):
+    """Options every evaluate command shares."""
+    opts = [
+        click.option("--data", "data", required=True, metavar="DIR|CARD", help="Dataset folder or built card name."),
+        click.option("--split", default="test", show_default=True, help="Split to score ('all' for every image)."),
+        click.option("--masks", default="gt", show_default=True, metavar="gt|MODEL",
+                     help="Score with the ground-truth masks or a model's predictions matched by mask IoU >= 0.5."),
+        click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output folder."),
+        click.option("--seed", default=0, show_default=True, help="Seed of the bootstrap and the estimators."),
+        click.option("--resamples", default=2000, show_default=True, help="Bootstrap resamples."),
+        click.option("--limit", default=None, type=int, help="Only the first N frames (quick looks)."),
+        click.option("--score-threshold", default=None, type=float,
+                     help="Prediction score threshold for --masks MODEL (default: the model's own)."),
+        click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures."),
+        click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _split_list(value: str, known: tuple[str, ...], name: str) -> tuple[str, ...]:
+    items = tuple(v.strip() for v in value.split(",") if v.strip())
+    bad = [v for v in items if v not in known]
+    if bad or not items:
+        raise click.BadParameter(f"{', '.join(bad) or value!r} not among {', '.join(known)}", param_hint=name)
+    return items
+
+
+def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, progress) -> None:
+    from pathlib import Path
+
+    from ..data import DatasetError
+    from ..evaluation import MasksUnavailable, run
+
+    try:
+        (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
+                     progress=progress, score_threshold=score_threshold)
+    except MasksUnavailable as e:
+        raise click.UsageError(str(e)) from None
+    except DatasetError as e:
+        raise click.ClickException(str(e)) from None
+    paths = res.save(Path(out), plots=plots)
+    click.echo(str(res))
+    click.echo(f"\nwrote {', '.join(p.name for p in paths.values())} to {out}")
+
+
+@evaluate.command("approach")
+@_common
+@click.option("--methods", default="ellipse,ellipse-depth", show_default=True,
+              help="Comma-separated approach methods (ellipse = paper, ellipse-depth = ours).")
+def approach_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, methods) -> None:
+    """Approach-direction accuracy by peduncle category I / II / III, their mean and the confusion matrix."""
+    from ..evaluation.approach import METHODS, ApproachEvaluator
+
+    ev = ApproachEvaluator(_split_list(methods, METHODS, "--methods"), seed=seed, n_resamples=resamples)
+    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)
+
+
+@evaluate.command("pose")
+@_common
+@click.option("--theta-modes", default="metric,eq7,eq2-pixels,spheroid", show_default=True,
+              help="Comma-separated theta modes (metric, eq7, eq2-pixels: eqs. 2 / 7; spheroid: ours).")
+def pose_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, theta_modes) -> None:
+    """phi and theta errors (MAE, median, P90) of the elongated, well-visible fruits, per theta mode."""
+    from ..evaluation.pose import MODES, PoseEvaluator
+
+    ev = PoseEvaluator(_split_list(theta_modes, MODES, "--theta-modes"), seed=seed, n_resamples=resamples)
+    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)
+
+
+@evaluate.command("position")
+@_common
+@click.option("--methods", default="bbox-mean,cap-mean,sphere-lsq,sphere-ransac", show_default=True,
+              help="Comma-separated position methods (bbox-mean = paper).")
+@click.option("--regions", default="mask,box", show_default=True, help="Comma-separated regions (mask, box).")
+def position_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, methods,
+                 regions) -> None:
+    """Fruit-centre error (median, mean, RMSE, bias) per method x region and 10 cm bin, beside the noise floor."""
+    from ..estimators.position import REGIONS
+    from ..evaluation.position import METHODS, PositionEvaluator
+
+    ev = PositionEvaluator(_split_list(methods, METHODS, "--methods"), _split_list(regions, REGIONS, "--regions"),
+                           seed=seed, n_resamples=resamples)
+    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)

@@ -29,6 +29,7 @@ RotatedRect = tuple[tuple[float, float], tuple[float, float], float]
 FITS = {"fitEllipse": cv2.fitEllipse, "ams": cv2.fitEllipseAMS, "direct": cv2.fitEllipseDirect}
 METHODS = ("ellipse", "ellipse-depth")
 NEIGHBOURHOODS = ("class", "touching")
+OUTLINES = ("largest", "hull")
 
 
 @dataclass
@@ -67,10 +68,33 @@ class ApproachResult:
         return out
 
 
-def fit_ellipse(mask: np.ndarray, fit: str = "fitEllipse") -> tuple[RotatedRect | None, str]:
-    """E_base: ellipse fitted to the largest external contour of ``mask``; (None, reason) when it fails."""
+def hull_mask(mask: np.ndarray, min_frac: float = 0.05) -> np.ndarray:
+    """Filled convex hull of the mask's components with >= ``min_frac`` of the largest one's area.
+
+    Rejoins a fruit mask split by a peduncle crossing in front of it (small islands are left out).
+    """
+    m = np.asarray(mask).astype(np.uint8)
+    n, lab, stats, _ = cv2.connectedComponentsWithStats(m, connectivity=8)
+    if n <= 1:
+        return m.astype(bool)
+    areas = stats[1:, cv2.CC_STAT_AREA]
+    keep = 1 + np.nonzero(areas >= min_frac * areas.max())[0]
+    v, u = np.nonzero(np.isin(lab, keep))
+    hull = cv2.convexHull(np.stack([u, v], -1).astype(np.int32).reshape(-1, 1, 2))
+    out = np.zeros(m.shape, np.uint8)
+    cv2.fillConvexPoly(out, hull, 1)
+    return out.astype(bool) | np.isin(lab, keep)
+
+
+def fit_ellipse(mask: np.ndarray, fit: str = "fitEllipse", outline: str = "largest") -> tuple[RotatedRect | None, str]:
+    """E_base: ellipse fitted to the largest external contour of ``mask`` (``outline="largest"``, the paper's
+    contour) or of its :func:`hull_mask` (``outline="hull"``); (None, reason) when it fails."""
     if fit not in FITS:
         raise ValueError(f"fit must be one of {tuple(FITS)}, got {fit!r}")
+    if outline not in OUTLINES:
+        raise ValueError(f"outline must be one of {OUTLINES}, got {outline!r}")
+    if outline == "hull" and np.asarray(mask).any():
+        mask = hull_mask(mask)
     contour, reason = largest_contour(mask)
     if contour is None:
         return None, reason
@@ -171,11 +195,13 @@ def classify_approach(fruit_mask: np.ndarray, peduncle_mask: np.ndarray, *, dept
                       intrinsics: CameraIntrinsics | None = None, method: str = "ellipse", shrink: float = 0.15,
                       grow: float = 0.15, fit: str = "fitEllipse", neighbourhood: str = "class",
                       min_in_px: int = 1, min_in_frac: float = 0.0, depth_margin_m: float = 0.005,
-                      tie_label: str = "right") -> ApproachResult:
+                      tie_label: str = "right", outline: str = "largest") -> ApproachResult:
     """Approach direction of one fruit by the ellipse rule of approach-direction-ellipse-yolov8.txt sec. 2.2.
 
     fruit_mask: bool (H, W) mask of the target fruit; E_base is fitted to its largest external contour with
         ``fit`` = "fitEllipse" (cv2.fitEllipse) | "ams" (fitEllipseAMS) | "direct" (fitEllipseDirect).
+        A peduncle crossing the whole fruit in front splits the mask, and the largest piece alone gives a
+        wrong E_base; ``outline="hull"`` fits the convex hull of the (non-tiny) pieces instead.
     peduncle_mask: bool (H, W) peduncle-class pixels (the union of all peduncle instances, as in the paper).
     neighbourhood: "class" uses every peduncle pixel inside E_out (paper); "touching" keeps only the connected
         pieces of (peduncle & E_out) that touch the fruit mask dilated by 2 px (the fruit's own peduncle).
@@ -211,7 +237,7 @@ def classify_approach(fruit_mask: np.ndarray, peduncle_mask: np.ndarray, *, dept
             return res
         depth = np.nan_to_num(np.asarray(depth, dtype=np.float64), nan=0.0, posinf=0.0, neginf=0.0)
         depth[depth < 0] = 0.0
-    e_base, why = fit_ellipse(fruit, fit)
+    e_base, why = fit_ellipse(fruit, fit, outline)
     if e_base is None:
         res.reason = why
         return res
@@ -231,6 +257,8 @@ def classify_approach(fruit_mask: np.ndarray, peduncle_mask: np.ndarray, *, dept
         p = np.isin(lab, keep[keep > 0])
     p_in = p & in_in
     res.n_in_raw = int(p_in.sum())
+    if method == "ellipse-depth":
+        res.extra["n_no_depth"] = 0
     if method == "ellipse-depth" and p_in.any():
         sel = np.zeros(fruit.shape, bool)
         sel[rows, cols] = p_in

@@ -65,7 +65,7 @@ class PoseResult:
     axis: tuple[float, float, float] | None = None  # 3-D growth axis (spheroid mode)
     spheroid: dict | None = None  # fit details (spheroid mode): center, a, b, hypothesis, rms_m, n_points
     truncated: bool = False  # the mask touches the image border
-    sample1: tuple[float, float] | None = None  # (u, v) where z1 was read (inset from P1)
+    sample1: tuple[float, float] | None = None  # mean (u, v) of the pixels z1 was read from (inset from P1)
     sample2: tuple[float, float] | None = None
 
 
@@ -105,7 +105,8 @@ def _vertex(pts: np.ndarray, key: np.ndarray, centre: np.ndarray, largest: bool,
 
 def _sample_depth(depth_ok: np.ndarray, depth: np.ndarray, p: np.ndarray, c: np.ndarray, inset: float,
                   win: int) -> tuple[float, np.ndarray] | None:
-    """Median valid depth in a window at p moved ``inset`` px toward c (further in until valid); None if none."""
+    """Median valid depth in a window at p moved ``inset`` px toward c (further in until valid), and the mean
+    (u, v) of the pixels used; None if no window on the way to 0.6 |c - p| has valid depth."""
     d = c - p
     dist = float(np.hypot(*d))
     if dist == 0:
@@ -120,7 +121,8 @@ def _sample_depth(depth_ok: np.ndarray, depth: np.ndarray, p: np.ndarray, c: np.
         if r0 < r1 and c0 < c1:
             ok = depth_ok[r0:r1, c0:c1]
             if ok.any():
-                return float(np.median(depth[r0:r1, c0:c1][ok])), q
+                vv, uu = np.nonzero(ok)
+                return float(np.median(depth[r0:r1, c0:c1][ok])), np.array([c0 + uu.mean(), r0 + vv.mean()])
         k += 1.0
     return None
 

@@ -248,6 +248,9 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
 
     if outlier_removal:
         pts = pts[remove_outliers(pts)]
+        if len(pts) < MIN_POINTS:
+            return _fail(method, region, f"{len(pts)} points after outlier removal (< {MIN_POINTS})", n_all,
+                         truncated)
     z_med = float(np.median(pts[:, 2]))
     if radius_prior is not None:
         if not (np.isfinite(radius_prior) and radius_prior > 0):

@@ -82,21 +82,28 @@ def read_checkpoint(path: Path) -> tuple[dict, dict]:
 
 
 class FasterRCNN(Model):
-    """Faster R-CNN fruit detector; ``predict`` returns ``fruit`` instances with box-shaped masks."""
+    """Faster R-CNN fruit detector; ``predict`` returns ``fruit`` instances with box-shaped masks.
+
+    ``weights``: None (the manifest's default), a manifest name or a checkpoint path; ``untrained=True``
+    builds a randomly initialised ``arch`` network instead (the start of training from scratch)."""
 
     name = "faster-rcnn"
     classes = CLASSES
 
     def __init__(self, weights: str | Path | None = None, arch: str | None = None, device: str | None = None,
-                 score_threshold: float | None = None, score_min: float = 0.05, seed: int = 0, **config):
+                 score_threshold: float | None = None, score_min: float = 0.05, seed: int = 0,
+                 untrained: bool = False, **config):
         import torch
 
         self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
         self.score_min = score_min
         self.head_replaced = False
-        path, entry = W.resolve(self.name, weights)
+        path, entry = (None, None) if untrained else W.resolve(self.name, weights)
         meta: dict = {}
-        if path is None:  # untrained network (training starts here)
+        if path is None and not untrained:
+            raise W.WeightsError(f"no shipped faster-rcnn weights in {W.manifest_path()}: train them "
+                                 f"('make weights' or 'tomatovision train faster-rcnn ...') or pass weights=PATH")
+        if path is None:  # randomly initialised network (training from scratch starts here)
             self.arch = arch_name(arch or "mobilenet_v3_large_fpn")
             torch.manual_seed(seed)
             self.net = build(self.arch, score_min=score_min, **config)

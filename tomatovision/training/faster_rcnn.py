@@ -80,7 +80,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     out.mkdir(parents=True, exist_ok=True)
     dev = resolve_device(device)
     images, boxes, data_path = load_boxes(data, split, max_frames)
-    model = FasterRCNN(weights=weights, arch=None if weights else arch, device=dev, seed=seed, min_size=imgsz)
+    model = FasterRCNN(weights=weights, arch=None if weights else arch, device=dev, seed=seed,
+                       untrained=weights is None, min_size=imgsz)
     net = model.net
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)

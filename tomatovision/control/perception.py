@@ -1,0 +1,172 @@
+"""What the controllers see of the target: one ``Measurement`` per camera frame, from one of three sources.
+
+* ``estimators`` on a rendered frame (render mode): the target's mask (ground-truth object ids of the render by
+  default, or a model's prediction) goes through :func:`tomatovision.estimators.estimate_pose` (centroid, P1,
+  P2, z1, z2, zc, phi, theta; eqs. (1), (2), (7) of the hybrid-visual-servo paper) and
+  :func:`tomatovision.estimators.estimate_position` (3-D centre; sec. III.B of the soft-gripper paper).
+* ``fast`` (no rendering): the same quantities computed from the exact silhouette of the fruit's ellipsoid
+  (:mod:`.projection`) and depths drawn from the depth-noise model (:mod:`tomatovision.synth.noise`): the
+  outline is sampled with ``n_samples`` area-uniform rays, each depth gets Gaussian noise
+  ``sigma_z(z) * sqrt(n_samples / n_pixels)`` so that means and medians over the samples have the spread of
+  the estimator's means over all ``n_pixels`` mask pixels; z1, z2 are the surface depths 4 px inside P1, P2
+  with the noise of a 5x5 median (``1.2533 sigma_z / 5``); readings outside the sensor's [min_z, max_z] are
+  holes. The centre is the estimator's mean-of-points plus radius shift (``bbox-mean`` or ``cap-mean``) with the
+  radius from the box (:func:`tomatovision.estimators.position.box_radius`).
+* ``oracle``: ground-truth features -- the projection of the true centre, the true phi and theta of the growth
+  axis in the current camera frame, the true centre, and the noise-free median cap depth as zc.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..camera import CameraIntrinsics
+from ..conventions import phi_theta_from_axis, wrap_axial_deg
+from ..synth.noise import DepthNoiseModel
+from .projection import outline, quadric_matrix, ray_depth, sunflower
+
+MIN_AREA_PX = 12.0  # smaller silhouettes are not detected (the generator's annotation threshold)
+FAST_METHODS = ("bbox-mean", "cap-mean")
+
+
+@dataclass
+class Measurement:
+    """Target features of one frame (camera frame; pixels, metres, degrees). ``ok`` False: not usable."""
+
+    ok: bool
+    reason: str = ""
+    u: float = 0.0  # centroid (u, v), px
+    v: float = 0.0
+    zc: float = 0.0  # depth of the centroid region (m), the z_c of eq. (6)
+    phi_deg: float = 0.0
+    theta_deg: float = 0.0
+    p1: tuple[float, float] | None = None
+    p2: tuple[float, float] | None = None
+    z1: float = 0.0
+    z2: float = 0.0
+    center: np.ndarray | None = None  # estimated 3-D centre (m) in the camera frame
+    radius_m: float = 0.0
+    area_px: float = 0.0
+    truncated: bool = False
+    source: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def _fail(reason: str, source: str) -> Measurement:
+    return Measurement(False, reason, source=source)
+
+
+def _phi_theta(p1, p2, z1, z2, zc, intr: CameraIntrinsics) -> tuple[float, float]:
+    """phi by eq. (1) and theta by eq. (2) with the metric l (docs/conventions.md), P1 the lower point."""
+    du, dv = p1[0] - p2[0], p1[1] - p2[1]
+    phi = wrap_axial_deg(math.degrees(math.atan2(du, dv)))
+    ell = zc * math.hypot(du / intr.fx, dv / intr.fy)
+    return phi, math.degrees(math.atan2(z1 - z2, ell))
+
+
+def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: CameraIntrinsics,
+                     noise: DepthNoiseModel, rng: np.random.Generator | None, *, method: str = "cap-mean",
+                     n_samples: int = 48, inset_px: float = 4.0, oracle: bool = False) -> Measurement:
+    """Features of an ellipsoidal fruit (camera frame) without rendering; see the module doc.
+
+    ``rng=None`` or ``oracle=True`` gives noise-free readings; ``oracle=True`` also replaces the estimates by
+    the ground truth (centroid = projected centre, true phi/theta, true centre).
+    """
+    source = "oracle" if oracle else "fast"
+    if method not in FAST_METHODS:
+        raise ValueError(f"fast mode supports position methods {FAST_METHODS}, got {method!r}")
+    c = np.asarray(center, float)
+    M = quadric_matrix(rotation, semi_axes)
+    ol = outline(c, M, intr)
+    if ol is None or c[2] <= 0:
+        return _fail("target behind or around the camera", source)
+    W, H = intr.width, intr.height
+    area = math.pi * ol.semi[0] * ol.semi[1]
+    unit = sunflower(n_samples)
+    pix = ol.points(unit)
+    inside = (pix[:, 0] > -0.5) & (pix[:, 0] < W - 0.5) & (pix[:, 1] > -0.5) & (pix[:, 1] < H - 0.5)
+    frac = float(inside.mean())
+    n_pix = area * frac
+    if n_pix < MIN_AREA_PX or inside.sum() < 3:
+        return _fail("target not in view", source)
+    truncated = frac < 1.0
+    pix = pix[inside]
+    z = ray_depth(pix, c, M, intr)
+    ok = np.isfinite(z)
+    pix, z = pix[ok], z[ok]
+    noisy = rng is not None and not oracle and not noise.ideal
+    if noisy:
+        z = z + rng.standard_normal(len(z)) * noise.sigma_z(z) * math.sqrt(len(z) / max(n_pix, len(z)))
+    valid = (z >= noise.min_z) & (z <= noise.max_z) if not noise.ideal else np.ones(len(z), bool)
+    if valid.sum() < 3:
+        return _fail("no valid depth on the target", source)
+    zc = float(np.median(z[valid]))
+
+    # feature points on the (clipped) outline, as the estimator finds them on the mask contour
+    ring = ol.points(np.stack([np.cos(np.linspace(0, 2 * np.pi, 64, endpoint=False)),
+                               np.sin(np.linspace(0, 2 * np.pi, 64, endpoint=False))], -1))
+    ring = np.clip(ring, [-0.5, -0.5], [W - 0.5, H - 0.5])
+    cen = pix.mean(0) if truncated else ol.center
+    i1 = int(np.argmax(np.hypot(*(ring - cen).T)))
+    p1 = ring[i1]
+    p2 = ring[int(np.argmin(np.hypot(*(ring - (2 * cen - p1)).T)))]
+    if (p1[1], p1[0]) < (p2[1], p2[0]):
+        p1, p2 = p2, p1
+    zs = []
+    for p in (p1, p2):
+        d = cen - p
+        n = float(np.hypot(*d))
+        zz = math.nan
+        k = inset_px
+        while n > 0 and k <= 0.6 * n and not math.isfinite(zz):
+            zz = float(ray_depth(p + d / n * k, c, M, intr)[0])
+            k += 1.0
+        if not math.isfinite(zz):
+            return _fail("no depth near a feature point", source)
+        if noisy:
+            zz += float(rng.standard_normal()) * float(noise.sigma_z(zz)) * 1.2533 / 5.0
+        zs.append(zz)
+    z1, z2 = zs
+
+    pts = np.c_[(pix[valid, 0] - intr.cx) / intr.fx * z[valid], (pix[valid, 1] - intr.cy) / intr.fy * z[valid],
+                z[valid]]
+    from ..estimators.position import box_radius
+
+    x, y, w, h = ol.bbox()
+    x0, y0 = max(x, 0.0), max(y, 0.0)
+    bbox = (x0, y0, min(x + w, W) - x0, min(y + h, H) - y0)
+    r_est, _ = box_radius(bbox, zc, intr, (H, W))
+    m = pts.mean(0)
+    shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
+    est = m + shift * m / np.linalg.norm(m)
+    if oracle:
+        u, v = intr.project(c)
+        phi, theta = phi_theta_from_axis(rotation[:, 0])
+        return Measurement(True, "", float(u), float(v), zc, phi, theta, tuple(p1), tuple(p2), z1, z2, c.copy(),
+                           float(np.prod(semi_axes) ** (1 / 3)), n_pix, truncated, source)
+    phi, theta = _phi_theta(p1, p2, z1, z2, zc, intr)
+    return Measurement(True, "", float(cen[0]), float(cen[1]), zc, phi, theta, tuple(p1), tuple(p2), z1, z2, est,
+                       r_est, n_pix, truncated, source)
+
+
+def frame_measurement(frame, mask: np.ndarray | None, *, method: str = "cap-mean", region: str = "mask",
+                      theta_mode: str = "metric", seed: int = 0) -> Measurement:
+    """Features of the target from a rendered RGB-D frame and its mask, through the project's estimators."""
+    from ..estimators import estimate_pose, estimate_position
+
+    if mask is None or not np.asarray(mask).any():
+        return _fail("target not detected", "estimators")
+    mask = np.asarray(mask, bool)
+    if mask.sum() < MIN_AREA_PX:
+        return _fail("target not in view", "estimators")
+    pose = estimate_pose(mask, frame.depth, frame.intrinsics, theta_mode=theta_mode)
+    if not pose.ok:
+        return _fail(f"pose: {pose.reason}", "estimators")
+    pos = estimate_position(frame, mask=mask, method=method, region=region, seed=seed)
+    if not pos.ok:
+        return _fail(f"position: {pos.reason}", "estimators")
+    return Measurement(True, "", pose.centroid[0], pose.centroid[1], pose.zc, pose.phi_deg, pose.theta_deg,
+                       pose.p1, pose.p2, pose.z1, pose.z2, np.asarray(pos.center, float), pos.radius_m,
+                       float(mask.sum()), bool(pose.truncated or pos.truncated), "estimators")

@@ -1,0 +1,179 @@
+"""Approach-direction evaluation: the ellipse rule (paper) and ellipse-depth (ours) against the sweep labels.
+
+Scored: fruits with visible_fraction >= 0.5 labelled left / front / right (:mod:`.protocol`); "blocked" fruits
+are run too and reported apart (what the estimator would do where no direction is free). Accuracy per
+peduncle category I / II / III, their mean (the paper's "Ave.", Table 2 of approach-direction-ellipse-yolov8.txt)
+and the overall accuracy, each with a seeded bootstrap 95 % interval. A failed estimate (ok=False, or no
+matching predicted mask) counts as a wrong answer and in ``failure_rate``.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..estimators.approach import classify_approach
+from ..labels import CATEGORIES
+from . import paper
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids
+from .bootstrap import N_RESAMPLES, bootstrap_ci, mean_of_groups_ci
+from .crop import fruit_crop
+from .protocol import DIRECTIONS, ApproachProtocol, Exclusions, bin_label, distance_bin
+
+METHODS = ("ellipse", "ellipse-depth")
+PRIMARY = "ellipse-depth"
+PRED_LABELS = DIRECTIONS + ("unknown",)
+
+
+class ApproachEvaluation(EvaluationResult):
+    """Result of :class:`ApproachEvaluator`; ``blocked`` holds the blocked fruits (not in ``per_fruit``)."""
+
+    task = "approach"
+
+    @property
+    def blocked(self) -> pd.DataFrame:
+        return self.extra_tables.get("blocked", pd.DataFrame())
+
+    def plot(self, out_dir) -> list[Path]:
+        from . import plots
+
+        return plots.approach_plots(self, Path(out_dir))
+
+
+class ApproachEvaluator(Evaluator):
+    """Runs each approach method on every scored fruit of each frame (one crop, masks decoded once)."""
+
+    task = "approach"
+
+    def __init__(self, methods=METHODS, *, protocol: ApproachProtocol | None = None, estimator_kwargs=None,
+                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
+        bad = [m for m in methods if m not in METHODS]
+        if bad or not methods:
+            raise ValueError(f"approach methods must be among {METHODS}, got {tuple(methods)}")
+        self.methods = tuple(methods)
+        self.protocol = protocol or ApproachProtocol()
+        self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
+        super().__init__()
+
+    def reset(self) -> None:
+        self._reset_common()
+        self.rows: list[dict] = []
+        self.blocked_rows: list[dict] = []
+        self.exclusions = Exclusions()
+        self.worst = {m: WorstK(self.gallery_k) for m in self.methods}
+
+    def _classify(self, frame, crop, fm, ped_full, method):
+        kw = dict(depth=crop.depth, intrinsics=crop.intrinsics, method=method, **self.estimator_kwargs)
+        r = classify_approach(crop.cut(fm.mask), crop.cut(ped_full), **kw)
+        if r.e_out is not None:
+            (cx, cy), (w, h), _ = r.e_out
+            rad = 0.5 * max(w, h) + 1
+            u, v = cx + crop.x0, cy + crop.y0
+            if not crop.contains_window(u - rad, v - rad, u + rad, v + rad, frame.depth.shape):
+                # E_out reaches past the crop: run on the full frame (exactly what the estimator would see)
+                kw.update(depth=frame.depth, intrinsics=frame.intrinsics)
+                r = classify_approach(fm.mask, ped_full, **kw)
+                r.extra["full_frame"] = True
+        return r
+
+    def process(self, sample, predictions=None) -> None:
+        fms = self._begin_frame(sample, predictions)
+        frame = sample.frame
+        for lab in sample.fruits:
+            if not self.exclusions.check(self.protocol.rules(lab)):
+                continue
+            fm = fms.fruit(lab.fruit_id)
+            row = fruit_ids(sample, lab, fm)
+            row["label"] = lab.approach
+            crop = fruit_crop(frame, fm.bbox) if fm.matched else None
+            for m in self.methods:
+                if crop is None:
+                    row.update({f"{m}.pred": "unknown", f"{m}.ok": False, f"{m}.correct": False,
+                                f"{m}.rule": "none", f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
+                    res = None
+                else:
+                    res = self._classify(frame, crop, fm, fms.peduncle(), m)
+                    row.update({f"{m}.pred": res.label, f"{m}.ok": bool(res.ok),
+                                f"{m}.correct": bool(res.ok and res.label == lab.approach), f"{m}.rule": res.rule,
+                                f"{m}.reason": res.reason, f"{m}.n_in": res.n_in, f"{m}.n_left": res.n_left,
+                                f"{m}.n_right": res.n_right, f"{m}.n_behind": res.n_behind})
+                if lab.approach != "blocked" and not row[f"{m}.correct"]:
+                    bad = (2.0 if not row[f"{m}.ok"] else 1.0) + lab.visible_fraction
+                    self.worst[m].offer(bad, lambda res=res, m=m: _gallery_item(sample, lab, fm, crop, res, fms,
+                                                                                 row[f"{m}.pred"]))
+            (self.blocked_rows if lab.approach == "blocked" else self.rows).append(row)
+
+    def result(self) -> ApproachEvaluation:
+        df = pd.DataFrame(self.rows)
+        blocked = pd.DataFrame(self.blocked_rows)
+        kw = dict(n_resamples=self.n_resamples, seed=self.seed)
+        methods = {m: _method_metrics(df, blocked, m, kw) for m in self.methods}
+        primary = PRIMARY if PRIMARY in methods else self.methods[0]
+        head = self._header(self.n_resamples, self.seed)
+        prot = {**self.exclusions.to_dict(), "n_scored": len(df), "n_blocked": len(blocked),
+                "rules": {"min_visible_fraction": self.protocol.min_visible, "labels": list(DIRECTIONS)}}
+        pm = methods[primary]
+        metrics = {**head, "protocol": prot, "primary": primary,
+                   "accuracy": pm["accuracy"], "ci95": pm["ci95"], "n": pm["n"], "confusion": pm["confusion"],
+                   "failure_rate": pm["failure_rate"], "methods": methods, "paper": paper.APPROACH}
+        return ApproachEvaluation(df, metrics, {m: w.items() for m, w in self.worst.items()},
+                                  {"blocked": blocked})
+
+
+def _gallery_item(sample, lab, fm, crop, res, fms, pred) -> dict:
+    """A small record to draw later: the crop's RGB, masks and ellipses (crop coordinates)."""
+    item = {"image_id": sample.image_id, "fruit_id": lab.fruit_id, "label": lab.approach, "pred": pred,
+            "category": lab.category, "rule": getattr(res, "rule", "none"), "rgb": None}
+    if crop is None:
+        return item
+    item.update(rgb=crop.frame.rgb.copy(), mask=crop.cut(fm.mask).copy(), peduncle=crop.cut(fms.peduncle()).copy())
+    if res is not None and res.e_base is not None:
+        dx, dy = (-crop.x0, -crop.y0) if res.extra.get("full_frame") else (0, 0)
+        item["ellipses"] = [((e[0][0] + dx, e[0][1] + dy), e[1], e[2]) for e in (res.e_base, res.e_in, res.e_out)]
+        item["n_in"], item["n_left"], item["n_right"] = res.n_in, res.n_left, res.n_right
+    return item
+
+
+def _acc(x: pd.Series | np.ndarray, kw) -> tuple[float | None, list | None, int]:
+    iv = bootstrap_ci(np.asarray(x, float), np.mean, **kw)
+    return iv.value, (None if iv.lo is None else [iv.lo, iv.hi]), iv.n
+
+
+def _method_metrics(df: pd.DataFrame, blocked: pd.DataFrame, m: str, kw) -> dict:
+    acc, ci, n, n_correct = {}, {}, {}, {}
+    correct = df[f"{m}.correct"].astype(float) if len(df) else pd.Series(dtype=float)
+    groups = []
+    for c in CATEGORIES:
+        x = correct[df["category"] == c] if len(df) else correct
+        groups.append(x.to_numpy())
+        acc[c], ci[c], n[c] = _acc(x, kw)
+        n_correct[c] = int(x.sum())
+    mean = mean_of_groups_ci(groups, **kw)
+    acc["mean"], ci["mean"], n["mean"] = mean.value, (None if mean.lo is None else [mean.lo, mean.hi]), mean.n
+    acc["overall"], ci["overall"], n["overall"] = _acc(correct, kw)
+    n_correct["overall"] = int(correct.sum())
+    ok = df[f"{m}.ok"].astype(bool) if len(df) else pd.Series(dtype=bool)
+    n_failed = int((~ok).sum())
+    matrix = [[int(((df["label"] == t) & (df[f"{m}.pred"] == p)).sum()) if len(df) else 0 for p in PRED_LABELS]
+              for t in DIRECTIONS]
+    by_rule = {}
+    if len(df):
+        for rule, g in df.groupby(f"{m}.rule", sort=True):
+            by_rule[str(rule)] = {"n": len(g), "accuracy": float(g[f"{m}.correct"].mean())}
+    by_dist = {}
+    if len(df):
+        bins = df["distance_m"].map(lambda d: distance_bin(d))
+        for b in sorted(set(bins)):
+            a, lohi, nb = _acc(correct[bins == b], kw)
+            by_dist[bin_label(*b)] = {"lo_m": b[0], "hi_m": b[1], "n": nb, "accuracy": a, "ci95": lohi}
+    reasons = Counter(df.loc[~ok, f"{m}.reason"]) if n_failed else Counter()
+    bpred = Counter(blocked[f"{m}.pred"]) if len(blocked) else Counter()
+    return {"accuracy": acc, "ci95": ci, "n": n, "n_correct": n_correct,
+            "failure_rate": (n_failed / len(df)) if len(df) else None, "n_failed": n_failed,
+            "failure_reasons": dict(reasons),
+            "confusion": {"rows_truth": list(DIRECTIONS), "cols_pred": list(PRED_LABELS), "matrix": matrix},
+            "by_rule": by_rule, "by_distance": by_dist,
+            "blocked_predicted": {p: int(bpred.get(p, 0)) for p in PRED_LABELS}}

@@ -1,0 +1,195 @@
+"""Pose evaluation: phi (eq. 1) and theta (eqs. 2 / 7) of hybrid-visual-servo-cherry-tomato.txt against the labels.
+
+Scored fruits: :class:`~.protocol.PoseProtocol` (elongated, >= 90 % visible, |theta| <= 60 deg). theta_mode
+variants: "metric" (default), "eq7", "eq2-pixels" (the literal eq. 2, what it costs) come from one estimator
+call (``PoseResult.theta_modes``); "spheroid" (ours) is a second call. Errors:
+
+* phi: ``conventions.axial_diff_deg(pred, label)`` (180-degree periodic), in [0, 90];
+* theta: both axes are sign-normalised to point down the image (a_y > 0; the estimator's P1 is the lower
+  point). When the predicted and labelled image directions differ by more than 90 deg before wrapping
+  (``cos(phi_pred - phi_label) < 0``, a near-horizontal axis whose "lower" end swapped), the two axes point
+  opposite ways and the predicted theta is negated before ``|pred - label|`` (``theta_flipped`` in the table).
+
+A failed estimate (ok=False or no matched mask) is excluded from the error statistics and counted in
+``failure_rate``.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..conventions import axial_diff_deg
+from ..estimators.pose import estimate_pose
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids
+from .bootstrap import N_RESAMPLES, bootstrap_stats, p90
+from .crop import fruit_crop
+from .protocol import Exclusions, PoseProtocol, bin_label, distance_bin, elongation, shape_of
+
+PAPER_MODES = ("metric", "eq7", "eq2-pixels")
+MODES = PAPER_MODES + ("spheroid",)
+PRIMARY = "metric"
+STATS = {"mae": np.mean, "median": np.median, "p90": p90}
+
+
+def theta_error(theta_pred: float, theta_label: float, phi_pred: float, phi_label: float) -> tuple[float, bool]:
+    """|theta error| (deg) after aligning the axis' sign with the label's (module doc); (error, flipped)."""
+    flipped = math.cos(math.radians(phi_pred - phi_label)) < 0.0
+    t = -theta_pred if flipped else theta_pred
+    return abs(t - theta_label), flipped
+
+
+class PoseEvaluation(EvaluationResult):
+    task = "pose"
+
+    def plot(self, out_dir) -> list[Path]:
+        from . import plots
+
+        return plots.pose_plots(self, Path(out_dir))
+
+
+class PoseEvaluator(Evaluator):
+    """phi / theta errors per theta_mode on the fruits the pose protocol scores."""
+
+    task = "pose"
+
+    def __init__(self, theta_modes=MODES, *, protocol: PoseProtocol | None = None, estimator_kwargs=None,
+                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
+        bad = [m for m in theta_modes if m not in MODES]
+        if bad or not theta_modes:
+            raise ValueError(f"theta modes must be among {MODES}, got {tuple(theta_modes)}")
+        self.modes = tuple(theta_modes)
+        self.protocol = protocol or PoseProtocol()
+        self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
+        super().__init__()
+
+    def reset(self) -> None:
+        self._reset_common()
+        self.rows: list[dict] = []
+        self.exclusions = Exclusions()
+        self.worst = {m: WorstK(self.gallery_k) for m in self.modes}
+
+    def _estimate(self, crop, mask_c) -> dict:
+        """mode -> (phi, theta, PoseResult) with one paper-mode call and, if asked, one spheroid call."""
+        out = {}
+        kw = dict(self.estimator_kwargs)
+        paper_modes = [m for m in self.modes if m in PAPER_MODES]
+        if paper_modes:
+            first = paper_modes[0]
+            r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=first, **kw)
+            for m in paper_modes:
+                if m == first or not r.ok:
+                    out[m] = (r.phi_deg, r.theta_deg, r)
+                elif m in r.theta_modes:
+                    out[m] = (r.phi_image_deg, float(r.theta_modes[m]), r)
+                else:  # an estimator without the shared table: ask it per mode
+                    rm = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=m, **kw)
+                    out[m] = (rm.phi_deg, rm.theta_deg, rm)
+        if "spheroid" in self.modes:
+            r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode="spheroid", **kw)
+            out["spheroid"] = (r.phi_deg, r.theta_deg, r)
+        return out
+
+    def process(self, sample, predictions=None) -> None:
+        fms = self._begin_frame(sample, predictions)
+        for lab in sample.fruits:
+            if not self.exclusions.check(self.protocol.rules(lab)):
+                continue
+            fm = fms.fruit(lab.fruit_id)
+            row = fruit_ids(sample, lab, fm)
+            row.update({"phi_label": round(lab.phi_deg, 4), "theta_label": round(lab.theta_deg, 4),
+                        "elongation": round(elongation(lab), 4), "shape": shape_of(lab)})
+            crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=4) if fm.matched else None
+            est = self._estimate(crop, crop.cut(fm.mask)) if crop is not None else {}
+            for m in self.modes:
+                if m not in est:
+                    row.update({f"{m}.ok": False, f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
+                    continue
+                phi, theta, r = est[m]
+                row.update({f"{m}.ok": bool(r.ok), f"{m}.reason": r.reason})
+                if not r.ok:
+                    continue
+                te, flipped = theta_error(theta, lab.theta_deg, phi, lab.phi_deg)
+                pe = axial_diff_deg(phi, lab.phi_deg)
+                row.update({f"{m}.phi_pred": round(phi, 4), f"{m}.theta_pred": round(theta, 4),
+                            f"{m}.phi_err_deg": round(pe, 4), f"{m}.theta_err_deg": round(te, 4),
+                            f"{m}.theta_flipped": flipped})
+                self.worst[m].offer(max(pe, te), lambda r=r, m=m, phi=phi, theta=theta, pe=pe, te=te: _gallery_item(
+                    sample, lab, fm, crop, r, m, phi, theta, pe, te))
+            self.rows.append(row)
+
+    def result(self) -> PoseEvaluation:
+        df = pd.DataFrame(self.rows)
+        kw = dict(n_resamples=self.n_resamples, seed=self.seed)
+        modes = {m: _mode_metrics(df, m, kw) for m in self.modes}
+        primary = PRIMARY if PRIMARY in modes else self.modes[0]
+        p = self.protocol
+        prot = {**self.exclusions.to_dict(), "n_scored": len(df),
+                "rules": {"min_elongation": p.min_elongation, "min_visible_fraction": p.min_visible,
+                          "max_abs_theta_deg": p.max_abs_theta_deg}}
+        pm = modes[primary]
+        top = {k: pm[k] for k in ("phi_mae_deg", "phi_median_deg", "phi_p90_deg", "theta_mae_deg",
+                                   "theta_median_deg", "theta_p90_deg", "ci95", "n", "n_ok", "failure_rate")}
+        metrics = {**self._header(self.n_resamples, self.seed), "protocol": prot, "primary": primary, **top,
+                   "modes": modes, "paper": {"source": "hybrid-visual-servo-cherry-tomato.txt",
+                                             "note": "the paper reports no pose error figures"}}
+        return PoseEvaluation(df, metrics, {m: w.items() for m, w in self.worst.items()})
+
+
+def _gallery_item(sample, lab, fm, crop, r, mode, phi, theta, pe, te) -> dict:
+    return {"image_id": sample.image_id, "fruit_id": lab.fruit_id, "mode": mode, "rgb": crop.frame.rgb.copy(),
+            "mask": crop.cut(fm.mask).copy(), "centroid": r.centroid, "p1": r.p1, "p2": r.p2,
+            "phi_pred": phi, "theta_pred": theta, "phi_label": lab.phi_deg, "theta_label": lab.theta_deg,
+            "phi_err": pe, "theta_err": te, "shape": shape_of(lab)}
+
+
+def _errors_block(g: pd.DataFrame, m: str, kw) -> dict:
+    out = {}
+    ci = {}
+    for q in ("phi", "theta"):
+        col = f"{m}.{q}_err_deg"
+        vals = g[col].dropna().to_numpy(float) if col in g else np.zeros(0)
+        ivs = bootstrap_stats(vals, STATS, **kw)
+        for s, iv in ivs.items():
+            out[f"{q}_{s}_deg"] = iv.value
+            ci[f"{q}_{s}_deg"] = None if iv.lo is None else [iv.lo, iv.hi]
+    out["ci95"] = ci
+    return out
+
+
+def _mode_metrics(df: pd.DataFrame, m: str, kw) -> dict:
+    n = len(df)
+    ok = df[f"{m}.ok"].astype(bool) if n else pd.Series(dtype=bool)
+    good = df[ok] if n else df
+    block = _errors_block(good, m, kw)
+    n_ok = int(ok.sum())
+    res = {**block, "n": n, "n_ok": n_ok, "failure_rate": (1 - n_ok / n) if n else None,
+           "failure_reasons": dict(Counter(df.loc[~ok, f"{m}.reason"])) if n else {}}
+    if n_ok:
+        t_pred = good[f"{m}.theta_pred"].to_numpy(float)
+        t_lab = good["theta_label"].to_numpy(float)
+        flips = good[f"{m}.theta_flipped"].astype(bool).to_numpy()
+        t_al = np.where(flips, -t_pred, t_pred)
+        den = float((t_lab * t_lab).sum())
+        res["theta_gain"] = float((t_al * t_lab).sum() / den) if den > 0 else None  # slope through 0: pred ~ g label
+        res["theta_sign_flips"] = int(flips.sum())
+        res["theta_bias_deg"] = float(np.mean(t_al - t_lab))
+    for key, col in (("by_shape", "shape"), ("by_fruit_type", "fruit_type")):
+        res[key] = {str(k): {"n": len(g), **_small(g, m)} for k, g in good.groupby(col, sort=True)} if n_ok else {}
+    res["by_distance"] = {}
+    if n_ok:
+        bins = good["distance_m"].map(lambda d: distance_bin(d))
+        for b in sorted(set(bins)):
+            g = good[bins == b]
+            res["by_distance"][bin_label(*b)] = {"lo_m": b[0], "hi_m": b[1], "n": len(g), **_small(g, m)}
+    return res
+
+
+def _small(g: pd.DataFrame, m: str) -> dict:
+    return {"phi_mae_deg": float(g[f"{m}.phi_err_deg"].mean()), "theta_mae_deg": float(g[f"{m}.theta_err_deg"].mean()),
+            "phi_median_deg": float(g[f"{m}.phi_err_deg"].median()),
+            "theta_median_deg": float(g[f"{m}.theta_err_deg"].median())}

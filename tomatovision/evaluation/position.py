@@ -1,0 +1,254 @@
+"""Position evaluation: fruit-centre error of each method x region (soft-gripper-faster-rcnn-sphere-fit.txt III.B).
+
+Scored: fruits with visible_fraction >= 0.5. Error = Euclidean distance of the estimated and labelled centres
+(mm); bias = mean signed error along the line of sight to the labelled centre (mm, + = too far). Statistics
+overall, in the headline range 0.15-0.5 m and per 10 cm bin of the fruit's distance, each beside the noise
+floor: the Cramér-Rao bound of the centre under the dataset camera's depth-noise model, from the fruit's
+visible pixels with depth (:func:`~tomatovision.estimators.noise_floor.noise_floor`; median of the per-fruit
+median-error equivalents, and the RMS of the per-fruit RMSE bounds). A failed estimate (ok=False or no
+matched mask) is left out of the error statistics and counted in ``failure_rate``.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..camera import CAMERA_MODELS
+from ..estimators.noise_floor import noise_floor
+from ..estimators.position import METHODS as POSITION_METHODS
+from ..estimators.position import REGIONS, estimate_position
+from ..synth.noise import DepthNoiseModel
+from . import paper
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids
+from .bootstrap import N_RESAMPLES, bootstrap_stats, p90, rmse
+from .crop import fruit_crop
+from .protocol import Exclusions, PositionProtocol, bin_label, distance_bin
+
+METHODS = tuple(POSITION_METHODS)  # bbox-mean (paper), cap-mean, sphere-lsq, sphere-ransac
+STATS = {"median_mm": np.median, "mean_mm": np.mean, "rmse_mm": rmse, "p90_mm": p90}
+MAX_FAILURE_FOR_BEST = 0.05  # the headline "best" method must estimate at least 95 % of the fruits in range
+
+
+def combo(method: str, region: str) -> str:
+    return f"{method}/{region}"
+
+
+class PositionEvaluation(EvaluationResult):
+    task = "position"
+
+    def plot(self, out_dir) -> list[Path]:
+        from . import plots
+
+        return plots.position_plots(self, Path(out_dir))
+
+
+class PositionEvaluator(Evaluator):
+    """Centre errors of every method x region, with the per-fruit noise floor beside them.
+
+    camera: depth-noise model name used when an image's ``intrinsics.model`` is not a known camera (the runner
+    passes the dataset's ``info.camera``); noise_scale multiplies its RMS (``info.noise_scale``).
+    """
+
+    task = "position"
+
+    def __init__(self, methods=METHODS, regions=REGIONS, *, protocol: PositionProtocol | None = None,
+                 camera: str | None = None, noise_scale: float = 1.0, noise_floor_samples: int = 20000,
+                 estimator_kwargs=None, n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
+        bad = [m for m in methods if m not in METHODS] + [r for r in regions if r not in REGIONS]
+        if bad or not methods or not regions:
+            raise ValueError(f"methods must be among {METHODS} and regions among {REGIONS}, got "
+                             f"{tuple(methods)} x {tuple(regions)}")
+        self.methods, self.regions = tuple(methods), tuple(regions)
+        self.protocol = protocol or PositionProtocol()
+        self.camera, self.noise_scale = camera, float(noise_scale)
+        self.noise_floor_samples = int(noise_floor_samples)
+        self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
+        super().__init__()
+
+    @property
+    def combos(self) -> list[str]:
+        return [combo(m, r) for m in self.methods for r in self.regions]
+
+    def reset(self) -> None:
+        self._reset_common()
+        self.rows: list[dict] = []
+        self.exclusions = Exclusions()
+        self.worst = {c: WorstK(self.gallery_k) for c in self.combos}
+        self._noise: dict[str, DepthNoiseModel | None] = {}
+        self.noise_cameras: Counter = Counter()
+
+    def noise_model(self, intrinsics) -> tuple[DepthNoiseModel | None, str]:
+        """The depth-noise model of an image: its intrinsics.model, else the dataset camera; (None, why) if unknown."""
+        name = intrinsics.model if intrinsics.model in CAMERA_MODELS else self.camera
+        if name not in CAMERA_MODELS:
+            return None, (f"no noise model: intrinsics.model {intrinsics.model!r} and dataset camera "
+                          f"{self.camera!r} are not known cameras {sorted(CAMERA_MODELS)}")
+        if name not in self._noise:
+            self._noise[name] = DepthNoiseModel.for_camera(name, self.noise_scale)
+        return self._noise[name], name
+
+    def process(self, sample, predictions=None) -> None:
+        fms = self._begin_frame(sample, predictions)
+        frame = sample.frame
+        noise, cam = self.noise_model(frame.intrinsics)
+        for lab in sample.fruits:
+            if not self.exclusions.check(self.protocol.rules(lab)):
+                continue
+            fm = fms.fruit(lab.fruit_id)
+            row = fruit_ids(sample, lab, fm)
+            c_true = np.asarray(lab.center, float)
+            los = c_true / np.linalg.norm(c_true)
+            row.update({"x_label": lab.center[0], "y_label": lab.center[1], "z_label": lab.center[2],
+                        "radius_label_m": lab.radius_m})
+            row.update(self._floor(sample, fms, lab, noise, cam))
+            crop = fruit_crop(frame, fm.bbox, grow=0.0, pad=2) if fm.matched else None
+            for m in self.methods:
+                for reg in self.regions:
+                    k = combo(m, reg)
+                    if crop is None:
+                        row.update({f"{k}.ok": False, f"{k}.reason": "no predicted fruit matched (IoU >= 0.5)"})
+                        self.worst[k].offer(1e9, lambda k=k: _gallery_item(sample, lab, None, None, None, k))
+                        continue
+                    r = estimate_position(crop.frame, mask=crop.cut(fm.mask), bbox=crop.box(fm.bbox), method=m,
+                                          region=reg, seed=self.seed, **self.estimator_kwargs)
+                    row.update({f"{k}.ok": bool(r.ok), f"{k}.reason": r.reason})
+                    if not r.ok:
+                        self.worst[k].offer(1e9, lambda k=k, r=r: _gallery_item(sample, lab, fm, crop, r, k))
+                        continue
+                    e = np.asarray(r.center, float) - c_true
+                    err, bias = 1000.0 * float(np.linalg.norm(e)), 1000.0 * float(e @ los)
+                    row.update({f"{k}.x": r.center[0], f"{k}.y": r.center[1], f"{k}.z": r.center[2],
+                                f"{k}.radius_m": r.radius_m, f"{k}.err_mm": round(err, 4),
+                                f"{k}.los_err_mm": round(bias, 4), f"{k}.n_points": r.n_points,
+                                f"{k}.n_inliers": r.n_inliers})
+                    self.worst[k].offer(err, lambda k=k, r=r: _gallery_item(sample, lab, fm, crop, r, k))
+            self.rows.append(row)
+
+    def _floor(self, sample, fms, lab, noise, cam) -> dict:
+        """Per-fruit noise floor from the ground-truth visible pixels that have depth."""
+        out = {"noise_camera": cam if noise is not None else None, "floor_ok": False, "floor_median_mm": None,
+               "floor_rmse_mm": None, "floor_pixels": 0}
+        if noise is None:
+            out["floor_reason"] = cam
+            return out
+        self.noise_cameras[cam] += 1
+        gt = fms.gt_fruit(lab.fruit_id)
+        inst = sample.instances.by_fruit(lab.fruit_id)
+        if gt is None or inst is None:
+            out["floor_reason"] = "no ground-truth mask"
+            return out
+        crop = fruit_crop(sample.frame, inst.bbox, grow=0.0, pad=2)
+        sel = crop.cut(gt) & (crop.depth > 0)
+        nf = noise_floor(lab, crop.intrinsics, noise, mask=sel, n_samples=self.noise_floor_samples, seed=self.seed)
+        out.update({"floor_ok": bool(nf.ok), "floor_pixels": nf.n_pixels, "floor_reason": nf.reason})
+        if nf.ok:
+            out.update({"floor_median_mm": round(nf.median_mm, 5), "floor_rmse_mm": round(nf.rmse_mm, 5)})
+        return out
+
+    def result(self) -> PositionEvaluation:
+        df = pd.DataFrame(self.rows)
+        kw = dict(n_resamples=self.n_resamples, seed=self.seed)
+        p = self.protocol
+        methods = {k: _combo_metrics(df, k, p, kw) for k in self.combos}
+        best = _best(methods)
+        floor_all = _floor_stats(df[df["floor_ok"].astype(bool)] if len(df) else df)
+        prot = {**self.exclusions.to_dict(), "n_scored": len(df),
+                "rules": {"min_visible_fraction": p.min_visible, "headline_range_m": list(p.headline_range_m),
+                          "bin_m": p.bin_m}}
+        headline = {"range_m": list(p.headline_range_m), "best": best}
+        if best is not None:
+            h = methods[best]["headline"]
+            headline.update({k: h[k] for k in ("median_mm", "mean_mm", "rmse_mm", "bias_mm", "n", "n_ok",
+                                                "failure_rate", "noise_floor_median_mm", "ratio_to_floor")})
+            headline["ci95"] = h["ci95"]
+        paper_cmp = dict(paper.POSITION)
+        same = combo(paper.POSITION["method"], paper.POSITION["region"])
+        if same in methods:
+            paper_cmp["ours_same_method"] = {"combo": same, "mean_mm": methods[same]["mean_mm"],
+                                             "ci95": methods[same]["ci95"]["mean_mm"]}
+        metrics = {**self._header(self.n_resamples, self.seed), "protocol": prot,
+                   "noise_model": {"cameras": dict(self.noise_cameras), "noise_scale": self.noise_scale,
+                                   "fallback_camera": self.camera, **floor_all},
+                   "headline": headline, "methods": methods, "paper": paper_cmp}
+        return PositionEvaluation(df, metrics, {k: w.items() for k, w in self.worst.items()})
+
+
+def _gallery_item(sample, lab, fm, crop, r, k) -> dict:
+    item = {"image_id": sample.image_id, "fruit_id": lab.fruit_id, "combo": k, "rgb": None,
+            "label_center": tuple(lab.center), "label_radius": lab.radius_m, "ok": bool(r is not None and r.ok),
+            "reason": "no predicted fruit matched" if r is None else r.reason}
+    if crop is not None:
+        item.update(rgb=crop.frame.rgb.copy(), mask=crop.cut(fm.mask).copy(), intrinsics=crop.intrinsics)
+        if r is not None and r.ok:
+            item.update(center=tuple(r.center), radius=r.radius_m,
+                        err_mm=1000.0 * float(np.linalg.norm(np.subtract(r.center, lab.center))))
+    return item
+
+
+def _floor_stats(g: pd.DataFrame) -> dict:
+    med = g["floor_median_mm"].dropna().to_numpy(float) if len(g) else np.zeros(0)
+    rms = g["floor_rmse_mm"].dropna().to_numpy(float) if len(g) else np.zeros(0)
+    return {"noise_floor_median_mm": float(np.median(med)) if len(med) else None,
+            "noise_floor_rmse_mm": float(np.sqrt(np.mean(rms * rms))) if len(rms) else None,
+            "noise_floor_n": int(len(med))}
+
+
+def _block(g: pd.DataFrame, k: str, kw) -> dict:
+    """Error statistics with intervals over the fruits of ``g`` (failed estimates counted, not averaged)."""
+    n = len(g)
+    ok = g[f"{k}.ok"].astype(bool) if n else pd.Series(dtype=bool)
+    good = g[ok] if n else g
+    err = good[f"{k}.err_mm"].to_numpy(float) if len(good) else np.zeros(0)
+    los = good[f"{k}.los_err_mm"].to_numpy(float) if len(good) else np.zeros(0)
+    ivs = bootstrap_stats(err, STATS, **kw)
+    biv = bootstrap_stats(los, {"bias_mm": np.mean}, **kw)["bias_mm"]
+    out = {s: iv.value for s, iv in ivs.items()}
+    out["bias_mm"] = biv.value
+    out["ci95"] = {s: (None if iv.lo is None else [iv.lo, iv.hi]) for s, iv in {**ivs, "bias_mm": biv}.items()}
+    n_ok = int(ok.sum())
+    out.update({"n": n, "n_ok": n_ok, "failure_rate": (1 - n_ok / n) if n else None})
+    fl = _floor_stats(good[good["floor_ok"].astype(bool)] if len(good) else good)
+    out.update(fl)
+    f = fl["noise_floor_median_mm"]
+    out["ratio_to_floor"] = (out["median_mm"] / f) if (out["median_mm"] is not None and f) else None
+    return out
+
+
+def _combo_metrics(df: pd.DataFrame, k: str, p: PositionProtocol, kw) -> dict:
+    res = _block(df, k, kw)
+    n = len(df)
+    ok = df[f"{k}.ok"].astype(bool) if n else pd.Series(dtype=bool)
+    res["failure_reasons"] = dict(Counter(df.loc[~ok, f"{k}.reason"])) if n else {}
+    lo, hi = p.headline_range_m
+    in_range = (df["distance_m"] >= lo) & (df["distance_m"] < hi) if n else pd.Series(dtype=bool)
+    res["headline"] = _block(df[in_range] if n else df, k, kw)
+    res["by_distance"] = {}
+    if n:
+        bins = df["distance_m"].map(lambda d: distance_bin(d, p.bin_m))
+        for b in sorted(set(bins)):
+            res["by_distance"][bin_label(*b)] = {"lo_m": b[0], "hi_m": b[1], **_block(df[bins == b], k, kw)}
+    return res
+
+
+def _best(methods: dict) -> str | None:
+    """The combination of smallest headline median among those failing on <= 5 % of the fruits in range."""
+    cand = [(v["headline"]["median_mm"], k) for k, v in methods.items()
+            if v["headline"]["median_mm"] is not None and (v["headline"]["failure_rate"] or 0) <= MAX_FAILURE_FOR_BEST]
+    if not cand:
+        cand = [(v["headline"]["median_mm"], k) for k, v in methods.items() if v["headline"]["median_mm"] is not None]
+    return min(cand)[1] if cand else None
+
+
+def sphere_circle(center, radius: float, intrinsics) -> tuple[tuple[float, float], float] | None:
+    """Image circle (centre px, radius px) approximating a sphere's outline (exact on the optical axis)."""
+    c = np.asarray(center, float)
+    d2 = float(c @ c) - radius * radius
+    if c[2] <= 0 or d2 <= 0:
+        return None
+    u, v = intrinsics.project(c)
+    return (float(u), float(v)), float(0.5 * (intrinsics.fx + intrinsics.fy) * radius / math.sqrt(d2))

@@ -1,0 +1,115 @@
+"""Plain-text tables of evaluation results (what the CLI prints and ``str(result)`` returns)."""
+from __future__ import annotations
+
+import pandas as pd
+
+from ..labels import CATEGORIES
+
+
+def fmt(value, ci=None, digits: int = 3) -> str:
+    """``value [lo, hi]`` with ``digits`` decimals; "-" for a missing value."""
+    if value is None:
+        return "-"
+    s = f"{value:.{digits}f}"
+    if ci:
+        s += f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+    return s
+
+
+def _table(rows: dict[str, dict[str, str]]) -> str:
+    df = pd.DataFrame(rows).T.fillna("")
+    return df.to_string()
+
+
+def _header(m: dict) -> str:
+    where = ", ".join(f"{k} {m[k]}" for k in ("dataset", "split") if m.get(k))
+    s = f"{m['task']} ({where}{', ' if where else ''}masks {m.get('masks')}, {m.get('n_frames')} frames)"
+    p = m.get("protocol", {})
+    excl = ", ".join(f"{k}: {v}" for k, v in p.get("excluded_by_rule", {}).items())
+    s += f"\nscored {p.get('n_scored')} of {p.get('n_fruits')} fruits (excluded {p.get('n_excluded')}; {excl})"
+    if "matching" in m:
+        mt = m["matching"]
+        s += (f"\nmatching: {mt['predicted_fruits']} predicted fruits, {mt['unmatched_predictions']} unmatched "
+              f"(IoU >= {mt['iou_threshold']})")
+    return s
+
+
+def format_approach(m: dict) -> str:
+    rows = {}
+    paper = m.get("paper", {}).get("accuracy", {})
+    names = list(m["methods"])
+    for key in list(CATEGORIES) + ["mean", "overall"]:
+        n = m["methods"][names[0]]["n"].get(key)
+        label = f"{key} (n={n})" if key in CATEGORIES else f"{key} (n={n})"
+        r = {}
+        for name in names:
+            mm = m["methods"][name]
+            tag = "paper method" if name == "ellipse" else "ours"
+            r[f"{name} ({tag})"] = fmt(mm["accuracy"].get(key), mm["ci95"].get(key))
+        r["paper Table 2"] = fmt(paper.get(key)) if key in paper else "-"
+        rows[label] = r
+    rows["failure rate"] = {**{f"{k} ({'paper method' if k == 'ellipse' else 'ours'})":
+                               fmt(v["failure_rate"]) for k, v in m["methods"].items()}, "paper Table 2": "-"}
+    out = [_header(m), f"blocked fruits (reported apart): {m['protocol'].get('n_blocked')}", "",
+           "accuracy [95 % bootstrap CI]", _table(rows)]
+    pm = m["methods"][m["primary"]]
+    conf = pd.DataFrame(pm["confusion"]["matrix"], index=[f"true {t}" for t in pm["confusion"]["rows_truth"]],
+                        columns=pm["confusion"]["cols_pred"])
+    out += ["", f"confusion ({m['primary']}):", conf.to_string()]
+    return "\n".join(out)
+
+
+def format_pose(m: dict) -> str:
+    rows = {}
+    for key, label in (("phi_mae_deg", "phi MAE (deg)"), ("phi_median_deg", "phi median"), ("phi_p90_deg", "phi P90"),
+                       ("theta_mae_deg", "theta MAE (deg)"), ("theta_median_deg", "theta median"),
+                       ("theta_p90_deg", "theta P90")):
+        rows[label] = {mode: fmt(v.get(key), v["ci95"].get(key), 2) for mode, v in m["modes"].items()}
+        rows[label]["paper"] = "-"
+    rows["theta gain (pred/label)"] = {mode: fmt(v.get("theta_gain"), None, 2) for mode, v in m["modes"].items()}
+    rows["failure rate"] = {mode: fmt(v.get("failure_rate")) for mode, v in m["modes"].items()}
+    rows["n scored / ok"] = {mode: f"{v['n']} / {v['n_ok']}" for mode, v in m["modes"].items()}
+    for r in rows.values():
+        r.setdefault("paper", "-")
+    return "\n".join([_header(m), "", "pose errors by theta_mode [95 % bootstrap CI] (the paper reports none)",
+                      _table(rows)])
+
+
+def format_position(m: dict) -> str:
+    rows = {}
+    for k, v in m["methods"].items():
+        h = v["headline"]
+        rows[k] = {"median mm": fmt(v["median_mm"], v["ci95"]["median_mm"], 1), "mean mm": fmt(v["mean_mm"], None, 1),
+                   "rmse mm": fmt(v["rmse_mm"], None, 1), "bias mm": fmt(v["bias_mm"], None, 1),
+                   "fail": fmt(v["failure_rate"], None, 3),
+                   f"median {h_range(m)}": fmt(h["median_mm"], h["ci95"]["median_mm"], 1),
+                   "floor": fmt(h["noise_floor_median_mm"], None, 2), "x floor": fmt(h["ratio_to_floor"], None, 1)}
+    p = m.get("paper", {})
+    if p:
+        scenes = ", ".join(f"{s} {d['error_mm']}" for s, d in p["scenes"].items())
+        rows[f"paper ({p['method']}/{p['region']})"] = {"mean mm": f"{p['range_mm'][0]}-{p['range_mm'][1]}"}
+    out = [_header(m), "", f"centre error (mm) [95 % bootstrap CI]; floor = noise floor median in {h_range(m)}",
+           _table(rows)]
+    if p:
+        out.append(f"paper Table I mean error per scene (mm): {scenes}")
+    best = m["headline"].get("best")
+    if best:
+        h = m["headline"]
+        out += ["", f"headline ({h_range(m)}): best {best} median {fmt(h['median_mm'], h['ci95']['median_mm'], 2)} mm"
+                    f" (n={h['n_ok']}), noise floor {fmt(h['noise_floor_median_mm'], None, 2)} mm,"
+                    f" ratio {fmt(h['ratio_to_floor'], None, 2)}"]
+        bins = {b: {"n": str(v["n"]), "median mm": fmt(v["median_mm"], v["ci95"]["median_mm"], 1),
+                    "bias mm": fmt(v["bias_mm"], None, 1), "floor mm": fmt(v["noise_floor_median_mm"], None, 2),
+                    "fail": fmt(v["failure_rate"], None, 3)} for b, v in m["methods"][best]["by_distance"].items()}
+        out += [f"{best} by distance (m):", _table(bins)]
+    return "\n".join(out)
+
+
+def h_range(m: dict) -> str:
+    lo, hi = m["headline"]["range_m"]
+    return f"{lo:g}-{hi:g} m"
+
+
+def format_result(result) -> str:
+    m = result.metrics
+    return {"approach": format_approach, "pose": format_pose, "position": format_position}[m["task"]](m)

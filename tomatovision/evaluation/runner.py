@@ -1,0 +1,120 @@
+"""Run evaluators over a dataset: each frame is decoded once, its masks matched once, every evaluator fed."""
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterable
+
+from ..data import Dataset, DatasetError, load
+from ..data.cards import resolve
+from .approach import ApproachEvaluator
+from .base import EvaluationResult, Evaluator
+from .matching import gt_masks, matched_masks
+from .pose import PoseEvaluator
+from .position import PositionEvaluator
+
+
+class MasksUnavailable(ValueError):
+    """``masks`` names a model that cannot be had (no model zoo yet, unknown name, failed load)."""
+
+
+def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
+    """A Dataset (or a folder / card name, resolved and loaded) cut to ``split``; and its context for reports."""
+    if isinstance(data, Dataset):
+        ds, name = data, str(data.root)
+    else:
+        path = resolve(data).resolve()  # absolute: the loader joins a relative root twice
+        ds, name = load(path, check_images=False), str(data)  # bad files still raise DatasetError on read
+    sub = ds.split(split)
+    info = ds.doc.get("info", {})
+    ctx = {"dataset": info.get("card") or name, "dataset_path": str(ds.root), "split": split or "all",
+           "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0))}
+    return sub, ctx
+
+
+def load_model(name: str):
+    """``tomatovision.models.get(name)``, imported lazily; MasksUnavailable with the reason otherwise."""
+    try:
+        from .. import models
+    except ImportError as e:
+        raise MasksUnavailable(f"--masks {name!r}: the model zoo (tomatovision.models) is not available ({e}); "
+                               "use --masks gt") from None
+    get = getattr(models, "get", None)
+    if get is None:
+        raise MasksUnavailable(f"--masks {name!r}: tomatovision.models has no get(name) yet; use --masks gt")
+    try:
+        return get(name)
+    except Exception as e:  # unknown name, missing weights, optional dependency: all user-facing
+        raise MasksUnavailable(f"--masks {name!r}: cannot load the model: {type(e).__name__}: {e}") from None
+
+
+def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
+        progress: bool = False, score_threshold: float | None = None) -> list[EvaluationResult]:
+    """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
+
+    masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, or a model object with
+    ``predict(frame) -> Instances``; model predictions are matched to the ground truth (:mod:`.matching`) at
+    ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
+    """
+    evaluators = list(evaluators)
+    ds, ctx = open_dataset(data, split)
+    needs_depth = any(isinstance(e, (PoseEvaluator, PositionEvaluator)) for e in evaluators)
+    if needs_depth and not ds.has_depth:
+        raise DatasetError(ds.annotations_path, "images[].depth_file", "pose and position need depth images; "
+                           "some images of this dataset have none")
+    model, source = None, "gt"
+    if not (isinstance(masks, str) and masks == "gt"):
+        model = load_model(masks) if isinstance(masks, str) else masks
+        source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
+        thr = score_threshold if score_threshold is not None else float(getattr(model, "score_threshold", 0.5))
+        ctx["score_threshold"] = thr
+    for e in evaluators:
+        e.reset()
+        e.context = dict(ctx)
+        if isinstance(e, PositionEvaluator):
+            e.camera = e.camera or ctx.get("camera")
+            e.noise_scale = ctx.get("noise_scale", e.noise_scale)
+    records = ds.images if limit is None else ds.images[: int(limit)]
+    from tqdm import tqdm
+
+    for rec in tqdm(records, desc="evaluate", unit="frame", disable=not progress):
+        sample = ds.sample(rec)
+        if model is None:
+            fms = gt_masks(sample.instances)
+        else:
+            fms = matched_masks(sample.instances, model.predict(sample.frame), source=source, score_threshold=thr)
+        for e in evaluators:
+            e.process(sample, fms)
+    return [e.result() for e in evaluators]
+
+
+def _one(evaluator: Evaluator, data, split, masks, limit, progress, out) -> EvaluationResult:
+    (res,) = run([evaluator], data, split=split, masks=masks, limit=limit, progress=progress)
+    if out is not None:
+        res.save(Path(out))
+    return res
+
+
+def evaluate_approach(data, *, split: str | None = "test", masks="gt", methods=("ellipse", "ellipse-depth"),
+                      seed: int = 0, n_resamples: int = 2000, limit: int | None = None, progress: bool = False,
+                      out=None, **kw):
+    """Approach accuracy (:class:`ApproachEvaluator`); writes metrics.json, per_fruit.csv and plots to ``out``."""
+    ev = ApproachEvaluator(methods, seed=seed, n_resamples=n_resamples, **kw)
+    return _one(ev, data, split, masks, limit, progress, out)
+
+
+def evaluate_pose(data, *, split: str | None = "test", masks="gt", theta_modes=("metric", "eq7", "eq2-pixels",
+                  "spheroid"), seed: int = 0, n_resamples: int = 2000, limit: int | None = None, progress: bool = False,
+                  out=None, **kw):
+    """phi / theta errors per theta_mode (:class:`PoseEvaluator`)."""
+    ev = PoseEvaluator(theta_modes, seed=seed, n_resamples=n_resamples, **kw)
+    return _one(ev, data, split, masks, limit, progress, out)
+
+
+def evaluate_position(data, *, split: str | None = "test", masks="gt", methods=None, regions=("mask", "box"),
+                      seed: int = 0, n_resamples: int = 2000, limit: int | None = None, progress: bool = False,
+                      out=None, **kw):
+    """Centre errors per method x region with the noise floor (:class:`PositionEvaluator`)."""
+    from .position import METHODS
+
+    ev = PositionEvaluator(methods or METHODS, regions, seed=seed, n_resamples=n_resamples, **kw)
+    return _one(ev, data, split, masks, limit, progress, out)

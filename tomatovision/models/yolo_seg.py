@@ -1,0 +1,154 @@
+"""``yolo-seg``: ultralytics YOLOv8-seg (n size by default) with classes fruit / peduncle / main_stem
+(approach-direction-ellipse-yolov8.txt).
+
+ultralytics is AGPL-3.0, so it is the optional extra ``tomatovision[yolo]``, installed without its
+dependencies (it requires opencv-python, which clashes with opencv-python-headless): ``make yolo``, i.e.
+``pip install --no-deps ultralytics==8.4.190 ultralytics-thop==2.2.3 polars==2.2.0 polars-runtime-32==2.2.0``.
+``configure_offline`` runs before ultralytics is imported: no network attempt, no auto-install, settings
+in the project's ``.cache/ultralytics`` with ``sync=False`` and a local ``Arial.ttf`` (matplotlib's
+DejaVuSans) so that plotting never downloads a font.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+import numpy as np
+
+from ..frame import RGBDFrame
+from ..instances import Instance, Instances
+from . import weights as W
+from .base import Model, ModelError, as_rgb
+
+CLASSES = ("fruit", "peduncle", "main_stem")
+SIZES = ("n", "s", "m", "l", "x")
+INSTALL_HINT = ("yolo-seg needs the optional extra tomatovision[yolo] (ultralytics, AGPL-3.0): run 'make yolo', "
+                "or '.venv/bin/pip install --no-deps ultralytics==8.4.190 ultralytics-thop==2.2.3 polars==2.2.0 "
+                "polars-runtime-32==2.2.0' (--no-deps keeps opencv-python-headless the only OpenCV)")
+REPO = Path(__file__).resolve().parents[2]
+FONTS = ("Arial.ttf", "Arial.Unicode.ttf")
+
+
+def config_dir() -> Path:
+    """$YOLO_CONFIG_DIR, or the project-local <repo>/.cache/ultralytics."""
+    return Path(os.environ.get("YOLO_CONFIG_DIR") or REPO / ".cache" / "ultralytics")
+
+
+def configure_offline() -> Path:
+    """Set YOLO_OFFLINE=1, YOLO_AUTOINSTALL=0 and YOLO_CONFIG_DIR, put the fonts ultralytics would download
+    into that folder, and (once ultralytics is importable) set ``sync=False``. Returns the config folder."""
+    import sys
+
+    d = config_dir()
+    d.mkdir(parents=True, exist_ok=True)
+    if "ultralytics" not in sys.modules:
+        os.environ["YOLO_OFFLINE"] = "1"
+        os.environ["YOLO_AUTOINSTALL"] = "0"
+        os.environ["YOLO_CONFIG_DIR"] = str(d)
+    import matplotlib
+
+    src = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
+    for name in FONTS:
+        if not (d / name).is_file():
+            shutil.copyfile(src, d / name)
+    if ultralytics_available():
+        from ultralytics import settings
+
+        if settings.get("sync", True):
+            settings.update(sync=False)
+    return d
+
+
+def ultralytics_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("ultralytics") is not None
+
+
+def require_ultralytics():
+    """Import ultralytics offline; ModelError with the install command when it is missing."""
+    if not ultralytics_available():
+        raise ModelError(INSTALL_HINT)
+    configure_offline()
+    import ultralytics
+
+    return ultralytics
+
+
+def new_yolo(size: str = "n", classes=CLASSES):
+    """A randomly initialised YOLOv8-seg of the given size with ``classes`` (built from ultralytics' yaml)."""
+    require_ultralytics()
+    from ultralytics import YOLO
+    from ultralytics.nn.tasks import SegmentationModel, yaml_model_load
+
+    if size not in SIZES:
+        raise ModelError(f"unknown YOLOv8 size {size!r}; known: {SIZES}")
+    cfg = yaml_model_load(f"yolov8{size}-seg.yaml")
+    cfg["nc"] = len(classes)
+    y = YOLO(f"yolov8{size}-seg.yaml", task="segment")
+    y.model = SegmentationModel(cfg, nc=len(classes), verbose=False)
+    y.model.names = dict(enumerate(classes))
+    y.model.args = {"task": "segment"}
+    return y
+
+
+class YoloSeg(Model):
+    """YOLOv8-seg instance segmentation of fruit, peduncle and main stem."""
+
+    name = "yolo-seg"
+    classes = CLASSES
+
+    def __init__(self, weights: str | Path | None = None, size: str = "n", imgsz: int | None = None,
+                 device: str | None = None, score_threshold: float | None = None, score_min: float = 0.05,
+                 untrained: bool = False):
+        require_ultralytics()
+        from ultralytics import YOLO
+
+        import torch
+
+        self.device = device or ("cuda:0" if torch.cuda.is_available() else "cpu")
+        self.score_min = score_min
+        path, entry = (None, None) if untrained else W.resolve(self.name, weights)
+        if path is None and not untrained:
+            raise W.WeightsError(f"no shipped yolo-seg weights in {W.manifest_path()}: train them "
+                                 f"('tomatovision train yolo-seg ...') or pass weights=PATH")
+        if path is None:
+            self.yolo, self.size = new_yolo(size), size
+            self.imgsz = imgsz or 416
+        else:
+            W.verify(path, entry)
+            try:
+                self.yolo = YOLO(str(path), task="segment")
+            except Exception as e:  # ultralytics raises many kinds for a bad file
+                raise W.WeightsError(f"{path}: cannot load the YOLO checkpoint: {type(e).__name__}: {e}") from None
+            names = self.yolo.names
+            W.check_classes(path, [names[k] for k in sorted(names)], CLASSES)
+            if entry is not None:
+                W.check_classes(path, entry["classes"], CLASSES)
+            args = getattr(self.yolo.model, "args", {}) or {}
+            self.size = size
+            self.imgsz = imgsz or (entry or {}).get("input_size") or int(args.get("imgsz", 416))
+        self.weights_path = None if path is None else str(path)
+        self.score_threshold = float(score_threshold if score_threshold is not None
+                                     else (entry or {}).get("score_threshold", 0.5))
+
+    def predict(self, frame: RGBDFrame | np.ndarray) -> Instances:
+        """Instances scoring >= ``score_min`` with masks at the image's resolution (``retina_masks``)."""
+        rgb = as_rgb(frame)
+        h, w = rgb.shape[:2]
+        res = self.yolo.predict(np.ascontiguousarray(rgb[..., ::-1]), imgsz=self.imgsz, conf=self.score_min,
+                                device=self.device, retina_masks=True, verbose=False, max_det=100)[0]
+        out = Instances(image_size=(h, w))
+        if res.boxes is None or len(res.boxes) == 0:
+            return out
+        cls = res.boxes.cls.cpu().numpy().astype(int)
+        conf = res.boxes.conf.cpu().numpy()
+        masks = res.masks.data.cpu().numpy() > 0.5 if res.masks is not None else None
+        for k in range(len(cls)):
+            m = masks[k] if masks is not None and masks[k].shape == (h, w) else None
+            if m is None or not m.any():
+                continue
+            out.append(Instance.from_mask(CLASSES[cls[k]], m, score=float(conf[k])))
+        out.items.sort(key=lambda i: -i.score)
+        return out
