@@ -338,3 +338,10 @@ def test_jpeg_with_exif_orientation_loads_as_recorded_or_is_rejected(tiny_datase
     rgb = ds[0].frame.rgb
     assert rgb.shape == (72, 96, 3)
     assert np.abs(rgb.astype(int) - tiny.samples[0].frame.rgb).mean() < 8  # JPEG loss only, not rotated
+
+
+def test_load_from_a_relative_path(tiny_dataset, monkeypatch):
+    ds = tiny_dataset()
+    monkeypatch.chdir(ds.root.parent)
+    loaded = load(ds.root.name)  # the image paths must not get the folder prefixed twice
+    assert loaded[0].frame.rgb.shape[2] == 3

@@ -53,6 +53,10 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
         raise click.ClickException(str(e)) from None
     paths = res.save(Path(out), plots=plots)
     click.echo(str(res))
+    t = res.timing
+    if t.get("frames"):
+        click.echo(f"\ntime per frame: PNG decoding {t['decode_ms_per_frame']:.1f} ms, {res.task} estimators "
+                   f"{t['estimators_ms_per_frame']:.1f} ms ({t['estimator_vs_decode']}x decoding)")
     click.echo(f"\nwrote {', '.join(p.name for p in paths.values())} to {out}")
 
 

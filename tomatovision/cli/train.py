@@ -2,8 +2,6 @@
 from __future__ import annotations
 
 import shlex
-import sys
-
 import click
 
 from ..data import DatasetError
@@ -11,7 +9,17 @@ from ..models.base import ModelError
 
 
 def _command() -> str:
-    return "tomatovision train " + " ".join(shlex.quote(a) for a in sys.argv[1:][-64:]) if sys.argv else ""
+    """The invoked command with every option spelled out (recorded in the checkpoint and the manifest)."""
+    ctx = click.get_current_context()
+    parts = ["tomatovision", "train", ctx.info_name]
+    for p in ctx.command.params:
+        v = ctx.params.get(p.name)
+        if isinstance(p, click.Option) and p.is_flag:
+            if v:
+                parts.append(p.opts[0])
+        elif v is not None:
+            parts += [p.opts[0], shlex.quote(str(v))]
+    return " ".join(parts)
 
 
 def _run(fn, **kw):
@@ -52,6 +60,26 @@ def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, devic
     _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, lr=lr, arch=arch, weights=weights,
          device=device, resume=resume, seed=seed, threads=threads, split=split, progress=not no_progress,
          command=_command())
+
+
+@train.command("yolo-seg")
+@click.option("--data", required=True, help="dataset folder or card name (built)")
+@click.option("--epochs", default=50, show_default=True, type=click.IntRange(1))
+@click.option("--imgsz", default=416, show_default=True, type=click.IntRange(32), help="ultralytics imgsz")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
+@click.option("--size", default="n", show_default=True, type=click.Choice(["n", "s", "m", "l", "x"]))
+@click.option("--batch", default=8, show_default=True, type=click.IntRange(1))
+@click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
+@click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
+@click.option("--seed", default=0, show_default=True)
+@click.option("--resume", is_flag=True, help="go on from <out>/run/weights/last.pt")
+@click.option("--no-progress", is_flag=True)
+def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, resume, no_progress):
+    """Train YOLOv8-seg (fruit / peduncle / main_stem) from scratch, offline (needs 'make yolo')."""
+    from ..training.yolo_seg import train as run
+
+    _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, size=size, device=device,
+         resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command())
 
 
 if __name__ == "__main__":

@@ -78,9 +78,17 @@ def exp_twist(xi: np.ndarray, dt: float) -> np.ndarray:
     return T
 
 
+def rigid_inv(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform (4x4)."""
+    out = np.eye(4)
+    Rt = T[:3, :3].T
+    out[:3, :3], out[:3, 3] = Rt, -Rt @ T[:3, 3]
+    return out
+
+
 def pose_error(T: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
     """(t, theta*u) of T^-1 T_goal expressed in the frame T: the displacement still to go, 6-vector."""
-    D = np.linalg.solve(T, T_goal)
+    D = rigid_inv(T) @ T_goal
     R = D[:3, :3]
     c = max(-1.0, min(1.0, 0.5 * (np.trace(R) - 1.0)))
     th = math.acos(c)
@@ -132,7 +140,7 @@ class Arm:
     v_max: float = 0.25
     w_max: float = 1.0
     qdd_max: float | None = 6.0  # rad/s^2 on every joint; None = no acceleration limit
-    q: np.ndarray | None = None
+    q0: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         if self.model not in ARM_SPECS:
@@ -148,13 +156,27 @@ class Arm:
         self._ets = self._ets_flange * rtb.ET.SE3(SE3(self.T_flange_cam, check=False))
         self.qd_max = np.asarray(ARM_SPECS[self.model]["qd_max"], float)
         self.qlim = QLIM.copy()
-        self.q = np.array(IK_SEEDS[self.model] if self.q is None else self.q, float)
+        self._q = np.array(IK_SEEDS[self.model] if self.q0 is None else self.q0, float)
+        self._T = None
         self.qd = np.zeros(6)
+
+    @property
+    def q(self) -> np.ndarray:
+        return self._q
+
+    @q.setter
+    def q(self, value) -> None:
+        self._q = np.array(value, float)
+        self._T = None
 
     # ---- kinematics -----------------------------------------------------------------------------------
     def camera_pose(self, q: np.ndarray | None = None) -> np.ndarray:
-        """Base-to-camera transform (4x4) at joints q (default: current)."""
-        return self._ets.eval(self.q if q is None else q)
+        """Base-to-camera transform (4x4) at joints q (default: current; cached until q changes)."""
+        if q is not None:
+            return self._ets.eval(q)
+        if self._T is None:
+            self._T = self._ets.eval(self.q)
+        return self._T
 
     def flange_pose(self, q: np.ndarray | None = None) -> np.ndarray:
         return self._ets_flange.eval(self.q if q is None else q)

@@ -25,7 +25,7 @@ import numpy as np
 from ..camera import CameraIntrinsics
 from ..conventions import phi_theta_from_axis, wrap_axial_deg
 from ..synth.noise import DepthNoiseModel
-from .projection import outline, quadric_matrix, ray_depth, sunflower
+from .projection import outline, quadric_matrix, ray_depth, sunflower, unit_circle
 
 MIN_AREA_PX = 12.0  # smaller silhouettes are not detected (the generator's annotation threshold)
 FAST_METHODS = ("bbox-mean", "cap-mean")
@@ -79,76 +79,89 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
         raise ValueError(f"fast mode supports position methods {FAST_METHODS}, got {method!r}")
     c = np.asarray(center, float)
     M = quadric_matrix(rotation, semi_axes)
-    ol = outline(c, M, intr)
-    if ol is None or c[2] <= 0:
+    ol = outline(c, M, intr) if c[2] > 0 else None
+    if ol is None:
         return _fail("target behind or around the camera", source)
     W, H = intr.width, intr.height
     area = math.pi * ol.semi[0] * ol.semi[1]
-    unit = sunflower(n_samples)
-    pix = ol.points(unit)
+    pix = ol.points(sunflower(n_samples))
     inside = (pix[:, 0] > -0.5) & (pix[:, 0] < W - 0.5) & (pix[:, 1] > -0.5) & (pix[:, 1] < H - 0.5)
-    frac = float(inside.mean())
-    n_pix = area * frac
-    if n_pix < MIN_AREA_PX or inside.sum() < 3:
+    n_in = int(inside.sum())
+    n_pix = area * n_in / n_samples
+    if n_pix < MIN_AREA_PX or n_in < 3:
         return _fail("target not in view", source)
-    truncated = frac < 1.0
-    pix = pix[inside]
+    truncated = n_in < n_samples
+    if truncated:
+        pix = pix[inside]
     z = ray_depth(pix, c, M, intr)
     ok = np.isfinite(z)
-    pix, z = pix[ok], z[ok]
+    if not ok.all():
+        pix, z = pix[ok], z[ok]
     noisy = rng is not None and not oracle and not noise.ideal
     if noisy:
-        z = z + rng.standard_normal(len(z)) * noise.sigma_z(z) * math.sqrt(len(z) / max(n_pix, len(z)))
-    valid = (z >= noise.min_z) & (z <= noise.max_z) if not noise.ideal else np.ones(len(z), bool)
-    if valid.sum() < 3:
-        return _fail("no valid depth on the target", source)
-    zc = float(np.median(z[valid]))
+        k = noise.subpixel_px / (noise.fx * noise.baseline_m) * math.sqrt(len(z) / max(n_pix, len(z)))
+        z = z + rng.standard_normal(len(z)) * (z * z * k)
+    if not noise.ideal:
+        valid = (z >= noise.min_z) & (z <= noise.max_z)
+        if valid.sum() < 3:
+            return _fail("no valid depth on the target", source)
+        if not valid.all():
+            pix, z = pix[valid], z[valid]
+    zc = float(np.median(z))
 
     # feature points on the (clipped) outline, as the estimator finds them on the mask contour
-    ring = ol.points(np.stack([np.cos(np.linspace(0, 2 * np.pi, 64, endpoint=False)),
-                               np.sin(np.linspace(0, 2 * np.pi, 64, endpoint=False))], -1))
-    ring = np.clip(ring, [-0.5, -0.5], [W - 0.5, H - 0.5])
+    ring = ol.points(unit_circle(64))
+    if truncated:
+        ring = np.clip(ring, -0.5, [W - 0.5, H - 0.5])
     cen = pix.mean(0) if truncated else ol.center
-    i1 = int(np.argmax(np.hypot(*(ring - cen).T)))
-    p1 = ring[i1]
-    p2 = ring[int(np.argmin(np.hypot(*(ring - (2 * cen - p1)).T)))]
+    d1 = ring - cen
+    p1 = ring[int(np.argmax((d1 * d1).sum(1)))]
+    d2 = ring - (2 * cen - p1)
+    p2 = ring[int(np.argmin((d2 * d2).sum(1)))]
     if (p1[1], p1[0]) < (p2[1], p2[0]):
         p1, p2 = p2, p1
-    zs = []
+    # depth 4 px (then 5, 6, ... px) inside each feature point, toward the centroid
+    steps = inset_px + np.arange(8.0)
+    cand = []
     for p in (p1, p2):
         d = cen - p
-        n = float(np.hypot(*d))
-        zz = math.nan
-        k = inset_px
-        while n > 0 and k <= 0.6 * n and not math.isfinite(zz):
-            zz = float(ray_depth(p + d / n * k, c, M, intr)[0])
-            k += 1.0
-        if not math.isfinite(zz):
+        n = math.hypot(d[0], d[1])
+        if n == 0:
+            return _fail("feature points coincide with the centroid", source)
+        cand.append(p + np.outer(np.minimum(steps, 0.6 * n), d / n))
+    zz = ray_depth(np.concatenate(cand), c, M, intr).reshape(2, -1)
+    zs = []
+    for row in zz:
+        fin = np.flatnonzero(np.isfinite(row))
+        if len(fin) == 0:
             return _fail("no depth near a feature point", source)
+        val = float(row[fin[0]])
         if noisy:
-            zz += float(rng.standard_normal()) * float(noise.sigma_z(zz)) * 1.2533 / 5.0
-        zs.append(zz)
+            val += float(rng.standard_normal()) * float(noise.sigma_z(val)) * 1.2533 / 5.0
+        zs.append(val)
     z1, z2 = zs
-
-    pts = np.c_[(pix[valid, 0] - intr.cx) / intr.fx * z[valid], (pix[valid, 1] - intr.cy) / intr.fy * z[valid],
-                z[valid]]
-    from ..estimators.position import box_radius
-
-    x, y, w, h = ol.bbox()
-    x0, y0 = max(x, 0.0), max(y, 0.0)
-    bbox = (x0, y0, min(x + w, W) - x0, min(y + h, H) - y0)
-    r_est, _ = box_radius(bbox, zc, intr, (H, W))
-    m = pts.mean(0)
-    shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
-    est = m + shift * m / np.linalg.norm(m)
     if oracle:
         u, v = intr.project(c)
         phi, theta = phi_theta_from_axis(rotation[:, 0])
         return Measurement(True, "", float(u), float(v), zc, phi, theta, tuple(p1), tuple(p2), z1, z2, c.copy(),
                            float(np.prod(semi_axes) ** (1 / 3)), n_pix, truncated, source)
+
+    pts = np.stack([(pix[:, 0] - intr.cx) / intr.fx * z, (pix[:, 1] - intr.cy) / intr.fy * z, z], -1)
+    x, y, w, h = ol.bbox()
+    x0, y0 = max(x, 0.0), max(y, 0.0)
+    r_est, _ = _box_radius()((x0, y0, min(x + w, W) - x0, min(y + h, H) - y0), zc, intr, (H, W))
+    m = pts.mean(0)
+    shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
+    est = m + shift * m / math.sqrt(float(m @ m))
     phi, theta = _phi_theta(p1, p2, z1, z2, zc, intr)
     return Measurement(True, "", float(cen[0]), float(cen[1]), zc, phi, theta, tuple(p1), tuple(p2), z1, z2, est,
                        r_est, n_pix, truncated, source)
+
+
+def _box_radius():
+    from ..estimators.position import box_radius
+
+    return box_radius
 
 
 def frame_measurement(frame, mask: np.ndarray | None, *, method: str = "cap-mean", region: str = "mask",

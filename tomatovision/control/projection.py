@@ -20,12 +20,34 @@ from ..camera import CameraIntrinsics
 GOLDEN = math.pi * (3.0 - math.sqrt(5.0))
 
 
+_SUNFLOWER: dict[tuple[int, float], np.ndarray] = {}
+_KINV: dict[CameraIntrinsics, np.ndarray] = {}
+
+
 def sunflower(n: int, radius: float = 0.96) -> np.ndarray:
-    """n points (n, 2) spread uniformly by area over a disk of ``radius`` (Vogel's sunflower pattern)."""
-    i = np.arange(n) + 0.5
-    r = radius * np.sqrt(i / n)
-    a = i * GOLDEN
-    return np.stack([r * np.cos(a), r * np.sin(a)], -1)
+    """n points (n, 2) spread uniformly by area over a disk of ``radius`` (Vogel's sunflower pattern); cached."""
+    key = (int(n), float(radius))
+    if key not in _SUNFLOWER:
+        i = np.arange(n) + 0.5
+        r = radius * np.sqrt(i / n)
+        a = i * GOLDEN
+        _SUNFLOWER[key] = np.stack([r * np.cos(a), r * np.sin(a)], -1)
+    return _SUNFLOWER[key]
+
+
+def unit_circle(n: int) -> np.ndarray:
+    """n points (n, 2) on the unit circle (cached through :func:`sunflower`'s cache key space)."""
+    key = (int(n), -1.0)
+    if key not in _SUNFLOWER:
+        a = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+        _SUNFLOWER[key] = np.stack([np.cos(a), np.sin(a)], -1)
+    return _SUNFLOWER[key]
+
+
+def _kinv(intr: CameraIntrinsics) -> np.ndarray:
+    if intr not in _KINV:
+        _KINV[intr] = np.linalg.inv(intr.K)
+    return _KINV[intr]
 
 
 def quadric_matrix(rotation: np.ndarray, semi_axes) -> np.ndarray:
@@ -64,22 +86,27 @@ def outline(center: np.ndarray, M: np.ndarray, intr: CameraIntrinsics) -> Outlin
     if k <= 0:
         return None
     A = np.outer(Mc, Mc) - k * M
-    Kinv = np.linalg.inv(intr.K)
+    Kinv = _kinv(intr)
     C = -(Kinv.T @ A @ Kinv)  # inside: x^T C x <= 0
-    Q = C[:2, :2]
-    try:
-        x0 = np.linalg.solve(Q, -C[:2, 2])
-    except np.linalg.LinAlgError:
+    a, b, cq = float(C[0, 0]), float(C[0, 1]), float(C[1, 1])
+    det = a * cq - b * b
+    if det <= 0:
         return None
-    f0 = float(np.r_[x0, 1.0] @ C @ np.r_[x0, 1.0])
-    lam, vec = np.linalg.eigh(Q)
-    if f0 >= 0 or np.any(lam <= 0):
+    gx, gy = float(C[0, 2]), float(C[1, 2])
+    x0 = np.array([(-cq * gx + b * gy) / det, (b * gx - a * gy) / det])  # solves Q x0 = -g
+    f0 = float(gx * x0[0] + gy * x0[1] + C[2, 2])  # value of the conic at its centre
+    mean, dev = 0.5 * (a + cq), math.hypot(0.5 * (a - cq), b)
+    lo, hi = mean - dev, mean + dev  # eigenvalues of Q; the smaller one belongs to the major axis
+    if f0 >= 0 or lo <= 0:
         return None
-    semi = np.sqrt(-f0 / lam)  # lam ascending -> semi descending: [major, minor]
-    major = vec[:, 0]
+    if abs(b) > 1e-15 * max(abs(a), abs(cq)):
+        major = np.array([b, lo - a])
+    else:
+        major = np.array([1.0, 0.0]) if a <= cq else np.array([0.0, 1.0])
+    major /= math.hypot(*major)
     if major[1] < 0 or (major[1] == 0 and major[0] < 0):
         major = -major
-    return Outline(x0, (float(semi[0]), float(semi[1])), major)
+    return Outline(x0, (math.sqrt(-f0 / lo), math.sqrt(-f0 / hi)), major)
 
 
 def ray_depth(uv: np.ndarray, center: np.ndarray, M: np.ndarray, intr: CameraIntrinsics) -> np.ndarray:

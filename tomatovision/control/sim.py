@@ -25,6 +25,7 @@ from ..camera import CameraIntrinsics
 from ..frame import RGBDFrame
 from ..synth.noise import DepthNoiseModel
 from ..synth.scene import Fruit, Part, Scene, Tube
+from .arm import rigid_inv
 from .perception import Measurement, fast_measurement, frame_measurement
 
 MODES = ("render", "fast")
@@ -60,7 +61,7 @@ class World:
 
     def target_in(self, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(centre, rotation) of the target fruit in the camera frame at ``T_base_cam``."""
-        T = np.linalg.solve(T_base_cam, self.T_base_ref)
+        T = rigid_inv(T_base_cam) @ self.T_base_ref
         return T[:3, :3] @ self.fruit.center + T[:3, 3], T[:3, :3] @ self.fruit.rotation
 
     def target_base(self) -> tuple[np.ndarray, np.ndarray]:
@@ -69,7 +70,7 @@ class World:
         return R @ self.fruit.center + t, R @ self.fruit.rotation
 
     def scene_in(self, T_base_cam: np.ndarray) -> Scene:
-        T = np.linalg.solve(T_base_cam, self.T_base_ref)
+        T = rigid_inv(T_base_cam) @ self.T_base_ref
         sc = transform_scene(self.scene, T)
         # background plane z = background_z of {R}, intersected with the current optical axis
         n = T[:3, :3] @ np.array([0.0, 0.0, 1.0])

@@ -142,9 +142,7 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Da
     info = doc.get("info", {})
     if not isinstance(info, dict) or not isinstance(info.get("image_root", ""), str):
         raise DatasetError(ann_path, "info", "must be an object (with a string image_root, if any)")
-    image_root = Path(info.get("image_root", root))
-    if not image_root.is_absolute():
-        image_root = root / image_root
+    image_root = root / info["image_root"] if info.get("image_root") else root  # absolute root wins in '/'
     cat_names = _categories(ann_path, doc["categories"])
     skipped: list[Skip] = []
 

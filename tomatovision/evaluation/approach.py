@@ -48,13 +48,14 @@ class ApproachEvaluator(Evaluator):
     task = "approach"
 
     def __init__(self, methods=METHODS, *, protocol: ApproachProtocol | None = None, estimator_kwargs=None,
-                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
+                 obstacle_classes=("peduncle",), n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
         bad = [m for m in methods if m not in METHODS]
         if bad or not methods:
             raise ValueError(f"approach methods must be among {METHODS}, got {tuple(methods)}")
         self.methods = tuple(methods)
         self.protocol = protocol or ApproachProtocol()
         self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.obstacle_classes = tuple(obstacle_classes)  # the "peduncle" mask given to the rule (paper: peduncle)
         self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
         super().__init__()
 
@@ -89,20 +90,21 @@ class ApproachEvaluator(Evaluator):
             row = fruit_ids(sample, lab, fm)
             row["label"] = lab.approach
             crop = fruit_crop(frame, fm.bbox) if fm.matched else None
+            obstacles = fms.class_mask(self.obstacle_classes)
             for m in self.methods:
                 if crop is None:
                     row.update({f"{m}.pred": "unknown", f"{m}.ok": False, f"{m}.correct": False,
                                 f"{m}.rule": "none", f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
                     res = None
                 else:
-                    res = self._classify(frame, crop, fm, fms.peduncle(), m)
+                    res = self._classify(frame, crop, fm, obstacles, m)
                     row.update({f"{m}.pred": res.label, f"{m}.ok": bool(res.ok),
                                 f"{m}.correct": bool(res.ok and res.label == lab.approach), f"{m}.rule": res.rule,
                                 f"{m}.reason": res.reason, f"{m}.n_in": res.n_in, f"{m}.n_left": res.n_left,
                                 f"{m}.n_right": res.n_right, f"{m}.n_behind": res.n_behind})
                 if lab.approach != "blocked" and not row[f"{m}.correct"]:
                     bad = (2.0 if not row[f"{m}.ok"] else 1.0) + lab.visible_fraction
-                    self.worst[m].offer(bad, lambda res=res, m=m: _gallery_item(sample, lab, fm, crop, res, fms,
+                    self.worst[m].offer(bad, lambda res=res, m=m: _gallery_item(sample, lab, fm, crop, res, obstacles,
                                                                                  row[f"{m}.pred"]))
             (self.blocked_rows if lab.approach == "blocked" else self.rows).append(row)
 
@@ -114,7 +116,8 @@ class ApproachEvaluator(Evaluator):
         primary = PRIMARY if PRIMARY in methods else self.methods[0]
         head = self._header(self.n_resamples, self.seed)
         prot = {**self.exclusions.to_dict(), "n_scored": len(df), "n_blocked": len(blocked),
-                "rules": {"min_visible_fraction": self.protocol.min_visible, "labels": list(DIRECTIONS)}}
+                "rules": {"min_visible_fraction": self.protocol.min_visible, "labels": list(DIRECTIONS)},
+                "obstacle_classes": list(self.obstacle_classes)}
         pm = methods[primary]
         metrics = {**head, "protocol": prot, "primary": primary,
                    "accuracy": pm["accuracy"], "ci95": pm["ci95"], "n": pm["n"], "confusion": pm["confusion"],
@@ -123,13 +126,13 @@ class ApproachEvaluator(Evaluator):
                                   {"blocked": blocked})
 
 
-def _gallery_item(sample, lab, fm, crop, res, fms, pred) -> dict:
+def _gallery_item(sample, lab, fm, crop, res, obstacles, pred) -> dict:
     """A small record to draw later: the crop's RGB, masks and ellipses (crop coordinates)."""
     item = {"image_id": sample.image_id, "fruit_id": lab.fruit_id, "label": lab.approach, "pred": pred,
             "category": lab.category, "rule": getattr(res, "rule", "none"), "rgb": None}
     if crop is None:
         return item
-    item.update(rgb=crop.frame.rgb.copy(), mask=crop.cut(fm.mask).copy(), peduncle=crop.cut(fms.peduncle()).copy())
+    item.update(rgb=crop.frame.rgb.copy(), mask=crop.cut(fm.mask).copy(), peduncle=crop.cut(obstacles).copy())
     if res is not None and res.e_base is not None:
         dx, dy = (-crop.x0, -crop.y0) if res.extra.get("full_frame") else (0, 0)
         item["ellipses"] = [((e[0][0] + dx, e[0][1] + dy), e[1], e[2]) for e in (res.e_base, res.e_in, res.e_out)]

@@ -113,6 +113,7 @@ class EvaluationResult(ABC):
         self.metrics = jsonable(metrics)
         self.gallery = gallery or {}
         self.extra_tables = extra_tables or {}
+        self.timing: dict = {}  # wall-clock seconds per stage (set by the runner; written to timing.json)
 
     def __str__(self) -> str:
         from . import report_table
@@ -142,6 +143,9 @@ class EvaluationResult(ABC):
             table.to_csv(paths[name], index=False)
         (out / "report.txt").write_text(str(self) + "\n")
         paths["report"] = out / "report.txt"
+        if self.timing:
+            paths["timing"] = out / "timing.json"
+            paths["timing"].write_text(json.dumps(jsonable(self.timing), indent=2) + "\n")
         if plots:
             for p in self.plot(out):
                 paths[p.stem] = p

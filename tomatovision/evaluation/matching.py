@@ -78,7 +78,7 @@ class FrameMasks:
     image_size: tuple[int, int]
     _fruit: dict[int, Instance | None]
     _iou: dict[int, float] = field(default_factory=dict)
-    _peduncles: list[Instance] = field(default_factory=list)
+    _parts: dict[str, list[Instance]] = field(default_factory=dict)  # non-fruit instances by class
     n_predictions: int = 0
     n_unmatched_predictions: int = 0
     _gt: dict[int, Instance] = field(default_factory=dict)
@@ -107,21 +107,26 @@ class FrameMasks:
             self._cache[key] = None if inst is None else decode_mask(inst.rle)
         return self._cache[key]
 
-    def peduncle(self) -> np.ndarray:
-        """Union of the peduncle instances (bool (H, W)), merged as RLE and decoded once."""
-        if "peduncle" not in self._cache:
-            if not self._peduncles:
-                self._cache["peduncle"] = np.zeros(self.image_size, bool)
+    def class_mask(self, names=("peduncle",)) -> np.ndarray:
+        """Union of the instances of the classes ``names`` (bool (H, W)), merged as RLE and decoded once."""
+        key = ("class", tuple(sorted(names)))
+        if key not in self._cache:
+            rles = [_rle(p) for n in key[1] for p in self._parts.get(n, [])]
+            if not rles:
+                self._cache[key] = np.zeros(self.image_size, bool)
             else:
-                merged = mask_utils.merge([_rle(p) for p in self._peduncles], intersect=False)
-                self._cache["peduncle"] = mask_utils.decode(merged).astype(bool)
-        return self._cache["peduncle"]
+                self._cache[key] = mask_utils.decode(mask_utils.merge(rles, intersect=False)).astype(bool)
+        return self._cache[key]
+
+    def peduncle(self) -> np.ndarray:
+        """Union of the peduncle instances."""
+        return self.class_mask(("peduncle",))
 
 
 def gt_masks(instances: Instances) -> FrameMasks:
     """Scoring masks from the ground truth itself."""
     fruits = {i.fruit_id: i for i in instances.of_class("fruit") if i.fruit_id is not None}
-    return FrameMasks("gt", _size(instances), dict(fruits), {}, instances.of_class("peduncle"), _gt=dict(fruits))
+    return FrameMasks("gt", _size(instances), dict(fruits), {}, _by_class(instances), _gt=dict(fruits))
 
 
 def matched_masks(instances: Instances, predictions: Instances, *, source: str = "model",
@@ -129,7 +134,7 @@ def matched_masks(instances: Instances, predictions: Instances, *, source: str =
     """Scoring masks from a model's predictions matched to the ground-truth fruits (module doc).
 
     Predictions below ``score_threshold`` are ignored; a prediction with no score counts as score 1.
-    The peduncle mask is the union of the predicted peduncles above the threshold.
+    Class masks (peduncle, main stem) are the unions of the predicted instances above the threshold.
     """
     gt = [i for i in instances.of_class("fruit") if i.fruit_id is not None]
     keep = [p for p in predictions if (1.0 if p.score is None else float(p.score)) >= score_threshold]
@@ -142,8 +147,16 @@ def matched_masks(instances: Instances, predictions: Instances, *, source: str =
         fruit[gt[j].fruit_id] = pred[i]
         ious[gt[j].fruit_id] = iou
     size = _size(instances) if instances.image_size else _size(predictions)
-    return FrameMasks(source, size, fruit, ious, [p for p in keep if p.class_name == "peduncle"], len(pred),
-                      len(pred) - len(pairs), _gt={g.fruit_id: g for g in gt})
+    return FrameMasks(source, size, fruit, ious, _by_class(keep), len(pred), len(pred) - len(pairs),
+                      _gt={g.fruit_id: g for g in gt})
+
+
+def _by_class(instances) -> dict[str, list[Instance]]:
+    out: dict[str, list[Instance]] = {}
+    for i in instances:
+        if i.class_name != "fruit":
+            out.setdefault(i.class_name, []).append(i)
+    return out
 
 
 def _size(instances: Instances) -> tuple[int, int]:

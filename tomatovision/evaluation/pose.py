@@ -118,6 +118,8 @@ class PoseEvaluator(Evaluator):
                 row.update({f"{m}.phi_pred": round(phi, 4), f"{m}.theta_pred": round(theta, 4),
                             f"{m}.phi_err_deg": round(pe, 4), f"{m}.theta_err_deg": round(te, 4),
                             f"{m}.theta_flipped": flipped})
+                if r.spheroid:
+                    row[f"{m}.hypothesis"] = r.spheroid.get("hypothesis")
                 self.worst[m].offer(max(pe, te), lambda r=r, m=m, phi=phi, theta=theta, pe=pe, te=te: _gallery_item(
                     sample, lab, fm, crop, r, m, phi, theta, pe, te))
             self.rows.append(row)

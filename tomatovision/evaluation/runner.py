@@ -1,6 +1,7 @@
 """Run evaluators over a dataset: each frame is decoded once, its masks matched once, every evaluator fed."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Iterable
 
@@ -76,15 +77,40 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
     records = ds.images if limit is None else ds.images[: int(limit)]
     from tqdm import tqdm
 
+    clock = {"decode_s": 0.0, "predict_match_s": 0.0, **{f"{e.task}_s": 0.0 for e in evaluators}}
     for rec in tqdm(records, desc="evaluate", unit="frame", disable=not progress):
+        t0 = time.perf_counter()
         sample = ds.sample(rec)
+        t1 = time.perf_counter()
         if model is None:
             fms = gt_masks(sample.instances)
         else:
             fms = matched_masks(sample.instances, model.predict(sample.frame), source=source, score_threshold=thr)
+        t2 = time.perf_counter()
+        clock["decode_s"] += t1 - t0
+        clock["predict_match_s"] += t2 - t1
         for e in evaluators:
             e.process(sample, fms)
-    return [e.result() for e in evaluators]
+            t3 = time.perf_counter()
+            clock[f"{e.task}_s"] += t3 - t2
+            t2 = t3
+    results = []
+    for e in evaluators:
+        t0 = time.perf_counter()
+        res = e.result()
+        res.timing = _timing(clock, e.task, len(records), time.perf_counter() - t0)
+        results.append(res)
+    return results
+
+
+def _timing(clock: dict, task: str, n_frames: int, summary_s: float) -> dict:
+    """Seconds per stage and per frame; ``estimator_vs_decode`` = this task's processing time / PNG decoding."""
+    n = max(n_frames, 1)
+    out = {"frames": n_frames, **{k: round(v, 4) for k, v in clock.items()}, "summary_s": round(summary_s, 4),
+           "decode_ms_per_frame": round(1000 * clock["decode_s"] / n, 3),
+           "estimators_ms_per_frame": round(1000 * clock[f"{task}_s"] / n, 3)}
+    out["estimator_vs_decode"] = round(clock[f"{task}_s"] / clock["decode_s"], 3) if clock["decode_s"] > 0 else None
+    return out
 
 
 def _one(evaluator: Evaluator, data, split, masks, limit, progress, out) -> EvaluationResult:

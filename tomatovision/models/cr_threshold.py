@@ -4,7 +4,8 @@ RGB -> YCrCb, keep the Cr channel (the red offset, so only ripe fruit respond), 
 Cr lies in [cr_min, cr_max] (OpenCV ``inRange``), clean the mask by morphological opening and closing, then
 take the outer contours (``findContours``) as fruit. Touching fruit form one blob; ``split=True`` cuts it
 by a watershed of the distance transform seeded at its local maxima (one per fruit centre).
-No learning and no weights. Green fruit are expected misses. ``score`` is the instance's solidity
+No learning and no weights; the default Cr range [155, 255] was chosen on tomato-synth-v1 val (best red-fruit
+mask AP50 of 145..165 in steps of 5). Green fruit are expected misses. ``score`` is the instance's solidity
 (area / convex-hull area): round blobs rank above ragged ones.
 """
 from __future__ import annotations
@@ -23,7 +24,7 @@ class CrThreshold(Model):
     name = "cr-threshold"
     classes = ("fruit",)
 
-    def __init__(self, weights=None, cr_min: int = 140, cr_max: int = 255, blur: int = 5, open_px: int = 5,
+    def __init__(self, weights=None, cr_min: int = 155, cr_max: int = 255, blur: int = 5, open_px: int = 5,
                  close_px: int = 7, min_area: int = 60, split: bool = True, min_peak_px: float = 4.0,
                  peak_window: int = 15, saddle_ratio: float = 0.8, score_threshold: float = 0.5, score_min: float = 0.0):
         if weights is not None:

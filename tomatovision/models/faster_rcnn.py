@@ -37,14 +37,28 @@ def arch_name(arch: str) -> str:
     return a
 
 
-def build(arch: str = "mobilenet_v3_large_fpn", num_classes: int = len(CLASSES) + 1, score_min: float = 0.05,
-          **config):
-    """A randomly initialised torchvision Faster R-CNN (no download: weights and backbone weights are None)."""
-    import torchvision.models.detection as D
+# Width of the two-layer box head: torchvision's 1024 for resnet50_fpn (COCO-compatible); 256 for the CPU
+# variant, whose 1024-wide head alone (12.8 M parameters) would make its fp16 checkpoint exceed 25 MB.
+BOX_HEAD_DIM = {"resnet50_fpn": 1024, "mobilenet_v3_large_fpn": 256}
 
+
+def build(arch: str = "mobilenet_v3_large_fpn", num_classes: int = len(CLASSES) + 1, score_min: float = 0.05,
+          box_head_dim: int | None = None, **config):
+    """A randomly initialised torchvision Faster R-CNN (no download: weights and backbone weights are None)
+    whose box head is ``box_head_dim`` wide (default ``BOX_HEAD_DIM[arch]``)."""
+    import torchvision.models.detection as D
+    from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+
+    a = arch_name(arch)
     cfg = {**DEFAULT_CONFIG, **config}
-    fn = getattr(D, ARCHITECTURES[arch_name(arch)])
-    return fn(weights=None, weights_backbone=None, num_classes=num_classes, box_score_thresh=score_min, **cfg)
+    model = getattr(D, ARCHITECTURES[a])(weights=None, weights_backbone=None, num_classes=num_classes,
+                                         box_score_thresh=score_min, **cfg)
+    dim = int(box_head_dim or BOX_HEAD_DIM[a])
+    if dim != model.roi_heads.box_head.fc7.out_features:
+        res = model.roi_heads.box_roi_pool.output_size[0]
+        model.roi_heads.box_head = TwoMLPHead(model.backbone.out_channels * res * res, dim)
+        model.roi_heads.box_predictor = FastRCNNPredictor(dim, num_classes)
+    return model
 
 
 def infer_architecture(state_dict: dict) -> str:
@@ -120,6 +134,7 @@ class FasterRCNN(Model):
             if entry is not None:
                 W.check_classes(path, entry["classes"], CLASSES)
             cfg = {**{k: meta[k] for k in DEFAULT_CONFIG if k in meta}, **config}
+            cfg["box_head_dim"] = int(sd["roi_heads.box_head.fc7.weight"].shape[0])
             if n_cls == COCO_NUM_CLASSES and not meta:
                 self.net = build(self.arch, num_classes=COCO_NUM_CLASSES, score_min=score_min, **cfg)
                 self._load(path, sd)
@@ -133,8 +148,9 @@ class FasterRCNN(Model):
                                      f"(background + {list(CLASSES)}) or COCO's {COCO_NUM_CLASSES}")
         self.meta = meta
         self.weights_path = None if path is None else str(path)
-        self.score_threshold = float(score_threshold if score_threshold is not None
-                                     else meta.get("score_threshold", 0.5))
+        if score_threshold is None:  # the manifest's operating threshold, else the checkpoint's, else 0.5
+            score_threshold = (entry or {}).get("score_threshold", meta.get("score_threshold", 0.5))
+        self.score_threshold = float(score_threshold)
         self.net.to(self.device).eval()
 
     def _load(self, path: Path, sd: dict) -> None:

@@ -36,8 +36,9 @@ def config_dir() -> Path:
 
 
 def configure_offline() -> Path:
-    """Set YOLO_OFFLINE=1, YOLO_AUTOINSTALL=0 and YOLO_CONFIG_DIR, put the fonts ultralytics would download
-    into that folder, and (once ultralytics is importable) set ``sync=False``. Returns the config folder."""
+    """Set YOLO_OFFLINE=1, YOLO_AUTOINSTALL=0 and YOLO_CONFIG_DIR (before ultralytics is imported), set
+    ``sync=False``, and put the fonts ultralytics would download (Arial.ttf, Arial.Unicode.ttf: copies of
+    matplotlib's DejaVuSans) into that folder and ultralytics' settings folder in it. Returns the folder."""
     import sys
 
     d = config_dir()
@@ -49,14 +50,19 @@ def configure_offline() -> Path:
     import matplotlib
 
     src = Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
-    for name in FONTS:
-        if not (d / name).is_file():
-            shutil.copyfile(src, d / name)
+    targets = [d]
     if ultralytics_available():
         from ultralytics import settings
+        from ultralytics.utils import USER_CONFIG_DIR  # <config dir>/Ultralytics in ultralytics 8.4
 
+        targets.append(Path(USER_CONFIG_DIR))
         if settings.get("sync", True):
             settings.update(sync=False)
+    for t in targets:
+        t.mkdir(parents=True, exist_ok=True)
+        for name in FONTS:
+            if not (t / name).is_file():
+                shutil.copyfile(src, t / name)
     return d
 
 

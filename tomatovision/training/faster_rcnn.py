@@ -89,7 +89,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     total, warmup = epochs * steps, min(200, max(1, epochs * steps // 10))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: lr_factor(it, total, warmup))
     meta = {"model": "faster-rcnn", "architecture": f"fasterrcnn_{model.arch}", "classes": list(CLASSES),
-            **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz, "dataset": str(data),
+            **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz,
+            "box_head_dim": net.roi_heads.box_head.fc7.out_features, "dataset": str(data),
             "dataset_path": str(data_path), "split": split, "epochs": epochs, "batch": batch, "lr": lr,
             "seed": seed, "command": command, "init_weights": None if weights is None else str(weights)}
     start = 0
@@ -101,6 +102,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
         start = int(ck["epoch"]) + 1
         print(f"resuming from {out / LAST} at epoch {start}/{epochs}", file=sys.stderr)
     log = out / "train_log.jsonl"
+    if start == 0 and log.exists():
+        log.unlink()  # a fresh run starts a fresh log
     t0 = time.time()
     for epoch in range(start, epochs):
         net.train()

@@ -1,0 +1,80 @@
+"""Pose evaluation: the theta error's sign alignment, the protocol's exclusions, metrics and plots."""
+import json
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from tomatovision.conventions import axial_diff_deg
+from tomatovision.data import load
+from tomatovision.evaluation import evaluate_pose
+from tomatovision.evaluation.pose import theta_error
+from tomatovision.evaluation.protocol import elongation
+
+from . import small_dataset
+
+
+def test_theta_error_flips_the_sign_when_the_lower_end_swapped():
+    # same image direction: plain difference
+    assert theta_error(10.0, 25.0, 5.0, 8.0) == (15.0, False)
+    # a near-horizontal axis seen as phi = 88 while labelled -89: the "lower" ends differ, the axis points the
+    # other way, so theta = +20 predicted is -20 in the label's orientation
+    err, flipped = theta_error(20.0, -18.0, 88.0, -89.0)
+    assert flipped and err == pytest.approx(2.0)
+    assert axial_diff_deg(88.0, -89.0) == pytest.approx(3.0)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    path = small_dataset(tmp_path_factory, frames=6, seed=2)
+    out = tmp_path_factory.mktemp("pose")
+    return path, out, evaluate_pose(path, split=None, out=out, n_resamples=500)
+
+
+def test_protocol_counts_each_rule(result):
+    path, _, res = result
+    labels = [lab for _, lab in load(path).fruit_labels()]
+    p = res.metrics["protocol"]
+    rules = p["excluded_by_rule"]
+    assert rules["elongation<1.15"] == sum(elongation(lab) < 1.15 for lab in labels)
+    assert rules["visible_fraction<0.9"] == sum(lab.visible_fraction < 0.9 for lab in labels)
+    assert rules["|theta_deg|>60"] == sum(abs(lab.theta_deg) > 60 for lab in labels)
+    keep = [lab.fruit_id for lab in labels if elongation(lab) >= 1.15 and lab.visible_fraction >= 0.9
+            and abs(lab.theta_deg) <= 60]
+    assert sorted(res.per_fruit["fruit_id"]) == sorted(keep) and p["n_scored"] == len(keep) > 0
+
+
+def test_errors_and_statistics_match_the_table(result):
+    _, out, res = result
+    df = pd.read_csv(out / "per_fruit.csv")
+    assert len(df) == res.metrics["protocol"]["n_scored"]
+    for mode in ("metric", "eq7", "eq2-pixels", "spheroid"):
+        ok = df[f"{mode}.ok"].astype(bool)
+        g = df[ok]
+        pe = [axial_diff_deg(a, b) for a, b in zip(g[f"{mode}.phi_pred"], g["phi_label"])]
+        assert np.allclose(pe, g[f"{mode}.phi_err_deg"], atol=1e-3)
+        mm = res.metrics["modes"][mode]
+        assert mm["phi_mae_deg"] == pytest.approx(g[f"{mode}.phi_err_deg"].mean())
+        assert mm["theta_median_deg"] == pytest.approx(g[f"{mode}.theta_err_deg"].median())
+        assert mm["theta_p90_deg"] == pytest.approx(np.percentile(g[f"{mode}.theta_err_deg"], 90))
+        assert 0 <= mm["phi_mae_deg"] <= 90 and mm["n"] == len(df) and mm["n_ok"] == ok.sum()
+        lo, hi = mm["ci95"]["theta_mae_deg"]
+        assert lo <= mm["theta_mae_deg"] <= hi
+    # eq. (2) literally (metres over pixels) collapses theta toward 0: its gain is ~0
+    assert abs(res.metrics["modes"]["eq2-pixels"]["theta_gain"]) < 0.05
+    # the three paper modes share eq. (1)'s phi
+    assert res.metrics["modes"]["metric"]["phi_mae_deg"] == res.metrics["modes"]["eq7"]["phi_mae_deg"]
+    assert res.metrics["phi_mae_deg"] == res.metrics["modes"]["metric"]["phi_mae_deg"]
+
+
+def test_metrics_json_and_plots(result):
+    _, out, res = result
+    m = json.loads((out / "metrics.json").read_text())
+    for k in ("phi_mae_deg", "theta_mae_deg", "phi_median_deg", "phi_p90_deg", "theta_median_deg", "theta_p90_deg"):
+        assert isinstance(m[k], float) and k in m["ci95"]
+    assert m["primary"] == "metric" and set(m["modes"]) == {"metric", "eq7", "eq2-pixels", "spheroid"}
+    assert "theta MAE" in str(res)
+    for name in ("error_histograms", "error_vs_distance", "gallery_metric", "gallery_spheroid"):
+        img = cv2.imread(str(out / f"{name}.png"))
+        assert img is not None and img.shape[0] > 100, name

@@ -1,0 +1,63 @@
+"""yolo-seg: optional extra (clear install message without it) and fully offline (no socket connect) with it."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from tomatovision.models import ModelError, get, info
+from tomatovision.models import yolo_seg
+
+needs_ultralytics = pytest.mark.skipif(not yolo_seg.ultralytics_available(), reason="ultralytics not installed")
+
+
+def test_without_ultralytics_says_how_to_install(monkeypatch):
+    monkeypatch.setattr(yolo_seg, "ultralytics_available", lambda: False)
+    with pytest.raises(ModelError, match="make yolo.*--no-deps ultralytics"):
+        get("yolo-seg")
+    assert info("yolo-seg")["status"].startswith("not installed: ") and "AGPL" in info("yolo-seg")["status"]
+    assert info("cr-threshold")["status"] == "ready"  # everything else works without it
+
+
+OFFLINE_SCRIPT = textwrap.dedent("""
+    import json, socket, sys
+    calls = []
+    def refuse(*a, **k):
+        calls.append(repr(a[1:] or a))
+        raise OSError("network blocked by the test")
+    socket.socket.connect = refuse
+    socket.socket.connect_ex = refuse
+    socket.create_connection = refuse
+    socket.getaddrinfo = refuse
+    import numpy as np
+    from tomatovision.models import get
+    from tomatovision.training.yolo_seg import train
+    m = get("yolo-seg", untrained=True, imgsz=64)
+    pred = m.predict(np.zeros((72, 96, 3), np.uint8))
+    p = train(sys.argv[1], sys.argv[2], epochs=1, imgsz=64, batch=2, progress=False)
+    m2 = get("yolo-seg", weights=p, imgsz=64)
+    from ultralytics import settings
+    import os
+    print(json.dumps({"calls": calls, "n": len(pred), "names": m2.yolo.names, "sync": settings["sync"],
+                      "env": [os.environ.get(k) for k in ("YOLO_OFFLINE", "YOLO_AUTOINSTALL", "YOLO_CONFIG_DIR")]}))
+""")
+
+
+@needs_ultralytics
+def test_offline_predict_and_train(tiny_dataset, tmp_path):
+    ds = tiny_dataset()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("YOLO_")}
+    cfg = tmp_path / "ucfg"
+    env["YOLO_CONFIG_DIR"] = str(cfg)
+    r = subprocess.run([sys.executable, "-c", OFFLINE_SCRIPT, str(ds.root), str(tmp_path / "run")], env=env,
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = json.loads(r.stdout.strip().splitlines()[-1])
+    assert out["calls"] == []  # not one connection attempt
+    assert out["names"] == {"0": "fruit", "1": "peduncle", "2": "main_stem"}
+    assert out["sync"] is False and out["env"] == ["1", "0", str(cfg)]
+    assert (cfg / "Arial.ttf").is_file() and (tmp_path / "run" / "model.pt").is_file()

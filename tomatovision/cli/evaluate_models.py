@@ -1,0 +1,67 @@
+"""``tomatovision evaluate segmentation|detection --data DIR|CARD [--split test] --model NAME --out DIR``."""
+from __future__ import annotations
+
+import click
+
+from ..data import DatasetError
+from ..models.base import ModelError
+
+
+def _fmt(x) -> str:
+    return "-" if x is None else f"{x:.3f}"
+
+
+def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress) -> None:
+    from ..metrics.model_eval import evaluate_model
+    from ..models import get
+
+    try:
+        m = get(model, weights=weights)
+        r = evaluate_model(m, data, split, out, task=task, threshold=threshold, progress=not no_progress,
+                           max_images=max_images)
+    except (DatasetError, ModelError, ValueError) as e:
+        raise click.ClickException(str(e)) from None
+    for t in ("bbox", "segm"):
+        click.echo(f"{t}: AP {_fmt(r[t]['AP'])}  AP50 {_fmt(r[t]['AP50'])}  AP75 {_fmt(r[t]['AP75'])}")
+        for c, v in r[t]["per_class"].items():
+            click.echo(f"  {c:<10} AP {_fmt(v['AP'])}  AP50 {_fmt(v['AP50'])}  (n_gt {v['n_gt']})")
+    for v, d in r.get("fruit_by_ripeness", {}).items():
+        click.echo(f"fruit ({v}): box AP50 {_fmt(d['bbox']['AP50'])}  mask AP50 {_fmt(d['segm']['AP50'])}"
+                   f"  (n_gt {d['bbox']['n_gt']})")
+    op = r["operating_point"]
+    a = op["all"]
+    click.echo(f"at score >= {op['threshold']:g} ({op['iou_type']} IoU >= 0.5): precision {_fmt(a['precision'])}"
+               f"  recall {_fmt(a['recall'])}  (tp {a['tp']}, fp {a['fp']}, fn {a['fn']})")
+    lat = r["latency_ms"]
+    click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']} (n {lat['n']})")
+    click.echo(f"wrote {out}/metrics.json, predictions.json, pr_curves.png")
+
+
+def _options(f):
+    for opt in reversed([
+        click.option("--data", required=True, help="dataset folder or card name (built)"),
+        click.option("--split", default="test", show_default=True, help="split to score ('all': every image)"),
+        click.option("--model", "model", required=True, help="registered model name (tomatovision models list)"),
+        click.option("--weights", default=None, help="checkpoint path or manifest name (default: shipped)"),
+        click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder"),
+        click.option("--threshold", default=None, type=click.FloatRange(0, 1),
+                     help="operating score threshold (default: the model's)"),
+        click.option("--max-images", default=None, type=click.IntRange(1), help="score only the first N images"),
+        click.option("--no-progress", is_flag=True),
+    ]):
+        f = opt(f)
+    return f
+
+
+@click.command("segmentation")
+@_options
+def segmentation(data, split, model, weights, out, threshold, max_images, no_progress) -> None:
+    """Score a model's instance masks (and boxes); the operating point uses mask IoU."""
+    _run("segmentation", data, split, model, weights, out, threshold, max_images, no_progress)
+
+
+@click.command("detection")
+@_options
+def detection(data, split, model, weights, out, threshold, max_images, no_progress) -> None:
+    """Score a model's boxes (and masks); the operating point uses box IoU."""
+    _run("detection", data, split, model, weights, out, threshold, max_images, no_progress)

@@ -1,0 +1,94 @@
+"""Build a ready-to-run episode (arm, camera simulation, controller or procedure) for one scenario trial.
+
+Mounting (ours; the papers give no numbers): first paper (UR5) -- the camera 8 cm along the flange's z axis,
+no rotation (the paper's R_c^e = I), the sleeve 5 cm below the optical axis; second paper (UR10e) -- the
+D405 12 cm out and 5.5 cm above the cup axis, the cup's centre (TCP) 16 cm out of the flange.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..camera import CameraIntrinsics
+from ..synth.noise import DepthNoiseModel
+from .arm import Arm
+from .grasp import PROCEDURES, GraspServo
+from .harvest import HARVEST_CONTROLLERS, HarvestServo, make_controller
+from .ibvs import HarvestGoal
+from .pbvs import rot_x, rot_z, transl
+from .scenarios import Scenario, build
+from .sim import CameraSim
+
+CONTROLLERS = HARVEST_CONTROLLERS + PROCEDURES
+T_FLANGE_CAM = {"ur5": transl([0.0, 0.0, 0.08]), "ur10e": transl([0.0, -0.055, 0.12])}
+T_FLANGE_GRIPPER = transl([0.0, 0.0, 0.16])
+
+
+def default_set(controller: str) -> str:
+    """The scenario set a controller is evaluated on: growth-angle for the harvesting controllers, grasp for
+    the grasp procedures."""
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; known: {CONTROLLERS}")
+    return "grasp" if controller in PROCEDURES else "growth-angle"
+
+
+def handeye_error(deg: float, rng: np.random.Generator | None = None) -> np.ndarray:
+    """A hand-eye calibration error: rotation by ``deg`` about a random axis perpendicular to the optical axis."""
+    if deg == 0:
+        return np.eye(4)
+    a = 0.0 if rng is None else float(rng.uniform(0, 2 * np.pi))
+    R = rot_z(a) @ rot_x(np.radians(deg)) @ rot_z(-a)
+    T = np.eye(4)
+    T[:3, :3] = R
+    return T
+
+
+@dataclass
+class TrialConfig:
+    """Everything that varies between evaluations (the scenario varies by trial)."""
+
+    controller: str
+    mode: str = "fast"
+    perception: str = "estimators"
+    noise_scale: float = 1.0
+    position_method: str | None = None  # default: cap-mean (harvest), bbox-mean (grasp, the paper's)
+    model: str | None = None
+    handeye_deg: float = 0.0
+    record_truth: bool = False
+    decouple: bool = True
+    scenario_kw: dict = field(default_factory=dict)
+    arms: dict = field(default_factory=dict, repr=False)  # cache of Arm objects (rtb models are slow to build)
+
+    def arm(self, model: str, dt: float = 1.0 / 30.0) -> Arm:
+        if model not in self.arms:
+            self.arms[model] = Arm(model, T_flange_cam=T_FLANGE_CAM[model], dt=dt)
+        a = self.arms[model]
+        a.qd = np.zeros(6)
+        return a
+
+
+def make_episode(cfg: TrialConfig, sc: Scenario, seed: int):
+    """The episode (HarvestServo or GraspServo) of scenario ``sc`` under ``cfg``."""
+    arm = cfg.arm(sc.arm)
+    arm.set_camera(sc.T_start)
+    intr = CameraIntrinsics.from_model(sc.camera)
+    noise = DepthNoiseModel.for_camera(sc.camera, cfg.noise_scale)
+    grasping = cfg.controller in PROCEDURES
+    method = cfg.position_method or ("bbox-mean" if grasping else "cap-mean")
+    region = "box" if grasping and cfg.mode == "render" else "mask"
+    cam = CameraSim(sc.world, intr, noise, mode=cfg.mode, perception=cfg.perception, position_method=method,
+                    position_region=region, model=cfg.model, seed=seed)
+    rng = np.random.default_rng([int(seed), 7])
+    T_err = handeye_error(cfg.handeye_deg, rng)
+    if grasping:
+        return GraspServo(arm, cam, cfg.controller, T_flange_gripper=T_FLANGE_GRIPPER, T_cam_error=T_err)
+    ctrl = make_controller(cfg.controller, intr, HarvestGoal.centre_of(intr), arm.dt, decouple=cfg.decouple)
+    return HarvestServo(arm, cam, ctrl, T_cam_error=T_err, record_truth=cfg.record_truth)
+
+
+def run_trial(cfg: TrialConfig, set_name: str, variant: str, seed: int, k: int):
+    """Build and run trial k of a scenario set; returns (scenario, episode, outcome)."""
+    sc = build(set_name, variant, seed, k, **cfg.scenario_kw)
+    ep = make_episode(cfg, sc, seed * 100003 + k)
+    return sc, ep, ep.run()

@@ -1,0 +1,229 @@
+"""``tomatovision evaluate control``: Monte Carlo trials of a controller or grasp procedure on a scenario set,
+with success rates (95 % Wilson intervals), times, final errors, switch times, the papers' figures beside
+ours, plots of an example episode, and sweeps over depth-noise level and start distance.
+
+Outputs in ``out``: ``per_trial.csv`` (one row per trial), ``metrics.json`` (``success_rate``, ``ci95``,
+``mean_time_s`` and the rest), ``plots/*.png``, and ``sweep_noise.csv`` / ``sweep_distance.csv`` when swept.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+import multiprocessing as mp
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
+from .grasp import PROCEDURES
+from .scenarios import scenario_set
+from .sim import MODES, PERCEPTIONS
+
+PAPER = {
+    "growth-angle": {
+        "source": "hybrid-visual-servo-cherry-tomato.txt, sec. 4.3 and Conclusions (fuzzy HVSC, UR5, D435i)",
+        "success_rate": {"30": 1.0, "45": 0.945, "60": 0.892}, "overall_success_rate": 0.9625,
+        "mean_time_s": 9.40,
+        "note": "96.25 % is the paper's overall figure over random pose angles, not the mean of the three cases",
+    },
+    "grasp": {
+        "source": "soft-gripper-faster-rcnn-sphere-fit.txt, Table II (UR10e, D405, 12 trials per cell)",
+        "hits": {"l1va": {"center": [10, 12], "lateral": [0, 12]}, "l2va": {"center": [12, 12], "lateral": [12, 12]},
+                 "b2va": {"center": [12, 12], "lateral": [12, 12]}},
+    },
+}
+NOISE_SCALES = (0.5, 1.0, 2.0, 4.0, 8.0)
+DISTANCE_BINS = {"growth-angle": ((0.28, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65)),
+                 "grasp": ((0.25, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65), (0.65, 0.75))}
+FIELDS = ("trial", "variant", "success", "failure", "detail", "time_s", "harvest_time_s", "steps",
+          "switch_ibvs_s", "switch_cut_s", "switch_grasp_s", "pos_err_mm", "phi_err_deg", "theta_err_deg",
+          "est_err_mm", "growth_angle_deg", "phi0_deg", "theta0_deg", "start_depth_m", "placement", "distance_m")
+
+
+def wilson(k: int, n: int) -> tuple[float, float]:
+    """95 % Wilson score interval of k successes in n trials (scipy.stats.binomtest)."""
+    if n <= 0:
+        raise ValueError("the Wilson interval needs at least one trial")
+    from scipy.stats import binomtest
+
+    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
+    return float(ci.low), float(ci.high)
+
+
+def _r(x, nd=4):
+    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else round(float(x), nd)
+
+
+def trial_row(k: int, variant: str, sc, out) -> dict:
+    """One per_trial.csv row."""
+    f, m, s = out.final, sc.meta, out.switch_times
+    pos = f.get("pos_err_m")
+    return {"trial": k, "variant": variant, "success": int(out.success), "failure": out.failure,
+            "detail": out.detail, "time_s": _r(out.time_s, 3), "harvest_time_s": _r(out.harvest_time_s, 3),
+            "steps": out.steps, "switch_ibvs_s": _r(s.get("ibvs"), 3), "switch_cut_s": _r(s.get("cut"), 3),
+            "switch_grasp_s": _r(s.get("grasp"), 3), "pos_err_mm": _r(None if pos is None else 1000 * pos, 2),
+            "phi_err_deg": _r(f.get("phi_err_deg"), 2), "theta_err_deg": _r(f.get("theta_err_deg"), 2),
+            "est_err_mm": _r(None if f.get("est_err_m") is None else 1000 * f["est_err_m"], 2),
+            "growth_angle_deg": m.get("growth_angle_deg"), "phi0_deg": _r(m.get("phi0_deg"), 2),
+            "theta0_deg": _r(m.get("theta0_deg"), 2), "start_depth_m": _r(m.get("start_depth_m"), 3),
+            "placement": m.get("placement"), "distance_m": _r(m.get("distance_m"), 3)}
+
+
+_POOL_CFG: TrialConfig | None = None  # the config the forked workers inherit
+
+
+def _one(cfg: TrialConfig, set_name: str, seed: int, variant: str, k: int) -> dict:
+    sc, ep, out = run_trial(cfg, set_name, variant, seed, k)
+    return trial_row(k, variant, sc, out)
+
+
+def _work(args) -> dict:
+    return _one(_POOL_CFG, *args)
+
+
+def run_trials(cfg: TrialConfig, set_name: str, trials: int, seed: int, *, workers: int = 1,
+               progress: bool = False) -> list[dict]:
+    """Rows of ``trials`` trials (deterministic for a seed, whatever ``workers``)."""
+    global _POOL_CFG
+    from tqdm import tqdm
+
+    jobs = [(set_name, seed, v, k) for v, k in scenario_set(set_name, trials, seed)]
+    if workers > 1 and len(jobs) > 1:
+        _POOL_CFG = cfg
+        with mp.get_context("fork").Pool(workers) as pool:
+            return list(tqdm(pool.imap(_work, jobs, chunksize=8), total=len(jobs), disable=not progress,
+                             desc=cfg.controller))
+    return [_one(cfg, *j) for j in tqdm(jobs, disable=not progress, desc=cfg.controller)]
+
+
+def _mean(vals):
+    v = [float(x) for x in vals if x is not None and math.isfinite(float(x))]
+    return (round(float(np.mean(v)), 4) if v else None), len(v)
+
+
+def summarise(rows: list[dict]) -> dict:
+    """Success rate, Wilson interval, times, final errors, switch times and failure counts of trial rows."""
+    n = len(rows)
+    if n == 0:
+        raise ValueError("no trials to summarise")
+    k = sum(r["success"] for r in rows)
+    lo, hi = wilson(k, n)
+    ok = [r for r in rows if r["success"]]
+    out = {"n": n, "successes": k, "success_rate": round(k / n, 4), "ci95": [round(lo, 4), round(hi, 4)]}
+    out["mean_time_s"], _ = _mean(r["harvest_time_s"] for r in ok)
+    out["mean_servo_time_s"], _ = _mean(r["time_s"] for r in ok)
+    out["time_over"] = "successful trials; harvest time = servo time + mechanism time (sleeve stroke / cup)"
+    for key in ("pos_err_mm", "phi_err_deg", "theta_err_deg", "est_err_mm", "switch_ibvs_s", "switch_cut_s",
+                "switch_grasp_s"):
+        m, cnt = _mean(r[key] for r in rows)
+        if cnt:
+            out[f"mean_{key}"] = m
+    fails: dict[str, int] = {}
+    for r in rows:
+        if not r["success"]:
+            fails[r["failure"]] = fails.get(r["failure"], 0) + 1
+    out["failures"] = fails
+    return out
+
+
+def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast", perception: str = "estimators",
+             set_name: str | None = None, noise_scale: float = 1.0, handeye_deg: float = 0.0,
+             model: str | None = None, position_method: str | None = None, plots: bool = True,
+             sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, workers: int = 1,
+             progress: bool = False) -> dict:
+    """Run the evaluation and write its files to ``out``; returns the metrics dict (also metrics.json)."""
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; known: {CONTROLLERS}")
+    if mode not in MODES or perception not in PERCEPTIONS:
+        raise ValueError(f"mode must be one of {MODES} and perception one of {PERCEPTIONS}")
+    if int(trials) < 1:
+        raise ValueError(f"trials must be >= 1, got {trials}")
+    set_name = set_name or default_set(controller)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
+                      position_method=position_method, model=model, handeye_deg=handeye_deg)
+    t0 = time.perf_counter()
+    rows = run_trials(cfg, set_name, trials, seed, workers=workers, progress=progress)
+    wall = time.perf_counter() - t0
+    with open(out / "per_trial.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+    metrics = {"controller": controller, "set": set_name, "mode": mode, "perception": perception,
+               "seed": seed, "noise_scale": noise_scale, "handeye_error_deg": handeye_deg, **summarise(rows),
+               "wall_s": round(wall, 2), "episodes_per_min": round(60 * trials / max(wall, 1e-9), 1)}
+    metrics["by_variant"] = {v: summarise([r for r in rows if r["variant"] == v])
+                             for v in sorted({r["variant"] for r in rows})}
+    metrics["paper"] = paper_beside(controller, set_name, metrics)
+    if plots:
+        metrics["plots"] = example_plots(cfg, set_name, seed, out / "plots")
+    for name in sweeps:
+        n_sw = int(sweep_trials or min(trials, 60))
+        metrics[f"sweep_{name}"] = sweep(cfg, set_name, name, n_sw, seed, out, workers=workers)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return metrics
+
+
+def paper_beside(controller: str, set_name: str, m: dict) -> dict:
+    """The paper's figures for this controller and set next to ours."""
+    if set_name == "growth-angle":
+        p = PAPER["growth-angle"]
+        side = {v: {"paper": p["success_rate"].get(v), "ours": m["by_variant"][v]["success_rate"]}
+                for v in m["by_variant"]}
+        return {"source": p["source"], "compares": "fuzzy HVSC (the paper's controller)",
+                "by_growth_angle": side, "overall": {"paper": p["overall_success_rate"], "ours": m["success_rate"]},
+                "mean_time_s": {"paper": p["mean_time_s"], "ours": m["mean_time_s"]}, "note": p["note"]}
+    p = PAPER["grasp"]
+    hits = p["hits"].get(controller, {})
+    side = {v: {"paper_hits": hits.get(v), "paper_rate": round(hits[v][0] / hits[v][1], 4) if v in hits else None,
+                "ours": m["by_variant"][v]["success_rate"], "ours_n": m["by_variant"][v]["n"]}
+            for v in m["by_variant"]}
+    return {"source": p["source"], "by_placement": side}
+
+
+def example_plots(cfg: TrialConfig, set_name: str, seed: int, plot_dir: Path) -> list[str]:
+    """Re-run trial 0 with the true errors recorded and save its error, camera-path and joint plots."""
+    ex = TrialConfig(**{**cfg.__dict__, "record_truth": True, "arms": cfg.arms})
+    variant, k = scenario_set(set_name, 1, seed)[0]
+    sc, ep, outc = run_trial(ex, set_name, variant, seed, k)
+    title = f"{cfg.controller} ({sc.name}, {'success' if outc.success else outc.failure})"
+    paths = [ep.plot_error(plot_dir / "errors.png", title), ep.plot_camera_path(plot_dir / "camera_path.png", title),
+             ep.plot_joints(plot_dir / "joints.png", title), ep.plot_twist(plot_dir / "twist.png", title)]
+    return [str(p) for p in paths]
+
+
+def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, out: Path, *,
+          workers: int = 1) -> list[dict]:
+    """Success rate against depth-noise scale (``noise``) or start distance (``distance``)."""
+    from .plots import plot_sweep
+
+    rows = []
+    if name == "noise":
+        for s in NOISE_SCALES:
+            c = TrialConfig(**{**cfg.__dict__, "noise_scale": s, "arms": cfg.arms})
+            r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
+            rows.append({"noise_scale": s, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
+        x_key, xlabel = "noise_scale", "depth-noise scale (x the camera's RMS)"
+    elif name == "distance":
+        key = "depth_range" if set_name == "growth-angle" else "distance_range"
+        for lo, hi in DISTANCE_BINS[set_name]:
+            c = TrialConfig(**{**cfg.__dict__, "scenario_kw": {key: (lo, hi)}, "arms": cfg.arms})
+            r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
+            rows.append({"distance_m": round(0.5 * (lo + hi), 3), "range_m": [lo, hi],
+                         **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
+        x_key, xlabel = "distance_m", "start distance (m)" if set_name == "grasp" else "start depth (m)"
+    else:
+        raise ValueError(f"unknown sweep {name!r}; known: noise, distance")
+    with open(out / f"sweep_{name}.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow([x_key, "n", "success_rate", "ci95_low", "ci95_high", "mean_time_s"])
+        for r in rows:
+            w.writerow([r[x_key], r["n"], r["success_rate"], r["ci95"][0], r["ci95"][1], r["mean_time_s"]])
+    plot_sweep(rows, x_key, out / "plots" / f"sweep_{name}.png", f"{cfg.controller}: success vs {name}", xlabel)
+    return rows
+
+
+__all__ = ["PAPER", "evaluate", "run_trials", "summarise", "sweep", "wilson", "PROCEDURES"]

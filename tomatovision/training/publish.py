@@ -1,0 +1,73 @@
+"""Ship a trained checkpoint: copy it to ``weights/``, pick its operating threshold on the validation split
+(the lowest fruit score threshold whose precision reaches ``target_precision``; the soft-gripper paper
+reports 96 %), score it on the test split, and write its manifest entry (sha256, classes, data, metrics)."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from ..data.cards import resolve, sha256 as file_sha256
+from ..metrics.model_eval import evaluate_model
+from ..models import get, model_class
+from ..models import weights as W
+
+
+def threshold_from_curve(curve: dict, target: float, default: float = 0.5) -> float:
+    """The lowest score whose precision is >= ``target`` on a ``pr_curve`` dict (``default`` if none)."""
+    ok = [s for s, p in zip(curve["score"], curve["precision"]) if p >= target]
+    return float(min(ok)) if ok else default
+
+
+def summary(m: dict) -> dict:
+    """The numbers a manifest entry keeps from a ``metrics.json``."""
+    out = {t: {"AP": m[t]["AP"], "AP50": m[t]["AP50"], "AP75": m[t]["AP75"],
+               "per_class": {c: {"AP": v["AP"], "AP50": v["AP50"]} for c, v in m[t]["per_class"].items()}}
+           for t in ("bbox", "segm")}
+    op = m["operating_point"]
+    out["operating_point"] = {"threshold": op["threshold"], "iou_type": op["iou_type"],
+                              "precision": op["per_class"].get("fruit", op["all"])["precision"],
+                              "recall": op["per_class"].get("fruit", op["all"])["recall"]}
+    if "fruit_by_ripeness" in m and "red" in m["fruit_by_ripeness"]:
+        out["red_fruit"] = {t: m["fruit_by_ripeness"]["red"][t]["AP50"] for t in ("bbox", "segm")}
+    out["latency_ms_median"] = m["latency_ms"]["median"]
+    out["latency_device"] = m["latency_ms"]["device"]
+    out["split"] = m["dataset"]["split"]
+    return out
+
+
+def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-synth-v1",
+            task: str = "detection", input_size: int | None = None, target_precision: float = 0.96,
+            eval_dir: str | Path | None = None, default: bool = True, progress: bool = False) -> dict:
+    """Copy ``checkpoint`` to ``weights/<name>.pt`` and write its manifest entry; returns the entry."""
+    model_class(model)  # validates the name
+    src = Path(checkpoint)
+    if not src.is_file():
+        raise W.WeightsError(f"{src}: checkpoint not found")
+    wdir = W.weights_dir()
+    wdir.mkdir(parents=True, exist_ok=True)
+    dst = wdir / f"{name}.pt"
+    if src.resolve() != dst.resolve():
+        shutil.copyfile(src, dst)
+    eval_dir = Path(eval_dir or W.REPO / ".cache" / "eval" / name)
+    m = get(model, weights=dst)
+    val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress)
+    cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
+    thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
+    test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress)
+    meta = getattr(m, "meta", {}) or {}
+    cmd_file = src.parent / "command.txt"
+    command = meta.get("command") or (cmd_file.read_text().strip() if cmd_file.is_file() else "")
+    ann = resolve(data) / "annotations.json"
+    entry = {"name": name, "model": model, "file": dst.name,
+             "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
+             "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
+             "dataset": {"card": str(data), "split": meta.get("split", "train"), "annotations_sha256": file_sha256(ann)},
+             "command": command, "sha256": W.sha256(dst), "size_bytes": dst.stat().st_size,
+             "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
+             "train_time_s": meta.get("train_time_s"), "metrics": {"test": summary(test), "val": summary(val)},
+             "default": default}
+    (wdir / f"{name}.metrics.json").write_text(json.dumps({k: v for k, v in test.items() if k != "pr_curves"},
+                                                          indent=1))
+    W.write_entry(entry)
+    return entry

@@ -1,0 +1,63 @@
+"""Train ``yolo-seg`` (ultralytics YOLOv8-seg, from scratch, offline) on a tomatovision dataset.
+
+The dataset's train / val splits are exported to the ultralytics layout (``<out>/dataset``, symlinked
+images) with classes fruit / peduncle / main_stem; ultralytics trains in ``<out>/run`` (its own progress
+bar, ``last.pt`` every epoch, so ``resume=True`` goes on from ``<out>/run/weights/last.pt``); the best
+checkpoint is copied to ``<out>/model.pt``. AMP is off (its check would download a model) and no pretrained
+weights are used.
+"""
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from ..data import load
+from ..data.cards import resolve
+from ..models.base import ModelError
+from ..models.yolo_seg import CLASSES, SIZES, require_ultralytics
+from . import resolve_device
+
+FINAL = "model.pt"
+
+
+def export(data, out: Path, splits=("train", "val")) -> Path:
+    """Export ``splits`` of ``data`` for ultralytics; returns the ``data.yaml`` path."""
+    from ..data.yolo import DATA_YAML, export_yolo_seg
+
+    ds = load(resolve(data))
+    export_yolo_seg(ds, out, classes=CLASSES, splits=list(splits), link=True, overwrite=True)
+    return out / DATA_YAML
+
+
+def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: str = "n",
+          device: str | None = None, resume: bool = False, seed: int = 0, workers: int = 0, threads: int | None = 2,
+          progress: bool = True, command: str = "", fraction: float = 1.0) -> Path:
+    """Train and return ``<out>/model.pt`` (ultralytics checkpoint whose ``names`` are fruit/peduncle/main_stem)."""
+    require_ultralytics()
+    import torch
+    from ultralytics import YOLO
+
+    if size not in SIZES:
+        raise ModelError(f"unknown YOLOv8 size {size!r}; known: {SIZES}")
+    if threads:
+        torch.set_num_threads(threads)
+    out = Path(out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    dev = resolve_device(device)
+    last = out / "run" / "weights" / "last.pt"
+    if resume and last.is_file():
+        YOLO(str(last)).train(resume=True)
+    else:
+        data_yaml = export(data, out / "dataset")
+        y = YOLO(f"yolov8{size}-seg.yaml", task="segment")
+        y.train(data=str(data_yaml), epochs=epochs, imgsz=imgsz, batch=batch, device="cpu" if dev == "cpu" else 0,
+                project=str(out), name="run", exist_ok=True, pretrained=False, amp=False, plots=False,
+                workers=workers, seed=seed, deterministic=True, verbose=progress, fraction=fraction,
+                val=True, save_period=-1)
+    best = out / "run" / "weights" / "best.pt"
+    src = best if best.is_file() else last
+    if not src.is_file():
+        raise ModelError(f"ultralytics wrote no checkpoint under {out / 'run' / 'weights'}")
+    (out / "command.txt").write_text(command + "\n")
+    shutil.copyfile(src, out / FINAL)
+    return out / FINAL
