@@ -58,7 +58,9 @@ def test_accuracies_match_the_per_fruit_table(result):
         mat = np.array(mm["confusion"]["matrix"])
         assert mat.shape == (3, 4) and mat.sum() == len(df) and np.trace(mat[:, :3]) == correct.sum()
         assert mm["failure_rate"] == pytest.approx(1 - df[f"{m}.ok"].mean())
-    assert res.metrics["accuracy"] == res.metrics["methods"]["ellipse-depth"]["accuracy"]
+    primary = res.metrics["primary"]
+    assert primary == ("sweep-3d" if "sweep-3d" in res.metrics["methods"] else "ellipse-depth")
+    assert res.metrics["accuracy"] == res.metrics["methods"][primary]["accuracy"]
 
 
 def test_metrics_json_keys_paper_column_and_no_nan(result):
@@ -92,10 +94,26 @@ def test_evaluator_interface_reset_process_evaluate(result):
     for s in ds:
         ev.process(s)
     first = ev.evaluate()
-    assert first["approach"]["accuracy/overall"] == pytest.approx(res.metrics["methods"]["ellipse"]["accuracy"]["overall"])
+    overall = res.metrics["methods"]["ellipse"]["accuracy"]["overall"]
+    assert first["approach"]["accuracy/overall"] == pytest.approx(overall)
     ev.reset()
     assert ev.n_frames == 0 and not ev.rows
     ev.process(ds[0])
     assert ev.result().metrics["n_frames"] == 1
     with pytest.raises(ValueError, match="approach methods"):
         ApproachEvaluator(("nope",))
+
+
+def test_a_crop_too_small_for_e_out_falls_back_to_the_full_frame(result, monkeypatch):
+    import tomatovision.evaluation.approach as approach_mod
+
+    path, _, res = result
+    tight = approach_mod.fruit_crop
+    monkeypatch.setattr(approach_mod, "fruit_crop", lambda frame, bbox: tight(frame, bbox, grow=0.0, pad=1))
+    again = approach_mod.ApproachEvaluator(n_resamples=200)
+    ds = load(path)
+    for s in ds:
+        again.process(s)
+    df = again.result().per_fruit
+    cols = [c for c in res.per_fruit.columns if c.endswith((".pred", ".rule", ".n_in", ".n_left", ".n_right"))]
+    assert (df[cols].to_numpy() == res.per_fruit[cols].to_numpy()).all()

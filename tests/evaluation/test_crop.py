@@ -58,3 +58,21 @@ def test_approach_pose_position_and_noise_floor_are_unchanged_by_the_crop(fruits
         f = noise_floor(lab, fr.intrinsics, noise, mask=fm.mask & (fr.depth > 0))
         g = noise_floor(lab, c.intrinsics, noise, mask=c.cut(fm.mask) & (c.depth > 0))
         assert f.n_pixels == g.n_pixels and g.median_mm == pytest.approx(f.median_mm, rel=1e-6)
+
+
+def test_sweep_3d_is_unchanged_by_the_crop(fruits):
+    from tomatovision.evaluation.approach import SWEEP_OBSTACLES, _sweep_api
+    from tomatovision.evaluation.matching import gt_masks as masks_of
+
+    api = _sweep_api()
+    if api is None:
+        pytest.skip("the sweep-3d estimator is not in this tree")
+    classify, stem_points = api
+    for s, lab, fm, _ in fruits:
+        fr = s.frame
+        pts = stem_points(masks_of(s.instances).class_mask(SWEEP_OBSTACLES), fr.depth, fr.intrinsics)
+        c = fruit_crop(fr, fm.bbox)
+        a = classify(fm.mask, None, fr.depth, fr.intrinsics, points=pts)
+        b = classify(c.cut(fm.mask), None, c.depth, c.intrinsics, points=pts)
+        assert (a.label, a.ok, a.truncated) == (b.label, b.ok, b.truncated)
+        assert a.extra["gaps_m"] == b.extra["gaps_m"]

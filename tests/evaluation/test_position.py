@@ -84,3 +84,11 @@ def test_sphere_circle_on_the_axis():
     (u, v), r = sphere_circle((0.0, 0.0, 0.5), 0.03, intr)
     assert (u, v) == (320.0, 240.0) and r == pytest.approx(433 * 0.03 / np.sqrt(0.25 - 0.0009))
     assert sphere_circle((0.0, 0.0, 0.02), 0.03, intr) is None
+
+
+def test_failure_reasons_are_grouped_by_kind():
+    from tomatovision.evaluation.base import reason_counts
+
+    got = reason_counts(["fitted radius 505044.8 mm outside (0.004, 0.12)", "empty region",
+                         "fitted radius 1e5 mm outside (0.004, 0.12)"])
+    assert got == {"fitted radius # mm outside (#, #)": 2, "empty region": 1}

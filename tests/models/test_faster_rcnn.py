@@ -122,3 +122,14 @@ def test_train_and_resume(tiny_dataset, tmp_path):
     assert all(np.isfinite(r["loss"]) for r in log)
     m = FasterRCNN(weights=p)
     assert len(m.predict(ds.samples[0].frame)) <= 100
+
+
+def test_box_masks():
+    from tomatovision.instances import mask_bbox
+    from tomatovision.models.faster_rcnn import detections_to_instances
+
+    r = detections_to_instances(np.array([[10.0, 20.0, 30.0, 50.0]]), np.array([0.9]), (60, 80))
+    (i,) = r.items
+    assert i.bbox == (10.0, 20.0, 20.0, 30.0) and i.area == 600.0 and mask_bbox(i.mask) == i.bbox
+    assert i.attributes["mask_from"] == "box" and i.score == pytest.approx(0.9)
+    assert len(detections_to_instances(np.zeros((0, 4)), np.zeros(0), (60, 80))) == 0

@@ -37,7 +37,7 @@ def split_ds(tmp_path_factory):
     from tomatovision.synth.generator import generate
 
     root = tmp_path_factory.mktemp("pub") / "ds"
-    generate(root, 4, seed=2, workers=1, progress=False, splits={"train": 0.5, "val": 0.25, "test": 0.25})
+    generate(root, 3, seed=2, workers=1, progress=False, splits={"train": 0.34, "val": 0.33, "test": 0.33})
     return root
 
 

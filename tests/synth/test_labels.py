@@ -61,9 +61,9 @@ def test_front_and_both_sides_blocked():
 
 def test_lateral_direction_is_across_the_line_of_sight():
     f = fruit_at([0.15, 0.0, 0.30])  # off-axis: "left" is perpendicular to the line of sight
-    from tomatovision.synth.labels import approach_directions
+    from tomatovision.sweep import approach_directions
 
-    d = approach_directions(f)
+    d = approach_directions(f.center)
     los = f.center / np.linalg.norm(f.center)
     assert abs(d["left"] @ los) < 1e-9 and d["left"][0] > 0.85
     assert np.allclose(d["right"], -d["left"])
@@ -83,3 +83,18 @@ def test_silhouette_area_of_a_sphere_matches_the_projected_disc():
     # a sphere of radius r at distance d projects to a disc of angular radius asin(r/d)
     rad_px = intr.fx * math.tan(math.asin(0.03 / 0.40))
     assert silhouette_area(f, intr) == pytest.approx(math.pi * rad_px**2, rel=0.02)
+
+
+def test_a_sparsely_sampled_stem_still_blocks():
+    f = fruit_at([0.0, 0.0, 0.40])
+    sparse = np.array([[-0.5, 0.0, 0.37], [0.5, 0.0, 0.37]])  # two vertices 1 m apart, crossing in front
+    label, gaps = approach_label(f, scene_with(f, sparse))
+    assert gaps["front"] < 0.01 and label == "blocked"
+
+
+def test_resample_spacing_and_end_points():
+    from tomatovision.synth.labels import resample
+
+    p = resample(np.array([[0.0, 0, 0], [0.01, 0, 0], [0.01, 0.005, 0]]), 0.002)
+    assert np.allclose(p[0], 0) and np.allclose(p[-1], [0.01, 0.005, 0])
+    assert np.linalg.norm(np.diff(p, axis=0), axis=1).max() <= 0.002 + 1e-12

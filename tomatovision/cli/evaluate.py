@@ -62,13 +62,16 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
 
 @evaluate.command("approach")
 @_common
-@click.option("--methods", default="ellipse,ellipse-depth", show_default=True,
-              help="Comma-separated approach methods (ellipse = paper, ellipse-depth = ours).")
+@click.option("--methods", default=None,
+              help="Comma-separated approach methods: ellipse (paper), ellipse-depth, sweep-3d (ours) "
+                   "[default: every available one].")
 def approach_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, methods) -> None:
     """Approach-direction accuracy by peduncle category I / II / III, their mean and the confusion matrix."""
-    from ..evaluation.approach import METHODS, ApproachEvaluator
+    from ..evaluation.approach import ApproachEvaluator, available_methods
 
-    ev = ApproachEvaluator(_split_list(methods, METHODS, "--methods"), seed=seed, n_resamples=resamples)
+    known = available_methods()
+    chosen = known if methods is None else _split_list(methods, known, "--methods")
+    ev = ApproachEvaluator(chosen, seed=seed, n_resamples=resamples)
     _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)
 
 

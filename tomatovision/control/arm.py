@@ -35,7 +35,7 @@ IK_SEEDS = {"ur5": np.array([0.0, -1.87, 1.87, 0.0, 1.57, math.pi]),
             "ur10e": np.array([0.0, -1.85, 2.12, -0.26, 1.57, math.pi])}
 # a level camera looking along -x of the base (OpenCV axes: x = +y_base, y = -z_base, z = -x_base)
 R_LEVEL = np.array([[0.0, 0.0, -1.0], [1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
-HOME_CAMERA = {"ur5": (-0.30, -0.11, 0.35), "ur10e": (-0.45, -0.17, 0.50)}
+HOME_CAMERA = {"ur5": (-0.42, -0.11, 0.35), "ur10e": (-0.55, -0.17, 0.50)}
 
 
 def home_camera_pose(model: str) -> np.ndarray:
@@ -101,7 +101,7 @@ def pose_error(T: np.ndarray, T_goal: np.ndarray) -> np.ndarray:
         tu = th * ax
     else:
         tu = th / (2.0 * math.sin(th)) * vee
-    return np.r_[D[:3, 3], tu]
+    return np.concatenate((D[:3, 3], tu))
 
 
 def saturate(xi: np.ndarray, v_max: float, w_max: float) -> np.ndarray:
@@ -115,12 +115,34 @@ def saturate(xi: np.ndarray, v_max: float, w_max: float) -> np.ndarray:
     return out
 
 
+def _fast_paths(ets):
+    """(fk, jacobe) for a 6-joint ETS: the toolbox's C extension called through ``roboticstoolbox.ets.fknm``
+    with the ETS's compiled handle, skipping the per-call argument resolution of ``ETS.eval`` / ``ETS.jacobe``
+    (about 30 us of Python per call); checked against the public methods, which are the fallback."""
+    q = np.array([0.3, -1.1, 1.2, -0.4, 0.9, 0.2])
+    try:
+        from roboticstoolbox.ets import fknm
+
+        handle = ets._fknm
+
+        def fk(q):
+            return fknm.ETS_fkine(handle, q, None, None, False)
+
+        def jac(q):
+            return fknm.ETS_jacobe(handle, q, None)
+
+        if np.allclose(fk(q), ets.eval(q), atol=1e-12) and np.allclose(jac(q), ets.jacobe(q), atol=1e-12):
+            return fk, jac
+    except Exception:  # pragma: no cover - older/newer toolbox layouts
+        pass
+    return ets.eval, ets.jacobe
+
+
 @dataclass
 class StepInfo:
     qd: np.ndarray
     scaled: float  # factor applied to respect the joint speed limits (1 = none)
     at_limit: bool  # a joint was stopped at its position limit
-    manipulability: float
 
 
 @dataclass
@@ -154,8 +176,11 @@ class Arm:
         self.robot = dh_robot(self.model)
         self._ets_flange = self.robot.ets()
         self._ets = self._ets_flange * rtb.ET.SE3(SE3(self.T_flange_cam, check=False))
+        self._fk, self._jac = _fast_paths(self._ets)
         self.qd_max = np.asarray(ARM_SPECS[self.model]["qd_max"], float)
         self.qlim = QLIM.copy()
+        self._inv_qd_max = 1.0 / self.qd_max
+        self._damp_eye = (self.damping**2) * np.eye(6)
         self._q = np.array(IK_SEEDS[self.model] if self.q0 is None else self.q0, float)
         self._T = None
         self.qd = np.zeros(6)
@@ -173,9 +198,9 @@ class Arm:
     def camera_pose(self, q: np.ndarray | None = None) -> np.ndarray:
         """Base-to-camera transform (4x4) at joints q (default: current; cached until q changes)."""
         if q is not None:
-            return self._ets.eval(q)
+            return self._fk(np.asarray(q, float))
         if self._T is None:
-            self._T = self._ets.eval(self.q)
+            self._T = self._fk(self._q)
         return self._T
 
     def flange_pose(self, q: np.ndarray | None = None) -> np.ndarray:
@@ -183,7 +208,7 @@ class Arm:
 
     def camera_jacobian(self, q: np.ndarray | None = None) -> np.ndarray:
         """6x6 Jacobian mapping joint rates to the camera twist in the camera frame (rtb ``jacobe``)."""
-        return self._ets.jacobe(self.q if q is None else q)
+        return self._jac(self._q if q is None else np.asarray(q, float))
 
     def ik_camera(self, T_base_cam: np.ndarray, q0: np.ndarray | None = None) -> np.ndarray | None:
         """Joints that put the camera at ``T_base_cam`` (rtb ``ik_LM`` from the elbow-up seed), or None."""
@@ -204,22 +229,25 @@ class Arm:
         self.q, self.qd = q, np.zeros(6)
 
     # ---- motion -------------------------------------------------------------------------------------
-    def joint_rates(self, twist: np.ndarray) -> tuple[np.ndarray, float, float]:
-        """Damped-least-squares joint rates for a camera twist, scaled to the speed limits; (qd, scale, w)."""
-        J = self._ets.jacobe(self.q)
-        JJt = J @ J.T
-        qd = J.T @ np.linalg.solve(JJt + (self.damping**2) * np.eye(6), twist)
-        ratio = float(np.max(np.abs(qd) / self.qd_max))
+    def manipulability(self, q: np.ndarray | None = None) -> float:
+        """Yoshikawa's manipulability sqrt(det(J J^T)) of the camera Jacobian."""
+        J = self.camera_jacobian(q)
+        return math.sqrt(max(float(np.linalg.det(J @ J.T)), 0.0))
+
+    def joint_rates(self, twist: np.ndarray) -> tuple[np.ndarray, float]:
+        """Damped-least-squares joint rates for a camera twist, scaled to the speed limits; (qd, scale)."""
+        J = self._jac(self._q)
+        qd = J.T @ np.linalg.solve(J @ J.T + self._damp_eye, twist)
+        ratio = float(np.max(np.abs(qd) * self._inv_qd_max))
         scale = 1.0 / ratio if ratio > 1.0 else 1.0
-        manip = math.sqrt(max(np.linalg.det(JJt), 0.0))
-        return qd * scale, scale, manip
+        return qd * scale, scale
 
     def step(self, twist) -> StepInfo:
         """Apply a camera-frame twist for one period: saturate, resolve, limit, integrate q."""
         xi = saturate(np.asarray(twist, float), self.v_max, self.w_max)
         if not np.all(np.isfinite(xi)):
             raise ValueError(f"non-finite twist {twist!r}")
-        qd, scale, manip = self.joint_rates(xi)
+        qd, scale = self.joint_rates(xi)
         if self.qdd_max is not None:
             dq = qd - self.qd
             lim = self.qdd_max * self.dt
@@ -233,7 +261,7 @@ class Arm:
             q_new = np.clip(q_new, lo, hi)
             qd = (q_new - self.q) / self.dt
         self.q, self.qd = q_new, qd
-        return StepInfo(qd, scale, at_limit, manip)
+        return StepInfo(qd, scale, at_limit)
 
 
 @dataclass
@@ -261,4 +289,4 @@ class FreeCamera:
         xi = saturate(np.asarray(twist, float), self.v_max, self.w_max)
         self.T = self.T @ exp_twist(xi, self.dt)
         self.qd = xi
-        return StepInfo(xi, 1.0, False, 1.0)
+        return StepInfo(xi, 1.0, False)

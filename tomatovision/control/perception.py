@@ -85,14 +85,18 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
     W, H = intr.width, intr.height
     area = math.pi * ol.semi[0] * ol.semi[1]
     pix = ol.points(sunflower(n_samples))
-    inside = (pix[:, 0] > -0.5) & (pix[:, 0] < W - 0.5) & (pix[:, 1] > -0.5) & (pix[:, 1] < H - 0.5)
-    n_in = int(inside.sum())
+    bx, by, bw, bh = ol.bbox()
+    if bx >= 0 and by >= 0 and bx + bw <= W and by + bh <= H:  # entirely in the image
+        n_in, truncated = n_samples, False
+    else:
+        inside = (pix[:, 0] > -0.5) & (pix[:, 0] < W - 0.5) & (pix[:, 1] > -0.5) & (pix[:, 1] < H - 0.5)
+        n_in = int(inside.sum())
+        truncated = n_in < n_samples
+        if truncated:
+            pix = pix[inside]
     n_pix = area * n_in / n_samples
     if n_pix < MIN_AREA_PX or n_in < 3:
         return _fail("target not in view", source)
-    truncated = n_in < n_samples
-    if truncated:
-        pix = pix[inside]
     z = ray_depth(pix, c, M, intr)
     ok = np.isfinite(z)
     if not ok.all():
@@ -109,15 +113,18 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
             pix, z = pix[valid], z[valid]
     zc = float(np.median(z))
 
-    # feature points on the (clipped) outline, as the estimator finds them on the mask contour
-    ring = ol.points(unit_circle(64))
+    # feature points: the ends of the outline's major axis; for a truncated outline, found on the clipped
+    # outline as the estimator finds them on the mask contour (farthest from the centroid, nearest its mirror)
     if truncated:
-        ring = np.clip(ring, -0.5, [W - 0.5, H - 0.5])
-    cen = pix.mean(0) if truncated else ol.center
-    d1 = ring - cen
-    p1 = ring[int(np.argmax((d1 * d1).sum(1)))]
-    d2 = ring - (2 * cen - p1)
-    p2 = ring[int(np.argmin((d2 * d2).sum(1)))]
+        ring = np.clip(ol.points(unit_circle(64)), -0.5, [W - 0.5, H - 0.5])
+        cen = pix.mean(0)
+        d1 = ring - cen
+        p1 = ring[int(np.argmax((d1 * d1).sum(1)))]
+        d2 = ring - (2 * cen - p1)
+        p2 = ring[int(np.argmin((d2 * d2).sum(1)))]
+    else:
+        cen = ol.center
+        p1, p2 = cen + ol.semi[0] * ol.major, cen - ol.semi[0] * ol.major
     if (p1[1], p1[0]) < (p2[1], p2[0]):
         p1, p2 = p2, p1
     # depth 4 px (then 5, 6, ... px) inside each feature point, toward the centroid
@@ -136,8 +143,9 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
         if len(fin) == 0:
             return _fail("no depth near a feature point", source)
         val = float(row[fin[0]])
-        if noisy:
-            val += float(rng.standard_normal()) * float(noise.sigma_z(val)) * 1.2533 / 5.0
+        if noisy:  # sigma_z of a 5x5 median
+            val += float(rng.standard_normal()) * val * val * noise.subpixel_px / (noise.fx * noise.baseline_m) \
+                * (1.2533 / 5.0)
         zs.append(val)
     z1, z2 = zs
     if oracle:
@@ -147,9 +155,8 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
                            float(np.prod(semi_axes) ** (1 / 3)), n_pix, truncated, source)
 
     pts = np.stack([(pix[:, 0] - intr.cx) / intr.fx * z, (pix[:, 1] - intr.cy) / intr.fy * z, z], -1)
-    x, y, w, h = ol.bbox()
-    x0, y0 = max(x, 0.0), max(y, 0.0)
-    r_est, _ = _box_radius()((x0, y0, min(x + w, W) - x0, min(y + h, H) - y0), zc, intr, (H, W))
+    x0, y0 = max(bx, 0.0), max(by, 0.0)
+    r_est, _ = _box_radius()((x0, y0, min(bx + bw, W) - x0, min(by + bh, H) - y0), zc, intr, (H, W))
     m = pts.mean(0)
     shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
     est = m + shift * m / math.sqrt(float(m @ m))

@@ -41,6 +41,18 @@ def plot_errors(ep, path=None, title=None):
     """e1..e5 against time (measured; true errors dashed when recorded), phase switches as dashed lines."""
     plt = _plt()
     h = ep.arrays()
+    labels = getattr(ep, "error_labels", ERROR_LABELS)
+    if len(labels) > 5:  # many point features: one panel
+        fig, ax = plt.subplots(figsize=(7, 4))
+        if len(h["t"]):
+            for i, lab in enumerate(labels):
+                ax.plot(h["t"], h["errors"][:, i], lw=1.0, label=lab)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_xlabel("time (s)")
+        ax.set_ylabel("feature error (px)")
+        ax.legend(fontsize=6, ncol=4)
+        ax.set_title(title or f"{ep.name}: feature errors")
+        return _finish(fig, path)
     fig, axes = plt.subplots(5, 1, figsize=(7, 8), sharex=True)
     for i, ax in enumerate(axes):
         if len(h["t"]):
@@ -67,8 +79,11 @@ def plot_camera_path(ep, path=None, title=None):
         ax.plot(p[:, 0], p[:, 1], p[:, 2], lw=1.5)
         ax.scatter(*p[0], color="g", label="start")
         ax.scatter(*p[-1], color="b", label="end")
-    c, _ = ep.camera.world.target_base()
-    ax.scatter(*c, color="r", marker="*", s=80, label="fruit")
+    if getattr(ep, "camera", None) is not None:
+        c, _ = ep.camera.world.target_base()
+        ax.scatter(*c, color="r", marker="*", s=80, label="fruit")
+    elif hasattr(ep, "P"):
+        ax.scatter(ep.P[:, 0], ep.P[:, 1], ep.P[:, 2], color="r", marker="*", s=40, label="points")
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")

@@ -17,13 +17,28 @@ import pandas as pd
 from ..estimators.approach import classify_approach
 from ..labels import CATEGORIES
 from . import paper
-from .base import EvaluationResult, Evaluator, WorstK, fruit_ids
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts, reason_counts
 from .bootstrap import N_RESAMPLES, bootstrap_ci, mean_of_groups_ci
 from .crop import fruit_crop
 from .protocol import DIRECTIONS, ApproachProtocol, Exclusions, bin_label, distance_bin
 
-METHODS = ("ellipse", "ellipse-depth")
-PRIMARY = "ellipse-depth"
+METHODS = ("ellipse", "ellipse-depth", "sweep-3d")
+PRIMARY_ORDER = ("sweep-3d", "ellipse-depth", "ellipse")  # the headline: our best method that was run
+SWEEP_OBSTACLES = ("peduncle", "main_stem")  # sweep-3d back-projects every stem pixel
+
+
+def _sweep_api():
+    """(classify_approach_sweep, stem_points) of the optional sweep-3d estimator, or None if it is not there."""
+    try:
+        from ..estimators.approach_sweep import classify_approach_sweep, stem_points
+    except ImportError:
+        return None
+    return classify_approach_sweep, stem_points
+
+
+def available_methods() -> tuple[str, ...]:
+    """The approach methods this installation can run (sweep-3d only where its estimator module exists)."""
+    return tuple(m for m in METHODS if m != "sweep-3d" or _sweep_api() is not None)
 PRED_LABELS = DIRECTIONS + ("unknown",)
 
 
@@ -47,11 +62,12 @@ class ApproachEvaluator(Evaluator):
 
     task = "approach"
 
-    def __init__(self, methods=METHODS, *, protocol: ApproachProtocol | None = None, estimator_kwargs=None,
+    def __init__(self, methods=None, *, protocol: ApproachProtocol | None = None, estimator_kwargs=None,
                  obstacle_classes=("peduncle",), n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
-        bad = [m for m in methods if m not in METHODS]
+        methods = available_methods() if methods is None else tuple(methods)
+        bad = [m for m in methods if m not in available_methods()]
         if bad or not methods:
-            raise ValueError(f"approach methods must be among {METHODS}, got {tuple(methods)}")
+            raise ValueError(f"approach methods must be among {available_methods()}, got {methods}")
         self.methods = tuple(methods)
         self.protocol = protocol or ApproachProtocol()
         self.estimator_kwargs = dict(estimator_kwargs or {})
@@ -66,7 +82,10 @@ class ApproachEvaluator(Evaluator):
         self.exclusions = Exclusions()
         self.worst = {m: WorstK(self.gallery_k) for m in self.methods}
 
-    def _classify(self, frame, crop, fm, ped_full, method):
+    def _classify(self, frame, crop, fm, ped_full, method, stem_points=None):
+        if method == "sweep-3d":  # 3-D: the crop with shifted intrinsics gives the same centre and gaps
+            classify, _ = _sweep_api()
+            return classify(crop.cut(fm.mask), None, crop.depth, crop.intrinsics, points=stem_points())
         kw = dict(depth=crop.depth, intrinsics=crop.intrinsics, method=method, **self.estimator_kwargs)
         r = classify_approach(crop.cut(fm.mask), crop.cut(ped_full), **kw)
         if r.e_out is not None:
@@ -83,6 +102,13 @@ class ApproachEvaluator(Evaluator):
     def process(self, sample, predictions=None) -> None:
         fms = self._begin_frame(sample, predictions)
         frame = sample.frame
+        cache = {}
+
+        def stem_points():  # back-projected stem pixels, once per frame (sweep-3d)
+            if "pts" not in cache:
+                cache["pts"] = _sweep_api()[1](fms.class_mask(SWEEP_OBSTACLES), frame.depth, frame.intrinsics)
+            return cache["pts"]
+
         for lab in sample.fruits:
             if not self.exclusions.check(self.protocol.rules(lab)):
                 continue
@@ -97,15 +123,18 @@ class ApproachEvaluator(Evaluator):
                                 f"{m}.rule": "none", f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
                     res = None
                 else:
-                    res = self._classify(frame, crop, fm, obstacles, m)
+                    res = self._classify(frame, crop, fm, obstacles, m, stem_points)
                     row.update({f"{m}.pred": res.label, f"{m}.ok": bool(res.ok),
                                 f"{m}.correct": bool(res.ok and res.label == lab.approach), f"{m}.rule": res.rule,
                                 f"{m}.reason": res.reason, f"{m}.n_in": res.n_in, f"{m}.n_left": res.n_left,
                                 f"{m}.n_right": res.n_right, f"{m}.n_behind": res.n_behind})
+                    for k, g in (res.extra.get("gaps_m") or {}).items():  # sweep-3d: free gap per direction
+                        row[f"{m}.gap_{k}_m"] = g
                 if lab.approach != "blocked" and not row[f"{m}.correct"]:
                     bad = (2.0 if not row[f"{m}.ok"] else 1.0) + lab.visible_fraction
-                    self.worst[m].offer(bad, lambda res=res, m=m: _gallery_item(sample, lab, fm, crop, res, obstacles,
-                                                                                 row[f"{m}.pred"]))
+                    obst = fms.class_mask(SWEEP_OBSTACLES) if m == "sweep-3d" else obstacles
+                    self.worst[m].offer(bad, lambda res=res, m=m, obst=obst: _gallery_item(
+                        sample, lab, fm, crop, res, obst, row[f"{m}.pred"]))
             (self.blocked_rows if lab.approach == "blocked" else self.rows).append(row)
 
     def result(self) -> ApproachEvaluation:
@@ -113,7 +142,7 @@ class ApproachEvaluator(Evaluator):
         blocked = pd.DataFrame(self.blocked_rows)
         kw = dict(n_resamples=self.n_resamples, seed=self.seed)
         methods = {m: _method_metrics(df, blocked, m, kw) for m in self.methods}
-        primary = PRIMARY if PRIMARY in methods else self.methods[0]
+        primary = next(m for m in PRIMARY_ORDER if m in methods)
         head = self._header(self.n_resamples, self.seed)
         prot = {**self.exclusions.to_dict(), "n_scored": len(df), "n_blocked": len(blocked),
                 "rules": {"min_visible_fraction": self.protocol.min_visible, "labels": list(DIRECTIONS)},
@@ -172,11 +201,11 @@ def _method_metrics(df: pd.DataFrame, blocked: pd.DataFrame, m: str, kw) -> dict
         for b in sorted(set(bins)):
             a, lohi, nb = _acc(correct[bins == b], kw)
             by_dist[bin_label(*b)] = {"lo_m": b[0], "hi_m": b[1], "n": nb, "accuracy": a, "ci95": lohi}
-    reasons = Counter(df.loc[~ok, f"{m}.reason"]) if n_failed else Counter()
+    reasons = reason_counts(df.loc[~ok, f"{m}.reason"]) if n_failed else {}
     bpred = Counter(blocked[f"{m}.pred"]) if len(blocked) else Counter()
     return {"accuracy": acc, "ci95": ci, "n": n, "n_correct": n_correct,
             "failure_rate": (n_failed / len(df)) if len(df) else None, "n_failed": n_failed,
-            "failure_reasons": dict(reasons),
+            "failure_reasons": reasons,
             "confusion": {"rows_truth": list(DIRECTIONS), "cols_pred": list(PRED_LABELS), "matrix": matrix},
             "by_rule": by_rule, "by_distance": by_dist,
             "blocked_predicted": {p: int(bpred.get(p, 0)) for p in PRED_LABELS}}

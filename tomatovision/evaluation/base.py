@@ -10,6 +10,7 @@ from __future__ import annotations
 import heapq
 import json
 import math
+import re
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -71,6 +72,19 @@ class WorstK:
         return [e.item for e in sorted(self._heap, reverse=True)]
 
 
+_NUMBER = re.compile(r"[-+]?\d+(?:\.\d*)?(?:[eE][-+]?\d+)?")
+
+
+def reason_counts(reasons) -> dict[str, int]:
+    """Failure reasons -> count, numbers replaced by '#' so that "radius 505044.8 mm" and "radius 889.9 mm"
+    count as one kind of failure."""
+    out: dict[str, int] = {}
+    for r in reasons:
+        key = _NUMBER.sub("#", str(r))
+        out[key] = out.get(key, 0) + 1
+    return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def jsonable(x):
     """Plain JSON types (numpy scalars, tuples); non-finite floats become None (metrics never hold NaN)."""
     if isinstance(x, dict):
@@ -85,7 +99,7 @@ def jsonable(x):
         return int(x)
     if isinstance(x, (np.floating, float)):
         return float(x) if math.isfinite(float(x)) else None
-    return x
+    return x if x is None or isinstance(x, str) else str(x)  # paths and the like
 
 
 def flatten(d: dict, prefix: str = "") -> dict[str, float]:

@@ -198,7 +198,8 @@ def _pose_tile(it: dict) -> tuple[np.ndarray | None, str]:
 
 def position_plots(res, out: Path) -> list[Path]:
     df, m = res.per_fruit, res.metrics
-    paths = [_position_vs_distance(m, out / "error_vs_distance.png"), _position_hist(df, m, out / "error_histograms.png")]
+    paths = [_position_vs_distance(m, out / "error_vs_distance.png"),
+             _position_hist(df, m, out / "error_histograms.png")]
     best = m["headline"].get("best")
     paper_combo = f"{m['paper']['method']}/{m['paper']['region']}" if m.get("paper") else None
     for k in dict.fromkeys([best, paper_combo]):
@@ -252,7 +253,12 @@ def _position_hist(df, m: dict, path: Path) -> Path:
 def _position_tile(it: dict) -> tuple[np.ndarray | None, str]:
     from .position import sphere_circle
 
-    err = f"{it['err_mm']:.1f} mm" if "err_mm" in it else f"failed: {it['reason'][:28]}"
+    if "err_mm" in it:
+        c = np.asarray(it["label_center"], float)
+        los = 1000.0 * float(np.subtract(it["center"], c) @ c) / float(np.linalg.norm(c))
+        err = f"{it['err_mm']:.1f} mm (los {los:+.1f})"
+    else:
+        err = f"failed: {it['reason'][:28]}"
     title = f"{it['image_id']}/{it['fruit_id']}\n{err}"
     if it.get("rgb") is None:
         return None, title
@@ -311,5 +317,5 @@ def gallery(items: list[dict], tile, title: str, path: Path, cols: int = 6) -> P
         else:
             ax.text(0.5, 0.5, "no mask", ha="center", va="center")
         ax.set_title(caption, fontsize=7)
-    fig.suptitle(title, fontsize=9)
+    fig.suptitle(title, fontsize=9, y=1.0 + 0.06 / rows)
     return _save(fig, path)

@@ -16,7 +16,6 @@ A failed estimate (ok=False or no matched mask) is excluded from the error stati
 from __future__ import annotations
 
 import math
-from collections import Counter
 from pathlib import Path
 
 import numpy as np
@@ -24,7 +23,7 @@ import pandas as pd
 
 from ..conventions import axial_diff_deg
 from ..estimators.pose import estimate_pose
-from .base import EvaluationResult, Evaluator, WorstK, fruit_ids
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
 from .bootstrap import N_RESAMPLES, bootstrap_stats, p90
 from .crop import fruit_crop
 from .protocol import Exclusions, PoseProtocol, bin_label, distance_bin, elongation, shape_of
@@ -102,7 +101,7 @@ class PoseEvaluator(Evaluator):
             fm = fms.fruit(lab.fruit_id)
             row = fruit_ids(sample, lab, fm)
             row.update({"phi_label": round(lab.phi_deg, 4), "theta_label": round(lab.theta_deg, 4),
-                        "elongation": round(elongation(lab), 4), "shape": shape_of(lab)})
+                        "elongation": round(elongation(lab), 4), "fruit_shape": shape_of(lab)})
             crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=4) if fm.matched else None
             est = self._estimate(crop, crop.cut(fm.mask)) if crop is not None else {}
             for m in self.modes:
@@ -170,7 +169,7 @@ def _mode_metrics(df: pd.DataFrame, m: str, kw) -> dict:
     block = _errors_block(good, m, kw)
     n_ok = int(ok.sum())
     res = {**block, "n": n, "n_ok": n_ok, "failure_rate": (1 - n_ok / n) if n else None,
-           "failure_reasons": dict(Counter(df.loc[~ok, f"{m}.reason"])) if n else {}}
+           "failure_reasons": reason_counts(df.loc[~ok, f"{m}.reason"]) if n else {}}
     if n_ok:
         t_pred = good[f"{m}.theta_pred"].to_numpy(float)
         t_lab = good["theta_label"].to_numpy(float)
@@ -180,7 +179,7 @@ def _mode_metrics(df: pd.DataFrame, m: str, kw) -> dict:
         res["theta_gain"] = float((t_al * t_lab).sum() / den) if den > 0 else None  # slope through 0: pred ~ g label
         res["theta_sign_flips"] = int(flips.sum())
         res["theta_bias_deg"] = float(np.mean(t_al - t_lab))
-    for key, col in (("by_shape", "shape"), ("by_fruit_type", "fruit_type")):
+    for key, col in (("by_shape", "fruit_shape"), ("by_fruit_type", "fruit_type")):
         res[key] = {str(k): {"n": len(g), **_small(g, m)} for k, g in good.groupby(col, sort=True)} if n_ok else {}
     res["by_distance"] = {}
     if n_ok:

@@ -23,7 +23,7 @@ from ..estimators.position import METHODS as POSITION_METHODS
 from ..estimators.position import REGIONS, estimate_position
 from ..synth.noise import DepthNoiseModel
 from . import paper
-from .base import EvaluationResult, Evaluator, WorstK, fruit_ids
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
 from .bootstrap import N_RESAMPLES, bootstrap_stats, p90, rmse
 from .crop import fruit_crop
 from .protocol import Exclusions, PositionProtocol, bin_label, distance_bin
@@ -223,7 +223,7 @@ def _combo_metrics(df: pd.DataFrame, k: str, p: PositionProtocol, kw) -> dict:
     res = _block(df, k, kw)
     n = len(df)
     ok = df[f"{k}.ok"].astype(bool) if n else pd.Series(dtype=bool)
-    res["failure_reasons"] = dict(Counter(df.loc[~ok, f"{k}.reason"])) if n else {}
+    res["failure_reasons"] = reason_counts(df.loc[~ok, f"{k}.reason"]) if n else {}
     lo, hi = p.headline_range_m
     in_range = (df["distance_m"] >= lo) & (df["distance_m"] < hi) if n else pd.Series(dtype=bool)
     res["headline"] = _block(df[in_range] if n else df, k, kw)

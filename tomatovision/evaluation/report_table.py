@@ -50,12 +50,18 @@ def format_approach(m: dict) -> str:
         rows[label] = r
     rows["failure rate"] = {**{f"{k} ({'paper method' if k == 'ellipse' else 'ours'})":
                                fmt(v["failure_rate"]) for k, v in m["methods"].items()}, "paper Table 2": "-"}
-    out = [_header(m), f"blocked fruits (reported apart): {m['protocol'].get('n_blocked')}", "",
+    note = []
+    classes = (m.get("model") or {}).get("classes")
+    if classes is not None and "peduncle" not in classes:
+        note = [f"note: model {m['model'].get('name')!r} predicts no peduncle, so the rule sees none (all 'front')"]
+    out = [_header(m), *note, f"blocked fruits (reported apart): {m['protocol'].get('n_blocked')}", "",
            "accuracy [95 % bootstrap CI]", _table(rows)]
-    pm = m["methods"][m["primary"]]
-    conf = pd.DataFrame(pm["confusion"]["matrix"], index=[f"true {t}" for t in pm["confusion"]["rows_truth"]],
-                        columns=pm["confusion"]["cols_pred"])
-    out += ["", f"confusion ({m['primary']}):", conf.to_string()]
+    confs = []
+    for name, mm in m["methods"].items():
+        c = mm["confusion"]
+        confs.append(pd.DataFrame(c["matrix"], index=[f"true {t}" for t in c["rows_truth"]],
+                                  columns=pd.MultiIndex.from_product([[name], c["cols_pred"]])))
+    out += ["", f"confusion matrices (headline method: {m['primary']}):", pd.concat(confs, axis=1).to_string()]
     return "\n".join(out)
 
 

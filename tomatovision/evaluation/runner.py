@@ -68,6 +68,9 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
         source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
         thr = score_threshold if score_threshold is not None else float(getattr(model, "score_threshold", 0.5))
         ctx["score_threshold"] = thr
+        describe = getattr(model, "describe", None)
+        if callable(describe):
+            ctx["model"] = describe()
     for e in evaluators:
         e.reset()
         e.context = dict(ctx)
@@ -120,10 +123,11 @@ def _one(evaluator: Evaluator, data, split, masks, limit, progress, out) -> Eval
     return res
 
 
-def evaluate_approach(data, *, split: str | None = "test", masks="gt", methods=("ellipse", "ellipse-depth"),
+def evaluate_approach(data, *, split: str | None = "test", masks="gt", methods=None,
                       seed: int = 0, n_resamples: int = 2000, limit: int | None = None, progress: bool = False,
                       out=None, **kw):
-    """Approach accuracy (:class:`ApproachEvaluator`); writes metrics.json, per_fruit.csv and plots to ``out``."""
+    """Approach accuracy (:class:`ApproachEvaluator`; methods default: every available one); writes metrics.json,
+    per_fruit.csv and plots to ``out``."""
     ev = ApproachEvaluator(methods, seed=seed, n_resamples=n_resamples, **kw)
     return _one(ev, data, split, masks, limit, progress, out)
 

@@ -173,13 +173,17 @@ class FasterRCNN(Model):
 
 
 def detections_to_instances(boxes_xyxy: np.ndarray, scores: np.ndarray, size: tuple[int, int]) -> Instances:
-    """xyxy boxes (pixel edges) and scores to ``fruit`` Instances whose masks are the filled boxes."""
+    """xyxy boxes (pixel edges) and scores to ``fruit`` Instances whose masks are the filled boxes
+    (RLE straight from the box, ``maskUtils.frPyObjects``)."""
+    from pycocotools import mask as mask_utils
+
     h, w = size
     out = Instances(image_size=(h, w))
-    for (x1, y1, x2, y2), s in zip(boxes_xyxy, scores):
-        m = np.zeros((h, w), bool)
-        m[int(np.floor(max(y1, 0))):int(np.ceil(min(y2, h))), int(np.floor(max(x1, 0))):int(np.ceil(min(x2, w)))] = True
-        inst = Instance.from_mask("fruit", m, score=float(s), attributes={"mask_from": "box"})
-        inst.bbox = (float(x1), float(y1), float(x2 - x1), float(y2 - y1))
-        out.append(inst)
+    if len(boxes_xyxy) == 0:
+        return out
+    b = np.asarray(boxes_xyxy, np.float64).reshape(-1, 4)
+    xywh = np.stack([b[:, 0], b[:, 1], b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], axis=1)
+    for box, rle, s in zip(xywh, mask_utils.frPyObjects(xywh, h, w), scores):
+        rle = {"size": list(rle["size"]), "counts": rle["counts"].decode("ascii")}
+        out.append(Instance("fruit", rle, tuple(float(x) for x in box), float(s), attributes={"mask_from": "box"}))
     return out

@@ -8,60 +8,37 @@ import numpy as np
 from ..camera import CameraIntrinsics
 from ..conventions import phi_theta_from_axis
 from ..labels import FruitLabel
+from .. import sweep
+from ..sweep import EE_RADIUS_M, approach_directions
 from .scene import Fruit, Scene
 
-EE_RADIUS_M = 0.040  # end-effector radius swept toward the fruit
-SWEEP_LENGTH_M = 0.25  # how far out the sweep starts
 CATEGORY_LIMITS_DEG = (60.0, 120.0)  # I below, III above, II between
 
 
-def approach_directions(f: Fruit) -> dict[str, np.ndarray]:
-    """Unit motion directions of the end-effector: front along the line of sight, left/right across it."""
-    los = f.center / np.linalg.norm(f.center)
-    x = np.array([1.0, 0.0, 0.0])
-    across = x - np.dot(x, los) * los
-    across /= np.linalg.norm(across)
-    return {"front": los, "left": across, "right": -across}
+def resample(points: np.ndarray, step: float = 0.002) -> np.ndarray:
+    """A polyline resampled so consecutive points are at most ``step`` metres apart (keeps the vertices)."""
+    seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    n = np.maximum(np.ceil(seg / step).astype(int), 1)
+    t = np.concatenate([np.arange(k) / k for k in n])
+    i = np.repeat(np.arange(len(seg)), n)
+    return np.vstack([points[i] + (points[i + 1] - points[i]) * t[:, None], points[-1:]])
 
 
-def clearance(f: Fruit, direction: np.ndarray, scene: Scene, length: float = SWEEP_LENGTH_M,
-              stop: float | None = None) -> float:
-    """Smallest lateral gap (m) between the approach axis and any stem tube in the swept region.
-
-    The end-effector moves along ``direction`` toward the centre; the swept region is the cylinder around the
-    axis through the centre, from ``length`` outside up to the axial offset ``stop`` (default: the fruit's
-    surface plane, -support along the direction). A tube point at lateral distance rho with radius r leaves a
-    gap rho - r; the direction is free when the smallest gap exceeds the end-effector radius.
-    """
-    stop = -f.support(direction) if stop is None else stop
-    best = math.inf
-    for t in scene.tubes:
-        rel = t.points - f.center
-        ax = rel @ direction
-        sel = (ax <= stop) & (ax >= -length)
-        if not sel.any():
-            continue
-        lat = np.linalg.norm(rel[sel] - np.outer(ax[sel], direction), axis=1) - t.radius
-        best = min(best, float(lat.min()))
-    return best
+def tube_points(scene: Scene, step: float = 0.002) -> tuple[np.ndarray, np.ndarray]:
+    """Centre-line points (N, 3) of every stem tube, at most ``step`` apart, and their radii (N,)."""
+    if not scene.tubes:
+        return np.zeros((0, 3)), np.zeros(0)
+    pts = [resample(t.points, step) for t in scene.tubes]
+    return np.concatenate(pts), np.concatenate([np.full(len(p), t.radius) for p, t in zip(pts, scene.tubes)])
 
 
 def approach_label(f: Fruit, scene: Scene, radius: float = EE_RADIUS_M) -> tuple[str, dict[str, float]]:
-    """front if its sweep is free, else the free side, else blocked.
-
-    When both sides are free the side with the wider gap up to the fruit's centre plane wins (the side away
-    from a peduncle that crosses the fruit's face), then the wider gap up to the surface, then left.
-    """
-    dirs = approach_directions(f)
-    gaps = {k: clearance(f, d, scene) for k, d in dirs.items()}
-    if gaps["front"] > radius:
-        label = "front"
-    else:
-        free = [k for k in ("left", "right") if gaps[k] > radius]
-        if len(free) == 2:
-            deep = {k: clearance(f, dirs[k], scene, stop=0.0) for k in free}
-            free.sort(key=lambda k: (-deep[k], -gaps[k]))
-        label = free[0] if free else "blocked"
+    """The approach label from the true stem geometry (tomatovision.sweep): front, left, right or blocked."""
+    pts, radii = tube_points(scene)
+    dirs = approach_directions(f.center)
+    gaps = {k: sweep.gap(pts, f.center, d, -f.support(d), radii) for k, d in dirs.items()}
+    deep = {k: sweep.gap(pts, f.center, dirs[k], 0.0, radii) for k in ("left", "right")}
+    label = sweep.decide(gaps, deep, radius)
     return label, {k: (round(v, 4) if math.isfinite(v) else 1.0) for k, v in gaps.items()}
 
 

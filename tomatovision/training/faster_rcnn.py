@@ -101,6 +101,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
         sched.load_state_dict(ck["scheduler"])
         start = int(ck["epoch"]) + 1
         print(f"resuming from {out / LAST} at epoch {start}/{epochs}", file=sys.stderr)
+    elif resume:
+        print(f"--resume: no {out / LAST} yet, starting from scratch", file=sys.stderr)
     log = out / "train_log.jsonl"
     if start == 0 and log.exists():
         log.unlink()  # a fresh run starts a fresh log

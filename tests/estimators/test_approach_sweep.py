@@ -1,0 +1,76 @@
+"""sweep-3d: the label's end-effector sweep run on observed stem points (rendered hand-built scenes)."""
+import numpy as np
+import pytest
+
+from tomatovision.camera import CameraIntrinsics
+from tomatovision.estimators.approach_sweep import classify_approach_sweep, fruit_centre, stem_points
+from tomatovision.synth.labels import approach_label
+from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.synth.render import render
+from tomatovision.synth.scene import Fruit, Scene, Tube
+
+INTR = CameraIntrinsics.from_model("d405")
+
+
+def scene(tube_x: float, tube_z: float, r: float = 0.025) -> Scene:
+    rot = np.stack([np.array([0.0, 1.0, 0.0]), np.array([1.0, 0, 0]), np.array([0, 0, 1.0])], -1)
+    f = Fruit(0, np.array([0.0, 0.0, 0.40]), rot, (r, r, r), "round", "red", np.array([0.7, 0.1, 0.1]),
+              np.array([0.0, -1.0, 0.0]))
+    pts = np.stack([np.full(60, tube_x), np.linspace(-0.08, 0.08, 60), np.full(60, tube_z)], -1)
+    sc = Scene(fruits=[f], tubes=[Tube("peduncle", pts, 0.003, np.array([0.3, 0.5, 0.2]), 0)])
+    sc.background_z = 0.9
+    sc.light = dict(direction=np.array([0.2, -0.5, -1.0]), ambient=0.4, diffuse=0.7, specular=0.2,
+                    shininess=30.0, camera_light=0.2)
+    return sc
+
+
+def observe(sc: Scene, camera: str, seed: int = 0):
+    r = render(sc, INTR, DepthNoiseModel.for_camera(camera), np.random.default_rng(seed))
+    fruit = r.object_ids == 0
+    stem = r.object_ids == 1
+    return fruit, stem, r.depth
+
+
+@pytest.mark.parametrize("camera", ["ideal", "d405"])
+@pytest.mark.parametrize("tube_x, tube_z, expected", [(-0.010, 0.365, "right"), (0.012, 0.365, "left"),
+                                                      (-0.005, 0.445, "front"), (0.060, 0.370, "front")])
+def test_sweep_matches_the_label_on_rendered_scenes(camera, tube_x, tube_z, expected):
+    sc = scene(tube_x, tube_z)
+    assert approach_label(sc.fruits[0], sc)[0] == expected  # the geometry says so
+    fruit, stem, depth = observe(sc, camera)
+    res = classify_approach_sweep(fruit, stem, depth, INTR)
+    assert res.ok and res.label == expected
+
+
+def test_fruit_centre_of_a_rendered_sphere():
+    fruit, _, depth = observe(scene(0.2, 0.3), "ideal")
+    c, r, ext = fruit_centre(fruit, depth, INTR)
+    assert np.linalg.norm(c - [0, 0, 0.40]) < 0.0015 and r == pytest.approx(0.025, rel=0.08)
+    assert ext["front"] == pytest.approx(0.025, abs=0.002)
+
+
+def test_stem_points_lie_on_the_tube_centre_line():
+    sc = scene(-0.01, 0.365)
+    _, stem, depth = observe(sc, "ideal")
+    pts, radii = stem_points(stem, depth, INTR)
+    assert len(pts) > 50
+    assert np.median(np.abs(pts[:, 2] - 0.365)) < 0.0015  # pushed back from the surface by about the radius
+    assert np.median(radii) == pytest.approx(0.003, rel=0.35)
+
+
+def test_flying_pixels_next_to_a_nearer_occluder_are_dropped():
+    depth = np.full((40, 40), 0.46, np.float32)
+    depth[:, :20] = 0.30  # an occluder on the left
+    stem = np.zeros((40, 40), bool)
+    stem[:, 20:26] = True
+    depth[:, 20] = 0.35  # flying pixels: the stem's edge mixed with the occluder's depth
+    intr = CameraIntrinsics(430, 430, 20, 20, 40, 40)
+    pts, _ = stem_points(stem, depth, intr)
+    assert pts[:, 2].min() > 0.45
+
+
+def test_no_depth_is_a_clear_failure():
+    fruit = np.zeros((50, 50), bool)
+    fruit[10:30, 10:30] = True
+    res = classify_approach_sweep(fruit, None, np.zeros((50, 50), np.float32), CameraIntrinsics(430, 430, 25, 25, 50, 50))
+    assert not res.ok and res.label == "unknown" and "depth" in res.reason

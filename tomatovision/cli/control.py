@@ -1,0 +1,53 @@
+"""``tomatovision evaluate control``: simulate the arm controllers and grasp procedures of the two papers."""
+from __future__ import annotations
+
+import click
+
+CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va", "l2va", "b2va")
+
+
+@click.command("control")
+@click.option("--controller", type=click.Choice(CONTROLLER_CHOICES), required=True,
+              help="Harvesting controller (first paper) or grasp procedure (second paper).")
+@click.option("--trials", type=click.IntRange(min=1), default=60, show_default=True, help="Number of trials.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--mode", type=click.Choice(("fast", "render")), default="fast", show_default=True,
+              help="fast: project the ground truth through the camera and noise model; render: ray-cast every frame.")
+@click.option("--perception", type=click.Choice(("estimators", "oracle")), default="estimators", show_default=True,
+              help="estimators: features from tomatovision.estimators; oracle: ground-truth features.")
+@click.option("--set", "set_name", type=click.Choice(("growth-angle", "grasp")), default=None,
+              help="Scenario set (default: growth-angle for pbvs/ibvs/hvsc, grasp for l1va/l2va/b2va).")
+@click.option("--noise-scale", type=click.FloatRange(min=0.0), default=1.0, show_default=True,
+              help="Multiplier of the depth camera's RMS noise.")
+@click.option("--handeye-error-deg", type=click.FloatRange(min=0.0), default=0.0, show_default=True,
+              help="Rotation error of the believed hand-eye calibration.")
+@click.option("--position-method", type=click.Choice(("bbox-mean", "cap-mean", "sphere-lsq", "sphere-ransac")),
+              default=None, help="Centre estimator (default: cap-mean for harvesting, bbox-mean for grasping).")
+@click.option("--model", default=None, help="Segmentation model name (tomatovision.models.get(NAME)); render mode.")
+@click.option("--sweep", "sweeps", type=click.Choice(("noise", "distance")), multiple=True,
+              help="Also sweep success rate against depth-noise level and/or start distance.")
+@click.option("--sweep-trials", type=click.IntRange(min=1), default=None, help="Trials per sweep point.")
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option("--plots/--no-plots", default=True, show_default=True)
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")
+def control(controller, trials, seed, mode, perception, set_name, noise_scale, handeye_error_deg, position_method,
+            model, sweeps, sweep_trials, workers, plots, out) -> None:
+    """Monte Carlo evaluation of a controller: success rate (95 % Wilson), time, errors, paper comparison."""
+    from ..control.evaluate import evaluate
+
+    if model is not None and mode != "render":
+        raise click.UsageError("--model needs --mode render (fast mode has no images)")
+    try:
+        m = evaluate(controller, trials, seed, out, mode=mode, perception=perception, set_name=set_name,
+                     noise_scale=noise_scale, handeye_deg=handeye_error_deg, model=model,
+                     position_method=position_method, plots=plots, sweeps=tuple(sweeps), sweep_trials=sweep_trials,
+                     workers=workers, progress=True)
+    except ValueError as e:
+        raise click.ClickException(str(e)) from e
+    lo, hi = m["ci95"]
+    t = "n/a" if m["mean_time_s"] is None else f"{m['mean_time_s']:.2f} s"
+    click.echo(f"{controller} on {m['set']} ({mode}, {perception}): success {m['successes']}/{m['n']} = "
+               f"{100 * m['success_rate']:.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %), mean time {t}")
+    for v, s in m["by_variant"].items():
+        click.echo(f"  {v:>8}: {s['successes']}/{s['n']} = {100 * s['success_rate']:.1f} %  failures {s['failures']}")
+    click.echo(f"wrote {out}/metrics.json, {out}/per_trial.csv")
