@@ -10,4 +10,4 @@ generator:
 seed: 20261213
 frames: 400
 splits: {train: 0.7, val: 0.15, test: 0.15}
-sha256: 970edd8dda45aa00a764ca2e0aa351b4ec7db550e9b5b6bf648a97352198c224
+sha256: 50c3e0214096639e59768b8e6f5dc9f42dea204604e8e1e3dfecfad2441ae329
