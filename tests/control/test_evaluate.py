@@ -38,7 +38,7 @@ def test_evaluate_writes_metrics_trials_plots_and_sweeps(tmp_path):
     assert all(float(r["switch_ibvs_s"]) < float(r["switch_cut_s"]) for r in rows)
     for name in ("errors", "camera_path", "joints", "sweep_noise", "sweep_distance"):
         assert (tmp_path / "plots" / f"{name}.png").stat().st_size > 5000
-    assert [r["noise_scale"] for r in saved["sweep_noise"]] == [0.5, 1.0, 2.0, 4.0, 8.0]
+    assert [r["noise_scale"] for r in saved["sweep_noise"]] == [0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0]
     assert len(list(csv.reader(open(tmp_path / "sweep_distance.csv")))) == 5
 
 

@@ -75,3 +75,49 @@ def test_bad_modes_are_rejected():
         CameraSim(sc.world, intr, noise, mode="video")
     with pytest.raises(ValueError, match="perception"):
         CameraSim(sc.world, intr, noise, perception="magic")
+    with pytest.raises(ValueError, match="needs --mode render"):
+        CameraSim(sc.world, intr, noise, position_method="sphere-lsq")
+
+
+def test_model_hook_segments_with_the_predicted_instance(monkeypatch):
+    """--model NAME: tomatovision.models.get(NAME).predict(frame) gives the masks; the target is the instance
+    overlapping the true target on the first frame, then the one nearest the tracked centroid."""
+    import sys
+    import types
+
+    from tomatovision.instances import Instance, Instances
+
+    holder = {}
+
+    class Predictor:
+        def __init__(self, with_target):
+            self.with_target = with_target
+
+        def predict(self, frame):
+            inst = Instances(image_size=frame.depth.shape)
+            decoy = np.zeros(frame.depth.shape, bool)
+            decoy[:20, :20] = True
+            inst.append(Instance.from_mask("fruit", decoy))
+            if self.with_target:
+                inst.append(Instance.from_mask("fruit", holder["cam"].last_gt_mask))
+            return inst
+
+    fake = types.ModuleType("tomatovision.models")
+    fake.get = lambda name: Predictor(name == "good")
+    monkeypatch.setitem(sys.modules, "tomatovision.models", fake)
+    import tomatovision
+
+    monkeypatch.setattr(tomatovision, "models", fake, raising=False)
+    sc = growth_angle_scenario(0, 1, 45.0)
+    intr, noise = CameraIntrinsics.from_model("d435"), DepthNoiseModel.for_camera("d435")
+    for name, ok in (("good", True), ("blind", False)):
+        cam = CameraSim(sc.world, intr, noise, mode="render", model=name, seed=1)
+        holder["cam"] = cam
+        m = cam.observe(sc.T_start)
+        assert m.ok is ok, m.reason
+    ref = CameraSim(sc.world, intr, noise, mode="render", seed=1).observe(sc.T_start)
+    holder["cam"] = cam = CameraSim(sc.world, intr, noise, mode="render", model="good", seed=1)
+    m = cam.observe(sc.T_start)
+    assert [m.u, m.v] == pytest.approx([ref.u, ref.v], abs=1e-9)
+    m2 = cam.observe(sc.T_start)  # second frame: tracked by centroid, the decoy is far away
+    assert m2.ok and abs(m2.u - m.u) < 2.0

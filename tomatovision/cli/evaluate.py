@@ -77,7 +77,7 @@ def approach_cmd(data, split, masks, out, seed, resamples, limit, score_threshol
 
 @evaluate.command("pose")
 @_common
-@click.option("--theta-modes", default="metric,eq7,eq2-pixels,spheroid", show_default=True,
+@click.option("--theta-modes", default="metric,eq7,eq2-pixels,conjugate,spheroid", show_default=True,
               help="Comma-separated theta modes (metric, eq7, eq2-pixels: eqs. 2 / 7; spheroid: ours).")
 def pose_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, theta_modes) -> None:
     """phi and theta errors (MAE, median, P90) of the elongated, well-visible fruits, per theta mode."""

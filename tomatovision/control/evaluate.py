@@ -34,7 +34,7 @@ PAPER = {
                  "b2va": {"center": [12, 12], "lateral": [12, 12]}},
     },
 }
-NOISE_SCALES = (0.5, 1.0, 2.0, 4.0, 8.0)
+NOISE_SCALES = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
 DISTANCE_BINS = {"growth-angle": ((0.28, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65)),
                  "grasp": ((0.25, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65), (0.65, 0.75))}
 FIELDS = ("trial", "variant", "success", "failure", "detail", "time_s", "harvest_time_s", "steps",

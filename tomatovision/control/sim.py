@@ -26,7 +26,7 @@ from ..frame import RGBDFrame
 from ..synth.noise import DepthNoiseModel
 from ..synth.scene import Fruit, Part, Scene, Tube
 from .arm import rigid_inv
-from .perception import Measurement, fast_measurement, frame_measurement
+from .perception import FAST_METHODS, Measurement, fast_measurement, frame_measurement
 
 MODES = ("render", "fast")
 PERCEPTIONS = ("estimators", "oracle")
@@ -96,12 +96,16 @@ class CameraSim:
     model: str | None = None  # tomatovision.models name for the segmentation (render mode)
     seed: int = 0
     last_frame: RGBDFrame | None = field(default=None, repr=False)
+    last_gt_mask: np.ndarray | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
         if self.perception not in PERCEPTIONS:
             raise ValueError(f"perception must be one of {PERCEPTIONS}, got {self.perception!r}")
+        if self.mode == "fast" and self.perception == "estimators" and self.position_method not in FAST_METHODS:
+            raise ValueError(f"fast mode models the position methods {FAST_METHODS}; "
+                             f"{self.position_method!r} needs --mode render")
         self.rng = np.random.default_rng([int(self.seed), 104729])
         self._predictor = None
         self._track: tuple[float, float] | None = None
@@ -118,12 +122,9 @@ class CameraSim:
         if self.perception == "oracle" or self.mode == "fast":
             return fast_measurement(c, R, axes, self.intrinsics, self.noise,
                                     None if self.perception == "oracle" else self.rng,
-                                    method=self._fast_method(), oracle=self.perception == "oracle")
+                                    method=self.position_method if self.position_method in FAST_METHODS
+                                    else "cap-mean", oracle=self.perception == "oracle")
         return self._observe_render(T_base_cam)
-
-    def _fast_method(self) -> str:
-        m = self.position_method
-        return m if m in ("bbox-mean", "cap-mean") else "cap-mean"
 
     def _observe_render(self, T_base_cam: np.ndarray) -> Measurement:
         from ..synth.render import render
@@ -134,6 +135,7 @@ class CameraSim:
         self.last_frame = frame
         gid = r.objects.index(("fruit", self.world.target))
         gt = r.object_ids == gid
+        self.last_gt_mask = gt
         mask = gt if self._predictor is None else self._predicted_mask(frame, gt)
         m = frame_measurement(frame, mask, method=self.position_method, region=self.position_region,
                               theta_mode=self.theta_mode, seed=self.seed)
@@ -151,7 +153,10 @@ class CameraSim:
                 continue
             m = i.mask
             if self._track is None:
-                key = -float((m & gt).sum()) / max(float((m | gt).sum()), 1.0)
+                iou = float((m & gt).sum()) / max(float((m | gt).sum()), 1.0)
+                if iou == 0.0:
+                    continue  # not the target
+                key = -iou
             else:
                 v, u = np.nonzero(m)
                 if len(u) == 0:

@@ -40,7 +40,7 @@ from scipy.optimize import least_squares
 from ..camera import CameraIntrinsics
 from ..conventions import normalise_axis, phi_theta_from_axis, wrap_axial_deg
 
-THETA_MODES = ("metric", "eq7", "eq2-pixels", "spheroid")
+THETA_MODES = ("metric", "eq7", "eq2-pixels", "spheroid", "conjugate")
 ENDPOINTS = ("refined", "paper")
 
 
@@ -133,7 +133,8 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     """phi and theta of one fruit by eqs. (1), (2), (7) of hybrid-visual-servo-cherry-tomato.txt (see module doc).
 
     fruit_mask: bool (H, W); depth: float metres (H, W), 0 = invalid; theta_mode: "metric" | "eq7" |
-    "eq2-pixels" (paper) | "spheroid" (ours: phi and theta of a fitted spheroid's axis).
+    "eq2-pixels" (paper) | "spheroid" (ours: phi and theta of a fitted spheroid's axis) | "conjugate" (ours:
+    silhouette moments + depth gradient, :mod:`.pose_conjugate`).
     ok=False with a reason for an empty mask, a contour of < 5 points, or no valid depth.
     """
     if theta_mode not in THETA_MODES:
@@ -181,7 +182,9 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     s1 = _sample_depth(inner_ok, dep, p1, cen, inset_px, window_px)
     s2 = _sample_depth(inner_ok, dep, p2, cen, inset_px, window_px)
     if s1 is None or s2 is None:
-        return _fail("no valid depth near a feature point", theta_mode, centroid=centroid, truncated=truncated)
+        if theta_mode != "conjugate":  # the conjugate fit does not read depth at the feature points
+            return _fail("no valid depth near a feature point", theta_mode, centroid=centroid, truncated=truncated)
+        s1 = s2 = (zc, tuple(cen))
     z1, z2 = s1[0], s2[0]
     d_e = z1 - z2
     ls = {"metric": zc * math.hypot(du / intrinsics.fx, dv / intrinsics.fy), "eq7": zc * abs(dv) / intrinsics.fy,
@@ -191,6 +194,16 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
                      (float(p2[0]), float(p2[1])), z1, z2, zc, ls.get(theta_mode, ls["metric"]), True, "",
                      theta_mode, phi_img, thetas, truncated=truncated)
     res.sample1, res.sample2 = tuple(float(x) for x in s1[1]), tuple(float(x) for x in s2[1])
+    if theta_mode == "conjugate":
+        from .pose_conjugate import conjugate_axis
+
+        fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px)
+        if fit is None:
+            res.ok, res.reason, res.phi_deg, res.theta_deg = False, "too few depth pixels for the conjugate fit", 0.0, 0.0
+            return res
+        res.axis = tuple(float(x) for x in fit["axis"])
+        res.phi_deg, res.theta_deg = phi_theta_from_axis(fit["axis"])
+        res.spheroid = {k: v for k, v in fit.items() if k != "axis"}
     if theta_mode == "spheroid":
         fit = fit_spheroid(dep, comp, intrinsics, max_points=max_points, erode_px=erode_px)
         if fit is None:

@@ -29,8 +29,8 @@ from .crop import fruit_crop
 from .protocol import Exclusions, PoseProtocol, bin_label, distance_bin, elongation, shape_of
 
 PAPER_MODES = ("metric", "eq7", "eq2-pixels")
-MODES = PAPER_MODES + ("spheroid",)
-PRIMARY = "metric"
+MODES = PAPER_MODES + ("spheroid", "conjugate")
+PRIMARY = "conjugate"
 STATS = {"mae": np.mean, "median": np.median, "p90": p90}
 
 
@@ -73,7 +73,7 @@ class PoseEvaluator(Evaluator):
         self.worst = {m: WorstK(self.gallery_k) for m in self.modes}
 
     def _estimate(self, crop, mask_c) -> dict:
-        """mode -> (phi, theta, PoseResult) with one paper-mode call and, if asked, one spheroid call."""
+        """mode -> (phi, theta, PoseResult): one call for all paper modes, one per 3-D axis mode."""
         out = {}
         kw = dict(self.estimator_kwargs)
         paper_modes = [m for m in self.modes if m in PAPER_MODES]
@@ -88,9 +88,10 @@ class PoseEvaluator(Evaluator):
                 else:  # an estimator without the shared table: ask it per mode
                     rm = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=m, **kw)
                     out[m] = (rm.phi_deg, rm.theta_deg, rm)
-        if "spheroid" in self.modes:
-            r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode="spheroid", **kw)
-            out["spheroid"] = (r.phi_deg, r.theta_deg, r)
+        for m in self.modes:  # the 3-D axis modes (ours): one call each
+            if m not in PAPER_MODES:
+                r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=m, **kw)
+                out[m] = (r.phi_deg, r.theta_deg, r)
         return out
 
     def process(self, sample, predictions=None) -> None:

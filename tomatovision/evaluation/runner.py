@@ -132,7 +132,7 @@ def evaluate_approach(data, *, split: str | None = "test", masks="gt", methods=N
     return _one(ev, data, split, masks, limit, progress, out)
 
 
-def evaluate_pose(data, *, split: str | None = "test", masks="gt", theta_modes=("metric", "eq7", "eq2-pixels",
+def evaluate_pose(data, *, split: str | None = "test", masks="gt", theta_modes=("metric", "eq7", "eq2-pixels", "conjugate",
                   "spheroid"), seed: int = 0, n_resamples: int = 2000, limit: int | None = None, progress: bool = False,
                   out=None, **kw):
     """phi / theta errors per theta_mode (:class:`PoseEvaluator`)."""

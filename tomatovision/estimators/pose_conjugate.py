@@ -1,0 +1,100 @@
+"""``conjugate`` pose (ours): the growth axis from the silhouette's moments and the depth gradient over the mask.
+
+For an ellipsoid seen along a line of sight, the midpoint between its front and back surfaces is a plane (the
+conjugate diametral plane of the viewing direction), so the front-surface depth is that plane minus an even
+function: a least-squares fit of depth over the mask recovers the plane's slope ``g`` exactly, from every
+pixel rather than from two edge points. For a spheroid (semi-axes a along the axis, b across) tilted by theta
+out of the image plane, ``g`` points along the axis' in-plane direction and
+
+    |g| = (a^2 - b^2) sin(theta) cos(theta) / h^2,    h^2 = a^2 cos^2(theta) + b^2 sin^2(theta),
+
+where h is the silhouette's half-length along that direction and b its half-width across (a prolate fruit;
+for an oblate one the two swap). This is the quantity eq. (2) of hybrid-visual-servo-cherry-tomato.txt measures
+as ``d_e / l`` (its tan(theta_hat)); inverting it gives the tilt itself:
+
+    tan(theta) = |g| h^2 / (h^2 - b^2).
+
+The in-plane direction is the silhouette's long side (prolate) or short side (oblate). ``g`` runs along the
+axis' projection, so the hypothesis it is more nearly parallel to wins; when ``g`` is too small to tell (an
+untilted fruit), a prior decides: by default the hypothesis whose axis is nearer the vertical, since a fruit
+hangs from its peduncle. (The direction of ``g`` itself is noisier than the silhouette's axes for phi.) All of it is done in the line-of-sight frame, so phi and theta are perspective-correct.
+"""
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+
+from ..camera import CameraIntrinsics
+from ..conventions import normalise_axis
+
+
+def los_frame(c: np.ndarray) -> np.ndarray:
+    """Rotation whose columns are x', y', z' with z' along the line of sight to ``c`` and x' horizontal."""
+    z = c / np.linalg.norm(c)
+    x = np.array([1.0, 0.0, 0.0]) - z[0] * z
+    x /= np.linalg.norm(x)
+    return np.stack([x, np.cross(z, x), z], -1)
+
+
+def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *, erode_px: int = 1,
+                   prior: str = "hanging", min_sigmas: float = 3.0) -> dict | None:
+    """The 3-D growth axis (camera frame) and the fit's facts; None when there is too little depth.
+
+    prior: what decides prolate vs oblate when the depth gradient cannot: "hanging" (the hypothesis whose axis
+    is nearer the image vertical: fruit hang from their peduncles), "prolate" or "oblate".
+    """
+    m = np.asarray(mask, bool)
+    k = 2 * erode_px + 1
+    inner = cv2.erode(m.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
+    ok = inner & (depth > 0)
+    if ok.sum() < 12:
+        ok = m & (depth > 0)
+    if ok.sum() < 12:
+        return None
+    v, u = np.nonzero(ok)
+    p = intrinsics.backproject(np.stack([u, v], -1), depth[v, u].astype(np.float64))
+    c0 = np.median(p, axis=0)
+    rot = los_frame(c0)
+    q = (p - c0) @ rot  # line-of-sight frame
+    # silhouette: every mask pixel's ray met with the plane through c0 across the line of sight
+    sv, su = np.nonzero(m)
+    rays = np.stack([(su - intrinsics.cx) / intrinsics.fx, (sv - intrinsics.cy) / intrinsics.fy,
+                     np.ones(len(su))], -1)
+    zl = rot[:, 2]
+    s = rays * ((c0 @ zl) / (rays @ zl))[:, None]
+    sil = ((s - c0) @ rot)[:, :2]
+    mu = sil.mean(0)
+    lam, vec = np.linalg.eigh(np.cov((sil - mu).T))
+    lam = np.maximum(lam, 1e-12)
+    semi_minor, semi_major = 2 * np.sqrt(lam)  # a uniform elliptic disc has variance semi-axis^2 / 4
+    e_minor, e_major = vec[:, 0], vec[:, 1]
+    # depth = conjugate plane + even terms, centred on the silhouette centre
+    x, y = q[:, 0] - mu[0], q[:, 1] - mu[1]
+    a = np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], -1)
+    beta, *_ = np.linalg.lstsq(a, q[:, 2], rcond=None)
+    res = q[:, 2] - a @ beta
+    dof = max(len(x) - 6, 1)
+    cov = (res @ res / dof) * np.linalg.pinv(a.T @ a)
+    g = beta[1:3]
+    g_sd = math.sqrt(max(cov[1, 1] + cov[2, 2], 1e-18) / 2)
+    hyps = {}
+    for name, e, e_perp, h, b in (("prolate", e_major, e_minor, semi_major, semi_minor),
+                                  ("oblate", e_minor, e_major, semi_minor, semi_major)):
+        slope = float(g @ e)
+        denom = h * h - b * b
+        tan_t = slope * h * h / denom if abs(denom) > 1e-12 else math.copysign(1e6, slope)
+        theta = math.atan(tan_t)
+        hyps[name] = {"axis": normalise_axis(rot @ np.r_[math.cos(theta) * e, math.sin(theta)]),
+                      "perp": abs(float(g @ e_perp)), "tan_theta": tan_t}
+    g_norm = float(np.linalg.norm(g))
+    if g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > g_sd:
+        choice, why = min(hyps, key=lambda n: hyps[n]["perp"]), "gradient"
+    elif prior == "hanging":  # a fruit hangs from its peduncle: its axis is nearer the vertical than not
+        choice, why = max(hyps, key=lambda n: abs(hyps[n]["axis"][1])), "prior"
+    else:
+        choice, why = prior, "prior"
+    axis, tan_t = hyps[choice]["axis"], hyps[choice]["tan_theta"]
+    return {"axis": axis, "tan_theta": tan_t, "hypothesis": choice, "decided_by": why, "gradient": g.tolist(),
+            "gradient_sd": g_sd, "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x))}

@@ -1,0 +1,67 @@
+"""A self-contained ``index.html`` (inline CSS, plots embedded as base64): opens from disk with no server."""
+from __future__ import annotations
+
+import base64
+import html
+import json
+from pathlib import Path
+
+from .section import Section
+
+CSS = """
+body{font:14px/1.45 system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#1d2327;background:#f6f7f7}
+header{background:#1f3d2b;color:#fff;padding:18px 28px}header h1{margin:0;font-size:22px}
+header p{margin:4px 0 0;opacity:.85}main{padding:8px 28px 40px;max-width:1200px}
+section{background:#fff;border:1px solid #dcdcde;border-radius:6px;margin:18px 0;padding:14px 18px}
+h2{margin:0 0 10px;font-size:18px;color:#1f3d2b}table{border-collapse:collapse;margin:8px 0;font-size:13px}
+th,td{border-bottom:1px solid #e6e6e6;padding:4px 10px;text-align:left;vertical-align:top}
+th{background:#f0f2f1}td.num{font-variant-numeric:tabular-nums;text-align:right}
+.met{color:#1a7f37;font-weight:600}.missed{color:#c62828;font-weight:600}.fail{color:#c62828}
+.imgs{display:flex;flex-wrap:wrap;gap:12px}.imgs figure{margin:0;max-width:560px}
+.imgs img{max-width:100%;border:1px solid #e6e6e6}figcaption{font-size:12px;color:#555}
+pre{background:#f6f7f7;padding:8px;overflow:auto;font-size:12px}nav a{margin-right:12px;color:#1f3d2b}
+"""
+
+
+def _img(path: Path) -> str:
+    data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+    return (f'<figure><img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{html.escape(Path(path).stem)}</figcaption></figure>")
+
+
+def _rows(sec: Section) -> str:
+    if not sec.rows:
+        return ""
+    out = ["<table><tr><th>metric</th><th>ours [95 % CI]</th><th>n</th><th>paper</th><th>target</th>"
+           "<th>verdict</th></tr>"]
+    for r in sec.rows:
+        cls = "" if r.met is None else ("met" if r.met else "missed")
+        out.append(f"<tr><td>{html.escape(r.metric)}</td><td class=num>{html.escape(r.ours_text())}</td>"
+                   f"<td class=num>{'' if r.n is None else r.n}</td><td>{html.escape(r.paper)}</td>"
+                   f"<td>{html.escape(r.target)}</td><td class={cls}>{r.verdict()}</td></tr>")
+    out.append("</table>")
+    return "".join(out)
+
+
+def render_html(title: str, run: dict, sections: list[Section]) -> str:
+    """The whole page: run facts, one section per stage (headline rows, tables, text, plots)."""
+    nav = " ".join(f'<a href="#{s.key}">{html.escape(s.title)}</a>' for s in sections)
+    body = []
+    for s in sections:
+        part = [f'<section id="{s.key}"><h2>{html.escape(s.title)}</h2>']
+        if s.failed:
+            part.append(f'<p class=fail>This stage failed: {html.escape(s.failed)}</p>')
+        part.append(_rows(s))
+        for caption, df in s.tables:
+            part.append(f"<h3>{html.escape(caption)}</h3>{df.to_html(border=0, na_rep='-', float_format='%.3f')}")
+        if s.text:
+            part.append(f"<pre>{html.escape(s.text)}</pre>")
+        if s.images:
+            part.append('<div class="imgs">' + "".join(_img(p) for p in s.images if Path(p).is_file()) + "</div>")
+        part.append("</section>")
+        body.append("".join(part))
+    facts = {k: run[k] for k in ("run_id", "version", "started", "seconds", "dataset", "split") if k in run}
+    return (f"<!doctype html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
+            f"<style>{CSS}</style></head><body><header><h1>{html.escape(title)}</h1>"
+            f"<p>{html.escape(json.dumps(facts, default=str))}</p></header><main><nav>{nav}</nav>"
+            + "".join(body) + "</main></body></html>")
