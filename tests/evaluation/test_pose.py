@@ -49,7 +49,7 @@ def test_errors_and_statistics_match_the_table(result):
     _, out, res = result
     df = pd.read_csv(out / "per_fruit.csv")
     assert len(df) == res.metrics["protocol"]["n_scored"]
-    for mode in ("metric", "eq7", "eq2-pixels", "spheroid"):
+    for mode in ("metric", "eq7", "eq2-pixels", "spheroid", "conjugate"):
         ok = df[f"{mode}.ok"].astype(bool)
         g = df[ok]
         pe = [axial_diff_deg(a, b) for a, b in zip(g[f"{mode}.phi_pred"], g["phi_label"])]
@@ -65,7 +65,9 @@ def test_errors_and_statistics_match_the_table(result):
     assert abs(res.metrics["modes"]["eq2-pixels"]["theta_gain"]) < 0.05
     # the three paper modes share eq. (1)'s phi
     assert res.metrics["modes"]["metric"]["phi_mae_deg"] == res.metrics["modes"]["eq7"]["phi_mae_deg"]
-    assert res.metrics["phi_mae_deg"] == res.metrics["modes"]["metric"]["phi_mae_deg"]
+    assert res.metrics["phi_mae_deg"] == res.metrics["modes"]["conjugate"]["phi_mae_deg"]  # the headline mode
+    # ours recovers the tilt the paper's eq. (2) loses
+    assert res.metrics["modes"]["conjugate"]["theta_gain"] > res.metrics["modes"]["metric"]["theta_gain"] + 0.3
 
 
 def test_metrics_json_and_plots(result):
@@ -73,8 +75,8 @@ def test_metrics_json_and_plots(result):
     m = json.loads((out / "metrics.json").read_text())
     for k in ("phi_mae_deg", "theta_mae_deg", "phi_median_deg", "phi_p90_deg", "theta_median_deg", "theta_p90_deg"):
         assert isinstance(m[k], float) and k in m["ci95"]
-    assert m["primary"] == "metric" and set(m["modes"]) == {"metric", "eq7", "eq2-pixels", "spheroid"}
+    assert m["primary"] == "conjugate" and set(m["modes"]) == {"metric", "eq7", "eq2-pixels", "conjugate", "spheroid"}
     assert "theta MAE" in str(res)
-    for name in ("error_histograms", "error_vs_distance", "gallery_metric", "gallery_spheroid"):
+    for name in ("error_histograms", "error_vs_distance", "gallery_metric", "gallery_conjugate", "gallery_spheroid"):
         img = cv2.imread(str(out / f"{name}.png"))
         assert img is not None and img.shape[0] > 100, name

@@ -24,8 +24,8 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--position-method", type=click.Choice(("bbox-mean", "cap-mean", "sphere-lsq", "sphere-ransac")),
               default=None, help="Centre estimator (default: cap-mean for harvesting, bbox-mean for grasping).")
 @click.option("--model", default=None, help="Segmentation model name (tomatovision.models.get(NAME)); render mode.")
-@click.option("--sweep", "sweeps", type=click.Choice(("noise", "distance")), multiple=True,
-              help="Also sweep success rate against depth-noise level and/or start distance.")
+@click.option("--sweep", "sweeps", type=click.Choice(("noise", "distance", "handeye")), multiple=True,
+              help="Also sweep success rate against depth-noise level, start distance and/or hand-eye error.")
 @click.option("--sweep-trials", type=click.IntRange(min=1), default=None, help="Trials per sweep point.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--plots/--no-plots", default=True, show_default=True)

@@ -39,7 +39,8 @@ class SoftCup:
     sweep_m: float = 0.25
     close_time_s: float = 1.0
 
-    def grasp(self, center, rotation, semi_axes, tcp, v, *, stem_gap_m: float, up=(0.0, 0.0, 1.0)) -> tuple[bool, str, dict]:
+    def grasp(self, center, rotation, semi_axes, tcp, v, *, stem_gap_m: float,
+              up=(0.0, 0.0, 1.0)) -> tuple[bool, str, dict]:
         """(success, reason, details) of closing the cup at ``tcp`` after approaching along ``v`` (base frame)."""
         v = np.asarray(v, float) / np.linalg.norm(v)
         delta = np.asarray(center, float) - np.asarray(tcp, float)

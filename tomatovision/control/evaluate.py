@@ -3,7 +3,8 @@ with success rates (95 % Wilson intervals), times, final errors, switch times, t
 ours, plots of an example episode, and sweeps over depth-noise level and start distance.
 
 Outputs in ``out``: ``per_trial.csv`` (one row per trial), ``metrics.json`` (``success_rate``, ``ci95``,
-``mean_time_s`` and the rest), ``plots/*.png``, and ``sweep_noise.csv`` / ``sweep_distance.csv`` when swept.
+``mean_time_s`` and the rest), ``plots/*.png``, and ``sweep_noise.csv`` / ``sweep_distance.csv`` /
+``sweep_handeye.csv`` when swept.
 """
 from __future__ import annotations
 
@@ -17,7 +18,6 @@ from pathlib import Path
 import numpy as np
 
 from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
-from .grasp import PROCEDURES
 from .scenarios import scenario_set
 from .sim import MODES, PERCEPTIONS
 
@@ -35,6 +35,8 @@ PAPER = {
     },
 }
 NOISE_SCALES = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
+HANDEYE_DEG = (0.0, 0.5, 1.0, 2.0, 3.0)
+SWEEPS = ("noise", "distance", "handeye")
 DISTANCE_BINS = {"growth-angle": ((0.28, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65)),
                  "grasp": ((0.25, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65), (0.65, 0.75))}
 FIELDS = ("trial", "variant", "success", "failure", "detail", "time_s", "harvest_time_s", "steps",
@@ -197,7 +199,9 @@ def example_plots(cfg: TrialConfig, set_name: str, seed: int, plot_dir: Path) ->
 
 def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, out: Path, *,
           workers: int = 1) -> list[dict]:
-    """Success rate against depth-noise scale (``noise``) or start distance (``distance``)."""
+    """Success rate against depth-noise scale (``noise``), start distance (``distance``) or the hand-eye
+    calibration error (``handeye``: the believed camera pose rotated about a random axis across the optical
+    axis, which moves every estimate across the line of sight by about distance x angle)."""
     from .plots import plot_sweep
 
     rows = []
@@ -215,8 +219,14 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
             rows.append({"distance_m": round(0.5 * (lo + hi), 3), "range_m": [lo, hi],
                          **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "distance_m", "start distance (m)" if set_name == "grasp" else "start depth (m)"
+    elif name == "handeye":
+        for d in HANDEYE_DEG:
+            c = TrialConfig(**{**cfg.__dict__, "handeye_deg": d, "arms": cfg.arms})
+            r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
+            rows.append({"handeye_deg": d, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
+        x_key, xlabel = "handeye_deg", "hand-eye rotation error (deg)"
     else:
-        raise ValueError(f"unknown sweep {name!r}; known: noise, distance")
+        raise ValueError(f"unknown sweep {name!r}; known: {SWEEPS}")
     with open(out / f"sweep_{name}.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow([x_key, "n", "success_rate", "ci95_low", "ci95_high", "mean_time_s"])
@@ -226,4 +236,4 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     return rows
 
 
-__all__ = ["PAPER", "evaluate", "run_trials", "summarise", "sweep", "wilson", "PROCEDURES"]
+__all__ = ["PAPER", "evaluate", "run_trials", "summarise", "sweep", "wilson"]

@@ -114,7 +114,8 @@ def clear_target(scene: Scene, target_id: int, intr: CameraIntrinsics, T_cam_ref
                    (p.fruit_id is not None and p.kind == "calyx") or not blocks(p.verts.astype(float))]
 
 
-def _place(scene: Scene, target_id: int, uv, depth_z: float, intr: CameraIntrinsics, arm: str) -> tuple[World, np.ndarray]:
+def _place(scene: Scene, target_id: int, uv, depth_z: float, intr: CameraIntrinsics,
+           arm: str) -> tuple[World, np.ndarray]:
     """World with the target at pixel uv and centre depth z in the home camera (reference camera translated)."""
     idx = next(i for i, f in enumerate(scene.fruits) if f.fruit_id == target_id)
     c_ref = scene.fruits[idx].center
@@ -144,7 +145,8 @@ def growth_angle_scenario(seed: int, k: int, angle_deg: float, *, theta_max_deg:
     theta = rng.uniform(-theta_max_deg, theta_max_deg)
     reshape_target(scene, idx, axes, axis_from_phi_theta(phi, theta))
     tid = scene.fruits[idx].fruit_id
-    uv = (intr.cx + rng.uniform(-uv_frac, uv_frac) * intr.width, intr.cy + rng.uniform(-uv_frac, uv_frac) * intr.height)
+    uv = (intr.cx + rng.uniform(-uv_frac, uv_frac) * intr.width,
+          intr.cy + rng.uniform(-uv_frac, uv_frac) * intr.height)
     z = rng.uniform(*depth_range)
     c_ref = scene.fruits[idx].center
     c_start = z * np.array([(uv[0] - intr.cx) / intr.fx, (uv[1] - intr.cy) / intr.fy, 1.0])
