@@ -15,7 +15,6 @@ current optical axis (the renderer supports only a fronto-parallel background).
 """
 from __future__ import annotations
 
-import copy
 import math
 from dataclasses import dataclass, field
 
@@ -166,6 +165,3 @@ class CameraSim:
                 best, best_key = m, key
         return best
 
-
-def copy_world(world: World) -> World:
-    return World(copy.deepcopy(world.scene), world.T_base_ref.copy(), world.target)

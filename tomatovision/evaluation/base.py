@@ -12,6 +12,7 @@ import json
 import math
 import re
 from abc import ABC, abstractmethod
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
@@ -66,6 +67,16 @@ class WorstK:
             heapq.heappush(self._heap, _Entry(key, make()))
         elif key > self._heap[0].key:
             heapq.heapreplace(self._heap, _Entry(key, make()))
+
+    def merge(self, other: "WorstK") -> None:
+        """Fold in another's entries as if its offers had come after ours (same result as one serial run)."""
+        for e in other._heap:
+            key = (e.key[0], e.key[1] - self._n)
+            if len(self._heap) < self.k:
+                heapq.heappush(self._heap, _Entry(key, e.item))
+            elif key > self._heap[0].key:
+                heapq.heapreplace(self._heap, _Entry(key, e.item))
+        self._n += other._n
 
     def items(self) -> list:
         """Worst first."""
@@ -183,6 +194,28 @@ class Evaluator(ABC):
         self.n_predictions += fms.n_predictions
         self.n_unmatched_predictions += fms.n_unmatched_predictions
         return fms
+
+    def merge(self, other: "Evaluator") -> None:
+        """Fold in the state of an evaluator of the same kind that processed the *following* frames, so a
+        parallel run (frames split in order across processes) gives exactly the serial result."""
+        if type(other) is not type(self):
+            raise TypeError(f"cannot merge {type(other).__name__} into {type(self).__name__}")
+        self.n_frames += other.n_frames
+        self.n_predictions += other.n_predictions
+        self.n_unmatched_predictions += other.n_unmatched_predictions
+        self.source = other.source if other.n_frames else self.source
+        for name, value in vars(other).items():
+            mine = getattr(self, name, None)
+            if isinstance(value, list) and isinstance(mine, list):
+                mine.extend(value)
+            elif isinstance(value, Counter) and isinstance(mine, Counter):
+                mine.update(value)
+            elif hasattr(value, "merge") and type(value) is type(mine):
+                mine.merge(value)
+            elif isinstance(value, dict) and isinstance(mine, dict) and value and all(
+                    isinstance(v, WorstK) for v in value.values()):
+                for k, w in value.items():
+                    mine[k].merge(w)
 
     def _reset_common(self) -> None:
         self.n_frames = 0

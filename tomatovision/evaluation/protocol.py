@@ -93,5 +93,12 @@ class Exclusions:
             self.n_excluded += 1
         return not failed
 
+    def merge(self, other: "Exclusions") -> None:
+        """Add another's counts (a parallel run's later frames)."""
+        self.n_seen += other.n_seen
+        self.n_excluded += other.n_excluded
+        for k, v in other.by_rule.items():
+            self.by_rule[k] = self.by_rule.get(k, 0) + v
+
     def to_dict(self) -> dict:
         return {"n_fruits": self.n_seen, "n_excluded": self.n_excluded, "excluded_by_rule": dict(self.by_rule)}

@@ -49,12 +49,13 @@ def load_model(name: str):
 
 
 def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
-        progress: bool = False, score_threshold: float | None = None) -> list[EvaluationResult]:
+        progress: bool = False, score_threshold: float | None = None, workers: int = 1) -> list[EvaluationResult]:
     """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
 
     masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, or a model object with
     ``predict(frame) -> Instances``; model predictions are matched to the ground truth (:mod:`.matching`) at
     ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
+    workers: processes; the frames are split in order and the evaluators merged, so results equal a serial run.
     """
     evaluators = list(evaluators)
     ds, ctx = open_dataset(data, split)
@@ -78,10 +79,27 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
             e.camera = e.camera or ctx.get("camera")
             e.noise_scale = ctx.get("noise_scale", e.noise_scale)
     records = ds.images if limit is None else ds.images[: int(limit)]
+    clock = {"decode_s": 0.0, "predict_match_s": 0.0, **{f"{e.task}_s": 0.0 for e in evaluators}}
+    job = (ds, records, evaluators, model, source, thr if model is not None else None, clock, progress)
+    if workers > 1 and len(records) > 1:
+        evaluators, clock = _run_parallel(job, workers)
+    else:
+        _process(job, 0, len(records))
+    results = []
+    for e in evaluators:
+        t0 = time.perf_counter()
+        res = e.result()
+        res.timing = _timing(clock, e.task, len(records), time.perf_counter() - t0)
+        results.append(res)
+    return results
+
+
+def _process(job, start: int, stop: int) -> None:
+    """Feed frames ``start:stop`` to the job's evaluators, adding the time of each step to the job's clock."""
+    ds, records, evaluators, model, source, thr, clock, progress = job
     from tqdm import tqdm
 
-    clock = {"decode_s": 0.0, "predict_match_s": 0.0, **{f"{e.task}_s": 0.0 for e in evaluators}}
-    for rec in tqdm(records, desc="evaluate", unit="frame", disable=not progress):
+    for rec in tqdm(records[start:stop], desc="evaluate", unit="frame", disable=not progress):
         t0 = time.perf_counter()
         sample = ds.sample(rec)
         t1 = time.perf_counter()
@@ -97,13 +115,46 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
             t3 = time.perf_counter()
             clock[f"{e.task}_s"] += t3 - t2
             t2 = t3
-    results = []
+
+
+_JOB = None  # the job a forked worker inherits
+
+
+def _chunk(bounds: tuple[int, int]):
+    from threadpoolctl import threadpool_limits
+
+    ds, records, evaluators, model, source, thr, clock, _ = _JOB
     for e in evaluators:
-        t0 = time.perf_counter()
-        res = e.result()
-        res.timing = _timing(clock, e.task, len(records), time.perf_counter() - t0)
-        results.append(res)
-    return results
+        e.reset()
+    mine = {k: 0.0 for k in clock}
+    with threadpool_limits(1):
+        _process((ds, records, evaluators, model, source, thr, mine, False), *bounds)
+    return evaluators, mine
+
+
+def _run_parallel(job, workers: int):
+    """Frames split in order into ``workers`` contiguous chunks, one process each; the evaluators' states are
+    merged back in frame order, so the result is the serial one (timings add up the processes' work)."""
+    import multiprocessing as mp
+
+    global _JOB
+    n = len(job[1])
+    edges = [round(i * n / workers) for i in range(workers + 1)]
+    _JOB = job
+    try:
+        with mp.get_context("fork").Pool(workers) as pool:
+            parts = pool.map(_chunk, list(zip(edges[:-1], edges[1:])))
+    finally:
+        _JOB = None
+    merged, clock = parts[0]
+    for evs, c in parts[1:]:
+        for e, other in zip(merged, evs):
+            e.merge(other)
+        for k, v in c.items():
+            clock[k] += v
+    for e, orig in zip(merged, job[2]):
+        e.context = orig.context
+    return merged, clock
 
 
 def _timing(clock: dict, task: str, n_frames: int, summary_s: float) -> dict:
