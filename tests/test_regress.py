@@ -34,7 +34,7 @@ def test_table_lists_every_metric():
 def test_bad_suite_and_baseline_files_name_the_field(tmp_path):
     p = tmp_path / "s.toml"
     p.write_text('name = "x"\ndata = "d"\nbaseline = "b.json"\n')
-    with pytest.raises(SuiteError, match=r"s.toml: stages: missing"):
+    with pytest.raises(SuiteError, match=r"s.toml: stages: needs at least one stage table"):
         read_suite(p)
     p.write_text("name = [")
     with pytest.raises(SuiteError, match=r"<toml>"):

@@ -1,6 +1,8 @@
 """Accuracy-regression suites: run a suite, compare each metric with its baseline, exit 1 on any regression.
 
-A suite (``eval/suites/*.toml``) names the data and the stages to run with their parameters; a baseline
+A suite (``eval/suites/*.toml``) is a run config (tomatovision.pipeline: ``data``, ``split`` and the
+``models`` / ``estimators`` / ``control`` tables) plus its ``name``, its ``baseline`` and, under ``[metrics]``, the
+metric paths it checks with their direction and allowance; a baseline
 (``eval/baselines/*.json``) gives, per metric path (``stage.key.key``), its ``expected`` value, its
 ``direction`` (``higher`` or ``lower`` is better) and the ``allowed`` change in the bad direction.
 """
@@ -51,11 +53,16 @@ def read_suite(path: str | Path) -> dict:
         suite = tomllib.loads(path.read_text())
     except tomllib.TOMLDecodeError as e:
         raise SuiteError(path, "<toml>", str(e)) from None
-    for key in ("name", "data", "baseline", "stages"):
+    from .pipeline import STAGE_KEYS
+
+    for key in ("name", "data", "baseline"):
         if key not in suite:
             raise SuiteError(path, key, "missing")
-    if not isinstance(suite["stages"], dict) or not suite["stages"]:
-        raise SuiteError(path, "stages", "needs at least one [stages.NAME] table")
+    if not any(isinstance(suite.get(k), dict) and suite[k] for k in STAGE_KEYS):
+        raise SuiteError(path, "stages", f"needs at least one stage table: {list(STAGE_KEYS)}")
+    for name, m in suite.get("metrics", {}).items():
+        if m.get("direction") not in ("higher", "lower"):
+            raise SuiteError(path, f"metrics.{name}.direction", "must be 'higher' or 'lower'")
     suite["_path"] = str(path)
     base = Path(suite["baseline"])  # relative to the suite file
     suite["_baseline_path"] = str(base if base.is_absolute() else path.parent / base)
@@ -132,7 +139,9 @@ def update_baseline(path: str | Path, metrics: dict, old: dict[str, dict] | None
 def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None = None,
               progress: bool = False) -> tuple[list[Check], dict]:
     """Run a suite's stages and compare with (or, with ``update``, rewrite) its baseline."""
-    from .runner import run_stages
+    import tempfile
+
+    from .pipeline import load_config, run_stages
 
     suite = read_suite(path)
     old = None
@@ -140,8 +149,12 @@ def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None
         old = read_baseline(suite["_baseline_path"])
     elif not update:
         read_baseline(suite["_baseline_path"])  # raises the clear error
-    metrics = run_stages(suite["data"], suite["stages"], split=suite.get("split", "test"), out_dir=out_dir,
-                         progress=progress)
+    cfg = {k: v for k, v in load_config().items() if k in ("split", "seed", "resamples", "workers")}
+    cfg.update({k: v for k, v in suite.items() if not k.startswith("_") and k not in ("metrics", "baseline")})
+    with tempfile.TemporaryDirectory() as tmp:
+        metrics, errors = run_stages(cfg, Path(out_dir) if out_dir else Path(tmp), progress)
+    if errors:
+        raise SuiteError(path, ", ".join(errors), "stage failed: " + "; ".join(errors.values()))
     if update:
         base = update_baseline(suite["_baseline_path"], metrics, old, suite)
         return compare(metrics, base), metrics

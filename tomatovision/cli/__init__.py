@@ -16,13 +16,18 @@ def main() -> None:
 
 
 def _register() -> None:
-    from . import dataset, dataset_build, evaluate, synth
+    from . import control, dataset, dataset_build, evaluate, evaluate_models, models, run, synth, train
 
     main.add_command(synth.synth)
     dataset.dataset.add_command(dataset_build.build)
     dataset.dataset.add_command(dataset_build.path)
     main.add_command(dataset.dataset)
+    for cmd in (evaluate_models.segmentation, evaluate_models.detection, control.control, run.evaluate_all_cmd):
+        evaluate.evaluate.add_command(cmd)
     main.add_command(evaluate.evaluate)
+    main.add_command(models.models)
+    main.add_command(train.train)
+    main.add_command(run.regress_cmd)
 
 
 _register()

@@ -12,7 +12,9 @@
 
 The target is reshaped and re-oriented by pivoting about its calyx (the point where its peduncle ends), other
 fruits that would intersect it are removed, and -- like the papers' laboratory plants, whose targets were in
-plain view -- leaves, fruits and stems in front of the target in the start view are removed. The start camera
+plain view -- leaves, fruits and stems in front of the target in the start view are removed (for the
+growth-angle set also in the view from the operation position and half way there; the grasp set keeps what
+lies in front of the target in B2VA's view from below). The start camera
 is the scene's reference camera translated (no rotation), so the plant stays upright and the camera level.
 """
 from __future__ import annotations
@@ -125,6 +127,28 @@ def _place(scene: Scene, target_id: int, uv, depth_z: float, intr: CameraIntrins
     return World(scene, T_home @ transl(-t), idx), T_home
 
 
+def _clear_operation_view(world: World, T_start: np.ndarray, intr: CameraIntrinsics, camera: str) -> None:
+    """Also clear the view from the operation position (and half way there): the paper's targets hung in plain
+    view on wires, so objects the camera would meet in front of the target on its way are removed too."""
+    from ..synth.noise import DepthNoiseModel
+    from .arm import rigid_inv
+    from .ibvs import HarvestGoal
+    from .pbvs import goal_from_measurement
+    from .perception import fast_measurement
+
+    c, R = world.target_in(T_start)
+    m = fast_measurement(c, R, world.fruit.semi_axes, intr, DepthNoiseModel.for_camera(camera), None, oracle=True)
+    if not m.ok:
+        return
+    T_rel = goal_from_measurement(m, HarvestGoal.centre_of(intr), intr)
+    T_half = np.eye(4)
+    T_half[:3, 3] = 0.5 * T_rel[:3, 3]
+    tid = world.fruit.fruit_id
+    for T in (T_start @ T_half, T_start @ T_rel):
+        clear_target(world.scene, tid, intr, rigid_inv(T) @ world.T_base_ref)
+        world.target = next(i for i, f in enumerate(world.scene.fruits) if f.fruit_id == tid)
+
+
 def _pick_target(scene: Scene, rng) -> int:
     """The fruit nearest the view's centre line (the truss the scene is framed on)."""
     d = [math.hypot(f.center[0] / f.center[2], f.center[1] / f.center[2]) for f in scene.fruits]
@@ -152,6 +176,8 @@ def growth_angle_scenario(seed: int, k: int, angle_deg: float, *, theta_max_deg:
     c_start = z * np.array([(uv[0] - intr.cx) / intr.fx, (uv[1] - intr.cy) / intr.fy, 1.0])
     clear_target(scene, tid, intr, transl(c_start - c_ref))
     world, T_home = _place(scene, tid, uv, z, intr, arm)
+    _clear_operation_view(world, T_home, intr, camera)
+    world.target = next(i for i, f in enumerate(scene.fruits) if f.fruit_id == tid)
     return Scenario(f"growth-{int(angle_deg)}", world, T_home, arm, camera,
                     {"set": "growth-angle", "growth_angle_deg": float(angle_deg), "phi0_deg": phi,
                      "theta0_deg": float(theta), "start_depth_m": float(z), "u0_px": float(uv[0]),

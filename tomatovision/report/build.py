@@ -1,0 +1,182 @@
+"""Turn a run's metrics (tomatovision.pipeline) into report sections, ``index.html`` and the terminal summary."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pandas as pd
+
+from .html import render_html
+from .section import Row, Section
+from .text import render_text
+
+APPROACH_PAPER = {"I": 0.800, "II": 0.600, "III": 0.933, "mean": 0.777}
+MAX_IMAGES = 8
+
+
+def _pngs(folder: Path, names: tuple[str, ...] = ()) -> list[Path]:
+    if not folder.is_dir():
+        return []
+    found = sorted(folder.rglob("*.png"))
+    if names:
+        found = [p for p in found if any(n in p.stem for n in names)]
+    return found[:MAX_IMAGES]
+
+
+def _ci(d: dict | None, key: str):
+    v = (d or {}).get(key)
+    return tuple(v) if isinstance(v, (list, tuple)) and len(v) == 2 else None
+
+
+def models_section(m: dict, root: Path) -> Section:
+    sec = Section("models", "Models: COCO metrics (test split)")
+    rows = []
+    for task, models in m.items():
+        if not isinstance(models, dict):
+            continue
+        for name, r in models.items():
+            if "skipped" in r:
+                sec.rows.append(Row(f"{name}: skipped", None, paper=r["skipped"][:60]))
+                continue
+            op = r.get("operating_point", {}).get("all", {})
+            for iou in ("bbox", "segm"):
+                for cls, pc in r.get(iou, {}).get("per_class", {}).items():
+                    rows.append({"model": name, "task": task, "iou": iou, "class": cls, "AP": pc.get("AP"),
+                                 "AP50": pc.get("AP50"), "AP75": pc.get("AP75")})
+            fruit_ap50 = r.get("bbox" if task == "detection" else "segm", {}).get("per_class", {}).get("fruit", {})
+            tgt = {"faster-rcnn": ">= 0.90", "yolo-seg": ">= 0.90"}.get(name, "")
+            val = fruit_ap50.get("AP50")
+            sec.rows.append(Row(f"{name}: fruit {'box' if task == 'detection' else 'mask'} AP50", val,
+                                n=fruit_ap50.get("n_gt"), target=tgt,
+                                met=(val >= 0.90) if tgt and val is not None else None))
+            paper_p, paper_r = ("0.96", "0.74") if name == "faster-rcnn" else ("-", "-")
+            for k, paper, t in (("precision", paper_p, 0.96), ("recall", paper_r, 0.90)):
+                v = op.get(k)
+                sec.rows.append(Row(f"{name}: {k} @ {op.get('threshold')}", v, paper=paper,
+                                    target=f">= {t}" if name == "faster-rcnn" else "",
+                                    met=(v >= t) if name == "faster-rcnn" and v is not None else None))
+            if name == "yolo-seg":
+                ped = r.get("segm", {}).get("per_class", {}).get("peduncle", {}).get("AP50")
+                sec.rows.append(Row("yolo-seg: peduncle mask AP50", ped, target=">= 0.50",
+                                    met=None if ped is None else ped >= 0.5))
+            lat = r.get("latency_ms", {}).get("median")
+            sec.rows.append(Row(f"{name}: latency ms/image (median, CPU)", lat, digits=1))
+    if rows:
+        sec.tables.append(("AP per model, IoU type and class", pd.DataFrame(rows)))
+    sec.images = _pngs(root / "models", ("pr_curves", "confusion"))
+    return sec
+
+
+def approach_section(masks: str, m: dict, root: Path) -> Section:
+    sec = Section(f"approach-{masks}", f"Approach direction (masks: {masks})")
+    primary = m.get("primary")
+    for name, mm in m.get("methods", {}).items():
+        ours = name not in ("ellipse",)
+        for key in ("I", "II", "III", "mean"):
+            val = mm["accuracy"].get(key)
+            tgt = (">= 0.90" if key == "mean" else ">= 0.85") if name == primary and masks == "gt" else ""
+            met = None if not tgt or val is None else val >= (0.90 if key == "mean" else 0.85)
+            sec.rows.append(Row(f"{name}{' (ours)' if ours else ' (paper method)'}: accuracy {key}", val,
+                                _ci(mm.get("ci95"), key), mm.get("n", {}).get(key),
+                                f"{APPROACH_PAPER[key]:.3f}", tgt, met))
+    sec.text = f"blocked fruits (reported apart): {m.get('protocol', {}).get('n_blocked')}"
+    sec.images = _pngs(root / "estimators" / masks / "approach")
+    return sec
+
+
+def pose_section(masks: str, m: dict, root: Path) -> Section:
+    sec = Section(f"pose-{masks}", f"Pose: phi and theta (masks: {masks})")
+    primary = m.get("primary")
+    for mode, mm in m.get("modes", {}).items():
+        for key, limit in (("phi_mae_deg", 3.0), ("theta_mae_deg", 8.0)):
+            val = mm.get(key)
+            tgt = f"<= {limit:g}" if mode == primary and masks == "gt" else ""
+            sec.rows.append(Row(f"{mode}{' (ours)' if mode in ('conjugate', 'spheroid') else ''}: {key}", val,
+                                _ci(mm.get("ci95"), key), mm.get("n_ok"), "not reported", tgt,
+                                None if not tgt or val is None else val <= limit, digits=2))
+    sec.images = _pngs(root / "estimators" / masks / "pose")
+    return sec
+
+
+def position_section(masks: str, m: dict, root: Path) -> Section:
+    sec = Section(f"position-{masks}", f"Position (masks: {masks})")
+    h = m.get("headline", {})
+    paper = m.get("paper", {})
+    prange = paper.get("range_mm")
+    ptxt = f"{prange[0]}-{prange[1]} mm" if isinstance(prange, (list, tuple)) else "-"
+    if h:
+        rng = h.get("range_m", [0.15, 0.5])
+        val = h.get("median_mm")
+        sec.rows.append(Row(f"best ({h.get('best')}) median error mm, {rng[0]}-{rng[1]} m", val,
+                            _ci(h.get("ci95"), "median_mm"), h.get("n_ok"), ptxt,
+                            "<= 5" if masks == "gt" else "", None if masks != "gt" or val is None else val <= 5,
+                            digits=2))
+        ratio = h.get("ratio_to_floor")
+        sec.rows.append(Row("best method / noise floor (median)", ratio, paper="-",
+                            target="<= 1.5" if masks == "gt" else "",
+                            met=None if masks != "gt" or ratio is None else ratio <= 1.5, digits=1))
+    rows = []
+    for name, mm in m.get("methods", {}).items():
+        rows.append({"method/region": name, "median_mm": mm.get("median_mm"), "mean_mm": mm.get("mean_mm"),
+                     "rmse_mm": mm.get("rmse_mm"), "bias_mm": mm.get("bias_mm"), "n_ok": mm.get("n_ok"),
+                     "failure_rate": mm.get("failure_rate"), "noise_floor_median_mm": mm.get("noise_floor_median_mm")})
+    if rows:
+        sec.tables.append(("all methods (all distances)", pd.DataFrame(rows)))
+    sec.images = _pngs(root / "estimators" / masks / "position")
+    return sec
+
+
+def control_section(m: dict, root: Path) -> Section:
+    sec = Section("control", "Control: harvest success in the kinematic simulation")
+    rows = []
+    for ctrl, per in m.items():
+        if not isinstance(per, dict):
+            continue
+        for perception, r in per.items():
+            if not isinstance(r, dict) or "success_rate" not in r:
+                continue
+            paper = r.get("paper", {})
+            ptxt = "-"
+            if "overall" in paper:
+                ptxt = f"{paper['overall'].get('paper')}"
+            elif "by_placement" in paper:
+                ptxt = ", ".join(f"{v}: {d.get('paper_hits')}" for v, d in paper["by_placement"].items()
+                                 if d.get("paper_hits"))
+            tgt = ">= 0.96" if ctrl == "hvsc-fuzzy" and perception == "oracle" else ""
+            sr = r["success_rate"]
+            sec.rows.append(Row(f"{ctrl} / {perception}: success rate", sr, _ci(r, "ci95"), r.get("n"), ptxt,
+                                tgt, None if not tgt else sr >= 0.96))
+            rows.append({"controller": ctrl, "perception": perception, "success_rate": sr, "n": r.get("n"),
+                         "mean_time_s": r.get("mean_time_s"), "failures": r.get("failures"),
+                         "episodes_per_min": r.get("episodes_per_min")})
+    if rows:
+        sec.tables.append(("per controller", pd.DataFrame(rows)))
+    sec.images = _pngs(root / "control")
+    return sec
+
+
+def build_sections(doc: dict, root: Path) -> list[Section]:
+    secs: list[Section] = []
+    errors = doc.get("run", {}).get("errors", {})
+    if "models" in doc:
+        secs.append(models_section(doc["models"], root))
+    for masks, per in doc.get("estimators", {}).items():
+        if not isinstance(per, dict):
+            continue
+        if "approach" in per:
+            secs.append(approach_section(masks, per["approach"], root))
+        if "pose" in per:
+            secs.append(pose_section(masks, per["pose"], root))
+        if "position" in per:
+            secs.append(position_section(masks, per["position"], root))
+    if "control" in doc:
+        secs.append(control_section(doc["control"], root))
+    for stage, err in errors.items():
+        secs.append(Section(stage, f"{stage} (failed)", failed=err))
+    return secs
+
+
+def build_report(root: Path, doc: dict) -> str:
+    """Write ``index.html`` into ``root``; return the terminal summary."""
+    secs = build_sections(doc, Path(root))
+    (Path(root) / "index.html").write_text(render_html("tomatovision evaluation report", doc.get("run", {}), secs))
+    return render_text(secs)
