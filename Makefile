@@ -10,7 +10,7 @@ export MPLBACKEND := Agg
 # numpy/scipy work here is many small solves: BLAS threads only add contention on 2 cores
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: install evaluate test bench clean-cache
+.PHONY: install evaluate test bench regress chromium
 
 install: $(STAMP)
 
@@ -27,9 +27,18 @@ $(STAMP): pyproject.toml
 evaluate: install
 	$(BIN)/tomatovision dataset build tomato-synth-v1
 	$(BIN)/tomatovision dataset info tomato-synth-v1
+	$(BIN)/tomatovision evaluate all
 
-test: install
+# the report test screenshots index.html in Debian's headless Chromium
+chromium:
+	@command -v chromium >/dev/null || { if [ "$$(id -u)" = 0 ]; then apt-get update -qq && \
+	  apt-get install -y -qq chromium >/dev/null; else echo "install Debian's chromium for the report test"; fi; }
+
+test: install chromium
 	$(BIN)/python -m pytest tests
+
+regress: install
+	$(BIN)/tomatovision regress eval/suites/ci.toml
 
 bench: install
 	$(BIN)/python -m tomatovision.bench

@@ -27,21 +27,26 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--sweep", "sweeps", type=click.Choice(("noise", "distance", "handeye")), multiple=True,
               help="Also sweep success rate against depth-noise level, start distance and/or hand-eye error.")
 @click.option("--sweep-trials", type=click.IntRange(min=1), default=None, help="Trials per sweep point.")
+@click.option("--keep-path-occluders", is_flag=True,
+              help="growth-angle set: keep leaves and fruits that come between camera and target on the way.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
 @click.option("--plots/--no-plots", default=True, show_default=True)
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")
 def control(controller, trials, seed, mode, perception, set_name, noise_scale, handeye_error_deg, position_method,
-            model, sweeps, sweep_trials, workers, plots, out) -> None:
+            model, sweeps, sweep_trials, keep_path_occluders, workers, plots, out) -> None:
     """Monte Carlo evaluation of a controller: success rate (95 % Wilson), time, errors, paper comparison."""
     from ..control.evaluate import evaluate
 
     if model is not None and mode != "render":
         raise click.UsageError("--model needs --mode render (fast mode has no images)")
+    if keep_path_occluders and (set_name or ("grasp" if controller in ("l1va", "l2va", "b2va") else "")) == "grasp":
+        raise click.UsageError("--keep-path-occluders applies to the growth-angle set")
     try:
         m = evaluate(controller, trials, seed, out, mode=mode, perception=perception, set_name=set_name,
                      noise_scale=noise_scale, handeye_deg=handeye_error_deg, model=model,
                      position_method=position_method, plots=plots, sweeps=tuple(sweeps), sweep_trials=sweep_trials,
-                     workers=workers, progress=True)
+                     workers=workers, progress=True,
+                     scenario_kw={"clear_path": False} if keep_path_occluders else None)
     except ValueError as e:
         raise click.ClickException(str(e)) from e
     lo, hi = m["ci95"]

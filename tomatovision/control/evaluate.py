@@ -134,7 +134,7 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
              set_name: str | None = None, noise_scale: float = 1.0, handeye_deg: float = 0.0,
              model: str | None = None, position_method: str | None = None, plots: bool = True,
              sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, workers: int = 1,
-             progress: bool = False) -> dict:
+             progress: bool = False, scenario_kw: dict | None = None) -> dict:
     """Run the evaluation and write its files to ``out``; returns the metrics dict (also metrics.json)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; known: {CONTROLLERS}")
@@ -146,7 +146,8 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
-                      position_method=position_method, model=model, handeye_deg=handeye_deg)
+                      position_method=position_method, model=model, handeye_deg=handeye_deg,
+                      scenario_kw=dict(scenario_kw or {}))
     t0 = time.perf_counter()
     rows = run_trials(cfg, set_name, trials, seed, workers=workers, progress=progress)
     wall = time.perf_counter() - t0
@@ -155,7 +156,8 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
         w.writeheader()
         w.writerows(rows)
     metrics = {"controller": controller, "set": set_name, "mode": mode, "perception": perception,
-               "seed": seed, "noise_scale": noise_scale, "handeye_error_deg": handeye_deg, **summarise(rows),
+               "seed": seed, "noise_scale": noise_scale, "handeye_error_deg": handeye_deg,
+               "scenario_kw": dict(scenario_kw or {}), **summarise(rows),
                "wall_s": round(wall, 2), "episodes_per_min": round(60 * trials / max(wall, 1e-9), 1)}
     metrics["by_variant"] = {v: summarise([r for r in rows if r["variant"] == v])
                              for v in sorted({r["variant"] for r in rows})}
@@ -214,7 +216,7 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     elif name == "distance":
         key = "depth_range" if set_name == "growth-angle" else "distance_range"
         for lo, hi in DISTANCE_BINS[set_name]:
-            c = TrialConfig(**{**cfg.__dict__, "scenario_kw": {key: (lo, hi)}, "arms": cfg.arms})
+            c = TrialConfig(**{**cfg.__dict__, "scenario_kw": {**cfg.scenario_kw, key: (lo, hi)}, "arms": cfg.arms})
             r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
             rows.append({"distance_m": round(0.5 * (lo + hi), 3), "range_m": [lo, hi],
                          **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})

@@ -157,8 +157,9 @@ def _pick_target(scene: Scene, rng) -> int:
 
 def growth_angle_scenario(seed: int, k: int, angle_deg: float, *, theta_max_deg: float = 15.0,
                           depth_range=(0.30, 0.50), uv_frac: float = 0.25, camera: str = "d435",
-                          arm: str = "ur5") -> Scenario:
-    """Trial ``k`` of the growth-angle set for growth angle ``angle_deg`` (sign drawn at random)."""
+                          arm: str = "ur5", clear_path: bool = True) -> Scenario:
+    """Trial ``k`` of the growth-angle set for growth angle ``angle_deg`` (sign drawn at random);
+    ``clear_path=False`` keeps what would come between the camera and the target on the way."""
     rng = np.random.default_rng([int(seed), int(k), int(round(angle_deg * 10)), 31])
     intr = CameraIntrinsics.from_model(camera)
     scene = sample_scene(rng, z_range=(0.25, 0.6))
@@ -176,8 +177,8 @@ def growth_angle_scenario(seed: int, k: int, angle_deg: float, *, theta_max_deg:
     c_start = z * np.array([(uv[0] - intr.cx) / intr.fx, (uv[1] - intr.cy) / intr.fy, 1.0])
     clear_target(scene, tid, intr, transl(c_start - c_ref))
     world, T_home = _place(scene, tid, uv, z, intr, arm)
-    _clear_operation_view(world, T_home, intr, camera)
-    world.target = next(i for i, f in enumerate(scene.fruits) if f.fruit_id == tid)
+    if clear_path:
+        _clear_operation_view(world, T_home, intr, camera)
     return Scenario(f"growth-{int(angle_deg)}", world, T_home, arm, camera,
                     {"set": "growth-angle", "growth_angle_deg": float(angle_deg), "phi0_deg": phi,
                      "theta0_deg": float(theta), "start_depth_m": float(z), "u0_px": float(uv[0]),
@@ -220,6 +221,7 @@ def scenario_set(name: str, n: int, seed: int, **kw) -> list[tuple[str, int]]:
 
 
 def build(name: str, variant: str, seed: int, k: int, **kw) -> Scenario:
+    """Trial k of a set; ``kw`` goes to the set's scenario function (e.g. depth_range, clear_path)."""
     if name == "growth-angle":
         return growth_angle_scenario(seed, k, float(variant), **kw)
     if name == "grasp":

@@ -1,0 +1,46 @@
+"""The CI accuracy-regression suite passes on this code, and fails when an estimator gets worse."""
+import json
+from functools import partial
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from tomatovision.cli import main
+from tomatovision.data.cards import build_card
+from tomatovision.regress import read_suite, run_suite
+
+SUITE = Path(__file__).resolve().parents[1] / "eval" / "suites" / "ci.toml"
+
+
+@pytest.fixture(scope="module", autouse=True)
+def ci_data():
+    path, digest, expected = build_card(read_suite(SUITE)["data"], progress=False)
+    assert digest == expected, "the CI card's dataset does not match its sha256"
+    return path
+
+
+def test_ci_suite_has_no_regression():
+    checks, _ = run_suite(SUITE)
+    assert checks and all(c.ok for c in checks), "\n".join(f"{c.metric}: {c.now} vs {c.expected}" for c in checks)
+
+
+def test_a_worse_estimator_makes_the_suite_fail(tmp_path, monkeypatch):
+    """The approach stage alone, with sweep-3d made over-cautious: its accuracy falls and regress exits 1."""
+    metric = "estimators.gt.approach.methods.sweep-3d.accuracy.mean"
+    base = json.loads((SUITE.parent / read_suite(SUITE)["baseline"]).read_text())["metrics"][metric]
+    (tmp_path / "b.json").write_text(json.dumps({"suite": "mini", "metrics": {metric: base}}))
+    (tmp_path / "mini.toml").write_text(
+        'name = "mini"\ndata = "tomato-synth-ci"\nsplit = "test"\nbaseline = "b.json"\nworkers = 1\n'
+        '[estimators]\nmasks = ["gt"]\napproach = { methods = ["sweep-3d"] }\npose = { theta_modes = ["metric"] }\n'
+        'position = { methods = ["bbox-mean"], regions = ["mask"] }\n')
+    runner = CliRunner()
+    ok = runner.invoke(main, ["regress", str(tmp_path / "mini.toml")])
+    assert ok.exit_code == 0, ok.output
+
+    from tomatovision.estimators import approach_sweep
+
+    monkeypatch.setattr(approach_sweep, "classify_approach_sweep",
+                        partial(approach_sweep.classify_approach_sweep, margin=0.03))  # blocks what is free
+    bad = runner.invoke(main, ["regress", str(tmp_path / "mini.toml")])
+    assert bad.exit_code == 1 and "REGRESSED" in bad.output
