@@ -48,15 +48,14 @@ def test_grasp_evaluation_compares_with_table_2(tmp_path):
     assert m["paper"]["by_placement"]["lateral"]["paper_hits"] == [0, 12]
     assert m["by_variant"]["center"]["n"] == 2
     assert m["mean_est_err_mm"] > 0
+    assert 0 < m["mean_acquired_s"] < m["mean_switch_grasp_s"]  # 6 observations before moving
 
 
 def test_summarise_counts_failures():
-    rows = [{"success": 1, "failure": "", "harvest_time_s": 5.0, "time_s": 3.5, "pos_err_mm": 1.0,
-             "phi_err_deg": None, "theta_err_deg": None, "est_err_mm": None, "switch_ibvs_s": None,
-             "switch_cut_s": None, "switch_grasp_s": None},
-            {"success": 0, "failure": "lost", "harvest_time_s": 1.0, "time_s": 1.0, "pos_err_mm": None,
-             "phi_err_deg": None, "theta_err_deg": None, "est_err_mm": None, "switch_ibvs_s": None,
-             "switch_cut_s": None, "switch_grasp_s": None}]
+    empty = dict.fromkeys(("phi_err_deg", "theta_err_deg", "est_err_mm", "switch_ibvs_s", "switch_cut_s",
+                           "acquired_s", "switch_observe1_s", "switch_grasp_s"))
+    rows = [{**empty, "success": 1, "failure": "", "harvest_time_s": 5.0, "time_s": 3.5, "pos_err_mm": 1.0},
+            {**empty, "success": 0, "failure": "lost", "harvest_time_s": 1.0, "time_s": 1.0, "pos_err_mm": None}]
     s = summarise(rows)
     assert s["success_rate"] == 0.5 and s["failures"] == {"lost": 1}
     assert s["mean_time_s"] == 5.0 and s["mean_pos_err_mm"] == 1.0 and "mean_phi_err_deg" not in s

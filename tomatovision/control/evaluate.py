@@ -40,7 +40,7 @@ SWEEPS = ("noise", "distance", "handeye")
 DISTANCE_BINS = {"growth-angle": ((0.28, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65)),
                  "grasp": ((0.25, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65), (0.65, 0.75))}
 FIELDS = ("trial", "variant", "success", "failure", "detail", "time_s", "harvest_time_s", "steps",
-          "switch_ibvs_s", "switch_cut_s", "switch_grasp_s", "pos_err_mm", "phi_err_deg", "theta_err_deg",
+          "switch_ibvs_s", "switch_cut_s", "acquired_s", "switch_observe1_s", "switch_grasp_s", "pos_err_mm", "phi_err_deg", "theta_err_deg",
           "est_err_mm", "growth_angle_deg", "phi0_deg", "theta0_deg", "start_depth_m", "placement", "distance_m")
 
 
@@ -65,7 +65,8 @@ def trial_row(k: int, variant: str, sc, out) -> dict:
     return {"trial": k, "variant": variant, "success": int(out.success), "failure": out.failure,
             "detail": out.detail, "time_s": _r(out.time_s, 3), "harvest_time_s": _r(out.harvest_time_s, 3),
             "steps": out.steps, "switch_ibvs_s": _r(s.get("ibvs"), 3), "switch_cut_s": _r(s.get("cut"), 3),
-            "switch_grasp_s": _r(s.get("grasp"), 3), "pos_err_mm": _r(None if pos is None else 1000 * pos, 2),
+            "acquired_s": _r(s.get("move-view", s.get("move-pregrasp")), 3),
+            "switch_observe1_s": _r(s.get("observe1"), 3), "switch_grasp_s": _r(s.get("grasp"), 3), "pos_err_mm": _r(None if pos is None else 1000 * pos, 2),
             "phi_err_deg": _r(f.get("phi_err_deg"), 2), "theta_err_deg": _r(f.get("theta_err_deg"), 2),
             "est_err_mm": _r(None if f.get("est_err_m") is None else 1000 * f["est_err_m"], 2),
             "growth_angle_deg": m.get("growth_angle_deg"), "phi0_deg": _r(m.get("phi0_deg"), 2),
@@ -118,7 +119,7 @@ def summarise(rows: list[dict]) -> dict:
     out["mean_servo_time_s"], _ = _mean(r["time_s"] for r in ok)
     out["time_over"] = "successful trials; harvest time = servo time + mechanism time (sleeve stroke / cup)"
     for key in ("pos_err_mm", "phi_err_deg", "theta_err_deg", "est_err_mm", "switch_ibvs_s", "switch_cut_s",
-                "switch_grasp_s"):
+                "acquired_s", "switch_observe1_s", "switch_grasp_s"):
         m, cnt = _mean(r[key] for r in rows)
         if cnt:
             out[f"mean_{key}"] = m

@@ -84,6 +84,17 @@ def plot_camera_path(ep, path=None, title=None):
         ax.scatter(*c, color="r", marker="*", s=80, label="fruit")
     elif hasattr(ep, "P"):
         ax.scatter(ep.P[:, 0], ep.P[:, 1], ep.P[:, 2], color="r", marker="*", s=40, label="points")
+    pts = [p] if len(p) else []
+    if getattr(ep, "camera", None) is not None:
+        pts.append(np.asarray(c, float)[None])
+    elif hasattr(ep, "P"):
+        pts.append(ep.P)
+    if pts:  # equal scales on the three axes
+        allp = np.vstack(pts)
+        mid, half = 0.5 * (allp.min(0) + allp.max(0)), max(float(np.ptp(allp, 0).max()) / 2, 0.02)
+        ax.set_xlim(mid[0] - half, mid[0] + half)
+        ax.set_ylim(mid[1] - half, mid[1] + half)
+        ax.set_zlim(mid[2] - half, mid[2] + half)
     ax.set_xlabel("x (m)")
     ax.set_ylabel("y (m)")
     ax.set_zlabel("z (m)")

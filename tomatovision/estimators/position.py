@@ -205,7 +205,8 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
                       region: str = "mask", radius_prior: float | None = None, seed: int = 0,
                       prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
                       loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
-                      ransac_iters: int = 500, radius_range: tuple[float, float] = (0.004, 0.12)) -> PositionResult:
+                      ransac_iters: int = 500, radius_range: tuple[float, float] = (0.004, 0.12),
+                      max_points: int | None = None) -> PositionResult:
     """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
 
     region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
@@ -213,6 +214,8 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     ransac_threshold_m: inlier band of sphere-ransac; default max(1 mm, 2.5 sigma) with sigma from
         :func:`depth_noise_sigma` of the region.
     residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
+    max_points: thin a larger region to about that many points by a fixed pixel stride (deterministic;
+        the fits cost grows with the points; default None keeps every point, as the noise floor assumes).
     Returns ok=False with a reason (centre None) for an empty region, no/too few valid points or a fit outside
     ``radius_range`` / in front of the surface; never NaN.
     """
@@ -243,6 +246,8 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     intr = frame.intrinsics
     pts = region_points(frame.depth, intr, sel)
     n_all = len(pts)
+    if max_points and n_all > max_points:
+        pts = pts[:: -(-n_all // max_points)]
     if n_all < MIN_POINTS:
         return _fail(method, region, f"{n_all} valid depth points in the region (< {MIN_POINTS})", n_all, truncated)
 

@@ -40,23 +40,51 @@ def arch_name(arch: str) -> str:
 # Width of the two-layer box head: torchvision's 1024 for resnet50_fpn (COCO-compatible); 256 for the CPU
 # variant, whose 1024-wide head alone (12.8 M parameters) would make its fp16 checkpoint exceed 25 MB.
 BOX_HEAD_DIM = {"resnet50_fpn": 1024, "mobilenet_v3_large_fpn": 256}
+# The CPU variant's FPN: MobileNetV3-Large's stride-16 (features[12], 112 ch) and stride-32 (features[16],
+# 960 ch) outputs + a max-pool level, 128 channels, anchors 16..256 px. torchvision's own builder feeds the
+# FPN two stride-32 maps only: a 20-px fruit then falls inside one feature cell, and a from-scratch box head
+# learns nothing (its scores stay constant). State dicts of torchvision's builder do not load into it.
+MOBILENET_RETURN = {"12": "0", "16": "1"}
+MOBILENET_IN_CHANNELS = [112, 960]
+MOBILENET_FPN_CHANNELS = 128
+MOBILENET_ANCHORS = (16, 32, 64, 128, 256)
+
+
+def _mobilenet_model(num_classes: int, fpn_channels: int, dim: int, **cfg):
+    from torchvision.models import mobilenet_v3_large
+    from torchvision.models.detection import FasterRCNN as TVFasterRCNN
+    from torchvision.models.detection.anchor_utils import AnchorGenerator
+    from torchvision.models.detection.backbone_utils import BackboneWithFPN
+    from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+    from torchvision.ops import MultiScaleRoIAlign
+    from torchvision.ops.feature_pyramid_network import LastLevelMaxPool
+
+    feats = mobilenet_v3_large(weights=None).features
+    backbone = BackboneWithFPN(feats, MOBILENET_RETURN, MOBILENET_IN_CHANNELS, fpn_channels,
+                               extra_blocks=LastLevelMaxPool())
+    anchors = AnchorGenerator((MOBILENET_ANCHORS,) * 3, ((0.5, 1.0, 2.0),) * 3)
+    return TVFasterRCNN(backbone, None, rpn_anchor_generator=anchors,
+                        box_roi_pool=MultiScaleRoIAlign(["0", "1", "pool"], 7, 2),
+                        box_head=TwoMLPHead(fpn_channels * 49, dim), box_predictor=FastRCNNPredictor(dim, num_classes),
+                        **cfg)
 
 
 def build(arch: str = "mobilenet_v3_large_fpn", num_classes: int = len(CLASSES) + 1, score_min: float = 0.05,
-          box_head_dim: int | None = None, **config):
-    """A randomly initialised torchvision Faster R-CNN (no download: weights and backbone weights are None)
-    whose box head is ``box_head_dim`` wide (default ``BOX_HEAD_DIM[arch]``)."""
+          box_head_dim: int | None = None, fpn_channels: int | None = None, **config):
+    """A randomly initialised Faster R-CNN (no download: no weights, no backbone weights): torchvision's
+    ``fasterrcnn_resnet50_fpn`` (box head ``box_head_dim`` wide, default 1024), or the CPU variant on
+    MobileNetV3-Large described at ``MOBILENET_RETURN``."""
     import torchvision.models.detection as D
     from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
 
     a = arch_name(arch)
-    cfg = {**DEFAULT_CONFIG, **config}
-    model = getattr(D, ARCHITECTURES[a])(weights=None, weights_backbone=None, num_classes=num_classes,
-                                         box_score_thresh=score_min, **cfg)
+    cfg = {**DEFAULT_CONFIG, **config, "box_score_thresh": score_min}
     dim = int(box_head_dim or BOX_HEAD_DIM[a])
+    if a == "mobilenet_v3_large_fpn":
+        return _mobilenet_model(num_classes, int(fpn_channels or MOBILENET_FPN_CHANNELS), dim, **cfg)
+    model = D.fasterrcnn_resnet50_fpn(weights=None, weights_backbone=None, num_classes=num_classes, **cfg)
     if dim != model.roi_heads.box_head.fc7.out_features:
-        res = model.roi_heads.box_roi_pool.output_size[0]
-        model.roi_heads.box_head = TwoMLPHead(model.backbone.out_channels * res * res, dim)
+        model.roi_heads.box_head = TwoMLPHead(model.backbone.out_channels * 49, dim)
         model.roi_heads.box_predictor = FastRCNNPredictor(dim, num_classes)
     return model
 
@@ -135,6 +163,8 @@ class FasterRCNN(Model):
                 W.check_classes(path, entry["classes"], CLASSES)
             cfg = {**{k: meta[k] for k in DEFAULT_CONFIG if k in meta}, **config}
             cfg["box_head_dim"] = int(sd["roi_heads.box_head.fc7.weight"].shape[0])
+            if self.arch == "mobilenet_v3_large_fpn":
+                cfg["fpn_channels"] = int(sd["backbone.fpn.inner_blocks.0.0.weight"].shape[0])
             if n_cls == COCO_NUM_CLASSES and not meta:
                 self.net = build(self.arch, num_classes=COCO_NUM_CLASSES, score_min=score_min, **cfg)
                 self._load(path, sd)

@@ -90,7 +90,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: lr_factor(it, total, warmup))
     meta = {"model": "faster-rcnn", "architecture": f"fasterrcnn_{model.arch}", "classes": list(CLASSES),
             **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz,
-            "box_head_dim": net.roi_heads.box_head.fc7.out_features, "dataset": str(data),
+            "box_head_dim": net.roi_heads.box_head.fc7.out_features,
+            "fpn_channels": net.backbone.out_channels, "dataset": str(data),
             "dataset_path": str(data_path), "split": split, "epochs": epochs, "batch": batch, "lr": lr,
             "seed": seed, "command": command, "init_weights": None if weights is None else str(weights)}
     start = 0
