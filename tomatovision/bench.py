@@ -76,13 +76,14 @@ def bench_estimators(card: str = "tomato-synth-v1") -> list[dict]:
 
 
 def bench_coco(card: str = "tomato-synth-v1") -> list[dict]:
-    """faster-coco-eval against pycocotools on the same predictions (cr-threshold masks): time and equality."""
+    """faster-coco-eval against pycocotools on the same predictions (cr-threshold masks on every image of the
+    benchmark): best of three timings each, and whether the numbers are identical."""
     from .data import load
     from .data.cards import resolve
     from .metrics.coco import coco_evaluate, results_from_instances
     from .models import get
 
-    ds = load(resolve(card)).split("test")
+    ds = load(resolve(card))
     model = get("cr-threshold")
     cat_ids = {name: cid for cid, name in ds.cat_names.items()}
     results = []
@@ -93,8 +94,12 @@ def bench_coco(card: str = "tomato-synth-v1") -> list[dict]:
     for iou in ("bbox", "segm"):
         out = {}
         for backend in ("faster-coco-eval", "pycocotools"):
-            t = time.perf_counter()
-            out[backend] = (coco_evaluate(gt, results, iou, backend=backend), time.perf_counter() - t)
+            best = None
+            for _ in range(3):
+                t = time.perf_counter()
+                res = coco_evaluate(gt, results, iou, backend=backend)
+                best = min(best or 1e9, time.perf_counter() - t)
+            out[backend] = (res, best)
         a, b = out["faster-coco-eval"][0], out["pycocotools"][0]
         same = all(a[k] == b[k] or abs((a[k] or 0) - (b[k] or 0)) < 1e-9 for k in ("AP", "AP50", "AP75", "AR100"))
         rows.append({"stage": f"coco-eval.{iou}", "images": len(ds), "detections": len(results),
