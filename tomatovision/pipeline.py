@@ -30,6 +30,18 @@ class ConfigError(ValueError):
         super().__init__(f"{file}: {field}: {message}")
 
 
+def read_document(path: str | Path, what: str, error: type[ConfigError] = ConfigError) -> dict:
+    """A parsed TOML (``.toml``) or JSON file; ``error`` naming the file when it is missing or malformed."""
+    path = Path(path)
+    if not path.is_file():
+        raise error(path, "<file>", f"{what} not found")
+    toml = path.suffix == ".toml"
+    try:
+        return tomllib.loads(path.read_text()) if toml else json.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise error(path, "<toml>" if toml else "<json>", str(e)) from None
+
+
 def load_config(path: str | Path | None = None) -> dict:
     """A run config (TOML); unknown top-level keys are an error, missing ones take the default config's."""
     base = tomllib.loads(DEFAULT_CONFIG.read_text())
@@ -37,12 +49,7 @@ def load_config(path: str | Path | None = None) -> dict:
         base["_path"] = str(DEFAULT_CONFIG)
         return base
     path = Path(path)
-    if not path.is_file():
-        raise ConfigError(path, "<file>", "config file not found")
-    try:
-        user = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(path, "<toml>", str(e)) from None
+    user = read_document(path, "config file")
     unknown = sorted(set(user) - set(base))
     if unknown:
         raise ConfigError(path, unknown[0], f"unknown key; known: {sorted(base)}")

@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import json
 import math
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
+from .pipeline import STAGE_KEYS, ConfigError, read_document
 
-class SuiteError(ValueError):
+
+class SuiteError(ConfigError):
     """A suite or baseline file is invalid: names the file and the field."""
-
-    def __init__(self, file, field: str, message: str):
-        super().__init__(f"{file}: {field}: {message}")
 
 
 @dataclass
@@ -47,14 +45,7 @@ class Check:
 
 def read_suite(path: str | Path) -> dict:
     path = Path(path)
-    if not path.is_file():
-        raise SuiteError(path, "<file>", "suite file not found")
-    try:
-        suite = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise SuiteError(path, "<toml>", str(e)) from None
-    from .pipeline import STAGE_KEYS
-
+    suite = read_document(path, "suite file", SuiteError)
     for key in ("name", "data", "baseline"):
         if key not in suite:
             raise SuiteError(path, key, "missing")
@@ -71,12 +62,7 @@ def read_suite(path: str | Path) -> dict:
 
 def read_baseline(path: str | Path) -> dict[str, dict]:
     path = Path(path)
-    if not path.is_file():
-        raise SuiteError(path, "<file>", "baseline not found (create it with --update-baseline)")
-    try:
-        doc = json.loads(path.read_text())
-    except json.JSONDecodeError as e:
-        raise SuiteError(path, "<json>", str(e)) from None
+    doc = read_document(path, "baseline (create it with --update-baseline)", SuiteError)
     metrics = doc.get("metrics")
     if not isinstance(metrics, dict):
         raise SuiteError(path, "metrics", "missing or not an object")

@@ -66,12 +66,17 @@ def test_summarise_counts_failures():
 def test_cli(tmp_path):
     out = tmp_path / "cli"
     r = CliRunner().invoke(control, ["--controller", "b2va", "--trials", "2", "--seed", "1", "--no-plots",
-                                     "--out", str(out)])
+                                     "--no-progress", "--out", str(out)])
     assert r.exit_code == 0, r.output
     assert "success 2/2" in r.output
     assert json.loads((out / "metrics.json").read_text())["success_rate"] == 1.0
     r = CliRunner().invoke(control, ["--controller", "hvsc", "--trials", "1", "--model", "x", "--out", str(out)])
     assert r.exit_code != 0 and "--model needs --mode render" in r.output
+    r = CliRunner().invoke(control, ["--controller", "l1va", "--trials", "1", "--keep-path-occluders",
+                                     "--out", str(out)])
+    assert r.exit_code != 0 and "applies to the growth-angle set" in r.output
+    r = CliRunner().invoke(control, ["--controller", "hvsc", "--set", "grasp", "--out", str(out)])
+    assert r.exit_code != 0 and "runs on the 'growth-angle' set" in r.output
 
 
 def test_bench_hook():
@@ -81,3 +86,11 @@ def test_bench_hook():
     assert res["harvest_hvsc_fuzzy"]["episodes"] == 6 and res["episodes_per_min"] > 0
     assert res["harvest_hvsc_fuzzy"]["success_rate"] == 1.0
     assert isinstance(res["meets_target"], bool)
+
+
+def test_workers_give_the_same_rows():
+    from tomatovision.control.episode_factory import TrialConfig
+    from tomatovision.control.evaluate import run_trials
+
+    cfg = TrialConfig("hvsc-fuzzy")
+    assert run_trials(cfg, "growth-angle", 4, 5) == run_trials(cfg, "growth-angle", 4, 5, workers=2)

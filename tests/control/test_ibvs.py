@@ -123,3 +123,24 @@ def test_classic_ibvs_fails_for_a_rotation_of_pi_about_the_optical_axis():
     assert z.min() < -3.0  # retreated more than 3 m from the 0.6 m target in 4 s
     ep2, out2 = _literature("rotation-pi", depth="desired", T_max=4.0)
     assert not out2.success and out2.failure == "lost"  # with L at the goal it moves forward past the points
+
+
+def test_literature_starts_on_the_ur5(ur5):
+    """The same test on the arm: the translation start converges; for the rotation of pi the camera backs off
+    to the arm's reach and the features do not converge."""
+    from tomatovision.control.arm import home_camera_pose
+    from tomatovision.control.pbvs import transl
+
+    P, _ = square_target()
+    Td = home_camera_pose("ur5") @ transl([0.0, 0.0, 0.2])
+    Pw = P @ Td[:3, :3].T + Td[:3, 3]
+    starts = ibvs_literature_starts()
+    intr = CameraIntrinsics.from_model("ideal")
+    ur5.set_camera(Td @ starts["translation"])
+    out = PointServo(ur5, Pw, Td, intr, T_max=8.0).run()
+    assert out.success and np.linalg.norm(ur5.camera_pose()[:3, 3] - Td[:3, 3]) < 0.005
+    ur5.set_camera(Td @ starts["rotation-pi"])
+    ep = PointServo(ur5, Pw, Td, intr, T_max=8.0)
+    out = ep.run()
+    assert not out.success and out.final["max_err_px"] > 10
+    assert out.final["mean_depth_m"] > 1.0  # retreated from 0.6 m

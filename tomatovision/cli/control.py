@@ -30,10 +30,11 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--keep-path-occluders", is_flag=True,
               help="growth-angle set: keep leaves and fruits that come between camera and target on the way.")
 @click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
-@click.option("--plots/--no-plots", default=True, show_default=True)
+@click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")
 def control(controller, trials, seed, mode, perception, set_name, noise_scale, handeye_error_deg, position_method,
-            model, sweeps, sweep_trials, keep_path_occluders, workers, plots, out) -> None:
+            model, sweeps, sweep_trials, keep_path_occluders, workers, plots, progress, out) -> None:
     """Monte Carlo evaluation of a controller: success rate (95 % Wilson), time, errors, paper comparison."""
     from ..control.evaluate import evaluate
 
@@ -45,7 +46,7 @@ def control(controller, trials, seed, mode, perception, set_name, noise_scale, h
         m = evaluate(controller, trials, seed, out, mode=mode, perception=perception, set_name=set_name,
                      noise_scale=noise_scale, handeye_deg=handeye_error_deg, model=model,
                      position_method=position_method, plots=plots, sweeps=tuple(sweeps), sweep_trials=sweep_trials,
-                     workers=workers, progress=True,
+                     workers=workers, progress=progress,
                      scenario_kw={"clear_path": False} if keep_path_occluders else None)
     except ValueError as e:
         raise click.ClickException(str(e)) from e

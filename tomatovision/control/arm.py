@@ -6,7 +6,7 @@ second paper's arm) is an ``rtb.DHRobot`` built from Universal Robots' published
 (d1 = 0.1807, a2 = -0.6127, a3 = -0.57155, d4 = 0.17415, d5 = 0.11985, d6 = 0.11655 m). The camera is the
 flange frame composed with a fixed ``T_flange_cam`` (the hand-eye offset), appended to the robot's ETS as an
 ``ET.SE3``, so the toolbox's C-accelerated ``ETS.eval`` / ``ETS.jacobe`` give the camera pose and the
-camera-frame Jacobian directly (about 8 us each).
+camera-frame Jacobian directly (about 8 us each; 2 us through the compiled functions, see _fast_paths).
 
 Joint limits (UR user manuals / ur_description joint_limits.yaml): positions +-2 pi, elbow +-pi; speeds
 UR5 (CB3) 180 deg/s on every joint, UR10e 120 deg/s base and shoulder, 180 deg/s elbow and wrists.
@@ -118,7 +118,7 @@ def saturate(xi: np.ndarray, v_max: float, w_max: float) -> np.ndarray:
 def _fast_paths(ets):
     """(fk, jacobe) for a 6-joint ETS: the toolbox's C extension called through ``roboticstoolbox.ets.fknm``
     with the ETS's compiled handle, skipping the per-call argument resolution of ``ETS.eval`` / ``ETS.jacobe``
-    (about 30 us of Python per call); checked against the public methods, which are the fallback."""
+    (about 8 -> 2.4 us and 9 -> 2.0 us a call); checked against the public methods, which are the fallback."""
     q = np.array([0.3, -1.1, 1.2, -0.4, 0.9, 0.2])
     try:
         from roboticstoolbox.ets import fknm

@@ -144,6 +144,8 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
     set_name = set_name or default_set(controller)
+    if set_name != default_set(controller):
+        raise ValueError(f"controller {controller!r} runs on the {default_set(controller)!r} set, not {set_name!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,

@@ -194,20 +194,16 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
                      (float(p2[0]), float(p2[1])), z1, z2, zc, ls.get(theta_mode, ls["metric"]), True, "",
                      theta_mode, phi_img, thetas, truncated=truncated)
     res.sample1, res.sample2 = tuple(float(x) for x in s1[1]), tuple(float(x) for x in s2[1])
-    if theta_mode == "conjugate":
-        from .pose_conjugate import conjugate_axis
+    if theta_mode in ("conjugate", "spheroid"):  # ours: phi and theta of a 3-D axis fitted to the depth
+        if theta_mode == "conjugate":
+            from .pose_conjugate import conjugate_axis
 
-        fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px)
+            fit, why = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px), "too few depth pixels for the fit"
+        else:
+            fit = fit_spheroid(dep, comp, intrinsics, max_points=max_points, erode_px=erode_px)
+            why = "spheroid fit failed"
         if fit is None:
-            res.ok, res.reason, res.phi_deg, res.theta_deg = False, "too few depth pixels for the conjugate fit", 0.0, 0.0
-            return res
-        res.axis = tuple(float(x) for x in fit["axis"])
-        res.phi_deg, res.theta_deg = phi_theta_from_axis(fit["axis"])
-        res.spheroid = {k: v for k, v in fit.items() if k != "axis"}
-    if theta_mode == "spheroid":
-        fit = fit_spheroid(dep, comp, intrinsics, max_points=max_points, erode_px=erode_px)
-        if fit is None:
-            res.ok, res.reason, res.phi_deg, res.theta_deg = False, "spheroid fit failed", 0.0, 0.0
+            res.ok, res.reason, res.phi_deg, res.theta_deg = False, why, 0.0, 0.0
             return res
         res.axis = tuple(float(x) for x in fit["axis"])
         res.phi_deg, res.theta_deg = phi_theta_from_axis(fit["axis"])
