@@ -133,3 +133,21 @@ def test_box_masks():
     assert i.bbox == (10.0, 20.0, 20.0, 30.0) and i.area == 600.0 and mask_bbox(i.mask) == i.bbox
     assert i.attributes["mask_from"] == "box" and i.score == pytest.approx(0.9)
     assert len(detections_to_instances(np.zeros((0, 4)), np.zeros(0), (60, 80))) == 0
+
+
+def test_precise_bn_is_the_plain_average():
+    from tomatovision.training.faster_rcnn import precise_bn
+
+    m = FasterRCNN(untrained=True, min_size=64, max_size=96)
+    net = m.net
+    bn = net.backbone.body["0"][1]  # the first BatchNorm, after the stem convolution
+    bn.running_mean.fill_(5.0)  # stale statistics
+    rng = np.random.default_rng(0)
+    imgs = [rng.integers(0, 256, (72, 96, 3), dtype=np.uint8) for _ in range(3)]
+    assert precise_bn(net, imgs, batch=2) > 40 and not net.training and bn.momentum == 0.01
+    with torch.no_grad():
+        x = [torch.from_numpy(i).permute(2, 0, 1).float() / 255 for i in imgs]
+        feats = [net.backbone.body["0"][0](net.transform([xi])[0].tensors) for xi in x]
+    per_image = [f.mean(dim=(0, 2, 3)) for f in feats]
+    want = ((per_image[0] + per_image[1]) / 2 + per_image[2]) / 2  # an equal-weight average of the 2 batches
+    assert torch.allclose(bn.running_mean, want, atol=1e-4)

@@ -39,11 +39,13 @@ def los_frame(c: np.ndarray) -> np.ndarray:
 
 
 def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *, erode_px: int = 1,
-                   prior: str = "hanging", min_sigmas: float = 3.0) -> dict | None:
+                   prior: str = "hanging", min_sigmas: float = 3.0, decide_sigmas: float = 3.0) -> dict | None:
     """The 3-D growth axis (camera frame) and the fit's facts; None when there is too little depth.
 
     prior: what decides prolate vs oblate when the depth gradient cannot: "hanging" (the hypothesis whose axis
-    is nearer the image vertical: fruit hang from their peduncles), "prolate" or "oblate".
+    is nearer the image vertical: fruit hang from their peduncles), "prolate" or "oblate". The gradient decides
+    when it is ``min_sigmas`` standard errors from zero and the two hypotheses' residual cross-components differ
+    by ``decide_sigmas`` standard errors (3 and 3: chosen on the val split).
     """
     m = np.asarray(mask, bool)
     k = 2 * erode_px + 1
@@ -89,7 +91,7 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
         hyps[name] = {"axis": normalise_axis(rot @ np.r_[math.cos(theta) * e, math.sin(theta)]),
                       "perp": abs(float(g @ e_perp)), "tan_theta": tan_t}
     g_norm = float(np.linalg.norm(g))
-    if g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > g_sd:
+    if g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd:
         choice, why = min(hyps, key=lambda n: hyps[n]["perp"]), "gradient"
     elif prior == "hanging":  # a fruit hangs from its peduncle: its axis is nearer the vertical than not
         choice, why = max(hyps, key=lambda n: abs(hyps[n]["axis"][1])), "prior"

@@ -1,7 +1,8 @@
 """``faster-rcnn``: torchvision Faster R-CNN with two classes, tomato (= ``fruit``) and background
 (soft-gripper-faster-rcnn-sphere-fit.txt, section III.A).
 
-``mobilenet_v3_large_fpn`` is the CPU default; ``resnet50_fpn`` is the paper's network. Nothing is ever
+``mobilenet_v3_large_fpn`` is the CPU default (MobileNetV3-Large with an FPN on its stride-16 and stride-32
+stages, see ``MOBILENET_RETURN``); ``resnet50_fpn`` is the paper's network (torchvision's builder). Nothing is ever
 downloaded (``weights=None, weights_backbone=None``): a model is trained here or loaded from a checkpoint,
 including torchvision's COCO file ``fasterrcnn_resnet50_fpn_coco-258fb6c6.pth``, whose 91-class box
 predictor is replaced by a freshly initialised two-class one, as the paper did before fine-tuning.
@@ -123,6 +124,12 @@ def read_checkpoint(path: Path) -> tuple[dict, dict]:
                          f"checkpoint)")
 
 
+def _dim(sd: dict, key: str, path: Path) -> int:
+    if key not in sd:
+        raise W.WeightsError(f"{path}: state dict has no {key!r}: not a Faster R-CNN checkpoint")
+    return int(sd[key].shape[0])
+
+
 class FasterRCNN(Model):
     """Faster R-CNN fruit detector; ``predict`` returns ``fruit`` instances with box-shaped masks.
 
@@ -156,15 +163,15 @@ class FasterRCNN(Model):
             if arch is not None and arch_name(arch) != found:
                 raise W.WeightsError(f"{path}: holds a {found} network, not the requested {arch_name(arch)}")
             self.arch = found
-            n_cls = int(sd["roi_heads.box_predictor.cls_score.weight"].shape[0])
+            n_cls = _dim(sd, "roi_heads.box_predictor.cls_score.weight", path)
             if "classes" in meta:
                 W.check_classes(path, meta["classes"], CLASSES)
             if entry is not None:
                 W.check_classes(path, entry["classes"], CLASSES)
             cfg = {**{k: meta[k] for k in DEFAULT_CONFIG if k in meta}, **config}
-            cfg["box_head_dim"] = int(sd["roi_heads.box_head.fc7.weight"].shape[0])
+            cfg["box_head_dim"] = _dim(sd, "roi_heads.box_head.fc7.weight", path)
             if self.arch == "mobilenet_v3_large_fpn":
-                cfg["fpn_channels"] = int(sd["backbone.fpn.inner_blocks.0.0.weight"].shape[0])
+                cfg["fpn_channels"] = _dim(sd, "backbone.fpn.inner_blocks.0.0.weight", path)
             if n_cls == COCO_NUM_CLASSES and not meta:
                 self.net = build(self.arch, num_classes=COCO_NUM_CLASSES, score_min=score_min, **cfg)
                 self._load(path, sd)

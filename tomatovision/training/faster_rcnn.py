@@ -66,6 +66,34 @@ def lr_factor(it: int, total: int, warmup: int) -> float:
     return 0.05 + 0.95 * 0.5 * (1 + math.cos(math.pi * min(p, 1.0)))
 
 
+def precise_bn(net, images, n_images: int = 64, batch: int = 4, device: str = "cpu") -> int:
+    """Recompute every BatchNorm's running mean / variance as the plain average over the batches of
+    ``n_images`` training images (no gradient; ``momentum=None``, PyTorch's cumulative average). From scratch, BatchNorm's slow running averages (momentum 0.01 in MobileNetV3) lag
+    the fast-changing activations so much that the network in eval mode scores nothing; this fixes it.
+    Returns the number of BatchNorm layers updated."""
+    import torch
+
+    bns = [m for m in net.modules() if isinstance(m, torch.nn.modules.batchnorm._BatchNorm)]
+    if not bns:
+        return 0
+    saved = [b.momentum for b in bns]
+    for b in bns:
+        b.reset_running_stats()
+        b.momentum = None  # cumulative average
+    was_training = net.training
+    net.train()
+    idx = np.linspace(0, len(images) - 1, min(n_images, len(images))).round().astype(int)
+    with torch.no_grad():
+        for k in range(0, len(idx), batch):
+            xs = [torch.from_numpy(np.ascontiguousarray(images[i])).permute(2, 0, 1).float().div_(255).to(device)
+                  for i in idx[k:k + batch]]
+            net.backbone(net.transform(xs)[0].tensors)
+    for b, m in zip(bns, saved):
+        b.momentum = m
+    net.train(was_training)
+    return len(bns)
+
+
 def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: float = 1e-3,
           arch: str = "mobilenet_v3_large_fpn", weights=None, device: str | None = None, resume: bool = False,
           seed: int = 0, threads: int | None = 2, split: str = "train", max_frames: int | None = None,
@@ -101,6 +129,8 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         start = int(ck["epoch"]) + 1
+        cmds = list(ck["meta"].get("resume_commands", [])) + [command]
+        meta = {**ck["meta"], "epochs": epochs, "resume_commands": cmds}
         print(f"resuming from {out / LAST} at epoch {start}/{epochs}", file=sys.stderr)
     elif resume:
         print(f"--resume: no {out / LAST} yet, starting from scratch", file=sys.stderr)
@@ -110,6 +140,7 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     t0 = time.time()
     for epoch in range(start, epochs):
         net.train()
+        t_epoch = time.time()
         rng = np.random.default_rng([seed, epoch])
         order = rng.permutation(len(images))
         sums: dict[str, float] = {}
@@ -131,10 +162,24 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
             sums["loss"] = sums.get("loss", 0.0) + loss.item()
             bar.set_postfix(loss=f"{sums['loss'] / (k + 1):.3f}")
         rec = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"], "elapsed_s": round(time.time() - t0, 1),
+               "epoch_s": round(time.time() - t_epoch, 1),
                **{n: round(v / steps, 4) for n, v in sums.items()}}
         append_log(log, rec)
         print(rec, file=sys.stderr, flush=True)
         torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                     "epoch": epoch, "meta": meta}, out / f"{LAST}.tmp")
         (out / f"{LAST}.tmp").replace(out / LAST)
-    return W.save_checkpoint(out / FINAL, net.state_dict(), {**meta, "train_time_s": round(time.time() - t0, 1)})
+    if start >= epochs:
+        print(f"{out / LAST} already holds all {epochs} epochs: finalising it", file=sys.stderr)
+    n_bn = precise_bn(net, images, device=dev)
+    recs = _read_log(log)
+    train_time = (sum(r["epoch_s"] for r in recs) if recs and all("epoch_s" in r for r in recs)
+                  else max([r.get("elapsed_s", 0.0) for r in recs] + [time.time() - t0]))
+    return W.save_checkpoint(out / FINAL, net.state_dict(), {**meta, "train_time_s": round(train_time, 1),
+                                                             "precise_bn_layers": n_bn})
+
+
+def _read_log(path: Path) -> list[dict]:
+    import json
+
+    return [json.loads(x) for x in path.read_text().splitlines() if x.strip()] if path.is_file() else []
