@@ -16,7 +16,7 @@ CARDS_DIR = REPO / "datasets"
 
 def cache_dir() -> Path:
     """Where built datasets live (git-ignored): $TOMATOVISION_CACHE or <repo>/.cache/datasets."""
-    return Path(os.environ.get("TOMATOVISION_CACHE", REPO / ".cache" / "datasets"))
+    return Path(os.environ.get("TOMATOVISION_CACHE") or REPO / ".cache" / "datasets")
 
 
 def card_path(name: str) -> Path:
