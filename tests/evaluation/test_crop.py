@@ -64,10 +64,7 @@ def test_sweep_3d_is_unchanged_by_the_crop(fruits):
     from tomatovision.evaluation.approach import SWEEP_OBSTACLES, _sweep_api
     from tomatovision.evaluation.matching import gt_masks as masks_of
 
-    api = _sweep_api()
-    if api is None:
-        pytest.skip("the sweep-3d estimator is not in this tree")
-    classify, stem_points = api
+    classify, stem_points = _sweep_api()
     for s, lab, fm, _ in fruits:
         fr = s.frame
         pts = stem_points(masks_of(s.instances).class_mask(SWEEP_OBSTACLES), fr.depth, fr.intrinsics)

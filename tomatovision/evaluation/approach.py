@@ -28,17 +28,17 @@ SWEEP_OBSTACLES = ("peduncle", "main_stem")  # sweep-3d back-projects every stem
 
 
 def _sweep_api():
-    """(classify_approach_sweep, stem_points) of the optional sweep-3d estimator, or None if it is not there."""
-    try:
-        from ..estimators.approach_sweep import classify_approach_sweep, stem_points
-    except ImportError:
-        return None
-    return classify_approach_sweep, stem_points
+    """(classify_approach_sweep, stem_points), looked up at call time (so a test can swap the estimator)."""
+    from ..estimators import approach_sweep
+
+    return approach_sweep.classify_approach_sweep, approach_sweep.stem_points
 
 
 def available_methods() -> tuple[str, ...]:
-    """The approach methods this installation can run (sweep-3d only where its estimator module exists)."""
-    return tuple(m for m in METHODS if m != "sweep-3d" or _sweep_api() is not None)
+    """The approach methods an evaluator can run."""
+    return METHODS
+
+
 PRED_LABELS = DIRECTIONS + ("unknown",)
 
 
