@@ -171,3 +171,13 @@ def test_depth_noise_sigma_estimate():
     assert depth_noise_sigma(frame.depth, mask) == pytest.approx(float(NOISE.sigma_z(0.48)), rel=0.15)
     clean, mask = scene((0.0, 0.0, 0.5))
     assert depth_noise_sigma(clean.depth, mask) < 1e-4
+
+
+def test_ransac_with_a_single_inlier_among_many_points_does_not_crash():
+    """The adaptive iteration count must survive an inlier ratio so small that 1 - w**4 rounds to 1."""
+    from tomatovision.estimators.position import ransac_sphere
+
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-0.05, 0.05, (200000, 3)) + [0, 0, 0.4]  # spheres through 4 of them fit the radius range
+    res = ransac_sphere(pts, rng, 1e-12, 60, (0.004, 0.12), "normal")
+    assert res is None or len(res) == 3

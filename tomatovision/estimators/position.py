@@ -196,7 +196,8 @@ def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, ite
         if cnt > best_count or (cnt == best_count and cost < best_cost):
             best, best_count, best_cost = (c, r, inl), cnt, cost
             w = cnt / n
-            need = int(math.ceil(math.log(0.01) / math.log(max(1e-12, 1 - w ** 4)))) if w < 1 else 1
+            p4 = w ** 4  # chance that a minimal sample is all inliers
+            need = 1 if w >= 1 else (iters if p4 < 1e-12 else int(math.ceil(math.log(0.01) / math.log1p(-p4))))
             need = max(need, 50)
     return best
 
