@@ -19,6 +19,7 @@ from pycocotools import mask as mask_utils
 
 from ..instances import CLASSES
 from .errors import DatasetError, Skip
+from .loader import load, read_coco_json
 from .schema import ANNOTATIONS, CATEGORIES, CATEGORY_ID, FORMAT_VERSION
 
 # Laboro Tomato: {b = big, l = little (cherry)}_{ripeness}
@@ -139,7 +140,6 @@ def write_annotations(out_dir: str | Path, doc: dict, overwrite: bool = False, p
     Refuses to replace an existing file unless ``overwrite``, and never replaces a file in ``protect``
     (the source annotations).
     """
-    from .loader import load
 
     out_dir = Path(out_dir)
     path = out_dir / ANNOTATIONS
@@ -167,19 +167,9 @@ def import_coco(json_path: str | Path, image_dir: str | Path, out_dir: str | Pat
     every image. strict=False skips (and reports) bad images and annotations instead of raising.
     """
     json_path, image_dir = Path(json_path), Path(image_dir)
-    if not json_path.is_file():
-        raise DatasetError(json_path, "<file>", "COCO annotation file not found")
-    if not image_dir.is_dir():
+    if json_path.is_file() and not image_dir.is_dir():
         raise DatasetError(image_dir, "<image_dir>", "image folder not found")
-    try:
-        src = json.loads(json_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DatasetError(json_path, "<json>", f"not valid JSON: {e}") from None
-    if not isinstance(src, dict):
-        raise DatasetError(json_path, "<json>", "top level must be an object")
-    for key in ("images", "annotations", "categories"):
-        if not isinstance(src.get(key), list):
-            raise DatasetError(json_path, key, "missing or not a list")
+    src = read_coco_json(json_path, "COCO annotation file")
     report = ImportReport(Path(out_dir) / ANNOTATIONS)
 
     def fail(e: DatasetError) -> None:

@@ -119,6 +119,22 @@ def read_depth(path: Path, field: str) -> np.ndarray:
     return d
 
 
+def read_coco_json(path: Path, what: str) -> dict:
+    """A COCO json with ``images``, ``annotations`` and ``categories`` lists; DatasetError naming the field."""
+    if not path.is_file():
+        raise DatasetError(path, "<file>", f"{what} not found")
+    try:
+        doc = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise DatasetError(path, "<json>", f"not valid JSON: {e}") from None
+    if not isinstance(doc, dict):
+        raise DatasetError(path, "<json>", "top level must be an object")
+    for key in ("images", "annotations", "categories"):
+        if not isinstance(doc.get(key), list):
+            raise DatasetError(path, key, "missing or not a list")
+    return doc
+
+
 def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Dataset:
     """Load and validate a dataset folder (or its annotations.json).
 
@@ -128,17 +144,7 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Da
     path = Path(path)
     ann_path = path if path.suffix == ".json" else path / ANNOTATIONS
     root = ann_path.parent
-    if not ann_path.is_file():
-        raise DatasetError(ann_path, "<file>", "annotations file not found")
-    try:
-        doc = json.loads(ann_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise DatasetError(ann_path, "<json>", f"not valid JSON: {e}") from None
-    if not isinstance(doc, dict):
-        raise DatasetError(ann_path, "<json>", "top level must be an object")
-    for key in ("images", "annotations", "categories"):
-        if not isinstance(doc.get(key), list):
-            raise DatasetError(ann_path, key, "missing or not a list")
+    doc = read_coco_json(ann_path, "annotations file")
     info = doc.get("info", {})
     if not isinstance(info, dict) or not isinstance(info.get("image_root", ""), str):
         raise DatasetError(ann_path, "info", "must be an object (with a string image_root, if any)")
