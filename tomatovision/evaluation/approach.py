@@ -17,7 +17,7 @@ import pandas as pd
 from ..estimators.approach import classify_approach
 from ..labels import CATEGORIES
 from . import paper
-from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts, reason_counts
+from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
 from .bootstrap import N_RESAMPLES, bootstrap_ci, mean_of_groups_ci
 from .crop import fruit_crop
 from .protocol import DIRECTIONS, ApproachProtocol, Exclusions, bin_label, distance_bin
