@@ -60,8 +60,13 @@ def render_html(title: str, run: dict, sections: list[Section]) -> str:
             part.append('<div class="imgs">' + "".join(_img(p) for p in s.images if Path(p).is_file()) + "</div>")
         part.append("</section>")
         body.append("".join(part))
-    facts = {k: run[k] for k in ("run_id", "version", "started", "seconds", "dataset", "split") if k in run}
+    ds = run.get("dataset", {})
+    facts = [("run", run.get("run_id")), ("version", run.get("version")), ("started", run.get("started")),
+             ("seconds", run.get("seconds")), ("dataset", ds.get("name")), ("split", run.get("split")),
+             ("annotations sha256", (ds.get("sha256") or "")[:16] + "…")]
+    line = " · ".join(f"{k}: {html.escape(str(v))}" for k, v in facts if v not in (None, "…"))
+    config = html.escape(json.dumps(run.get("config", {}), indent=1, default=str))
     return (f"<!doctype html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body><header><h1>{html.escape(title)}</h1>"
-            f"<p>{html.escape(json.dumps(facts, default=str))}</p></header><main><nav>{nav}</nav>"
-            + "".join(body) + "</main></body></html>")
+            f"<p>{line}</p></header><main><nav>{nav}</nav>"
+            + "".join(body) + f"<section><h2>Run config</h2><pre>{config}</pre></section></main></body></html>")
