@@ -157,7 +157,7 @@ def weights_digests() -> dict:
     try:
         from .models import weights as w
 
-        return {e["name"]: e.get("sha256") for e in w.manifest_entries()}
+        return {e["name"]: e.get("sha256") for e in w.read_manifest()}
     except Exception as e:  # no manifest yet, or a bad one: recorded, not fatal for the record
         return {"error": f"{type(e).__name__}: {e}"}
 

@@ -40,6 +40,7 @@ def test_report_folder_is_complete_and_moved_into_place(run):
     m = json.loads((path / "metrics.json").read_text())
     assert m["run"]["dataset"]["sha256"] and len(m["run"]["dataset"]["sha256"]) == 64
     assert m["run"]["config"]["workers"] == 2 and m["run"]["version"]
+    assert "error" not in m["run"]["weights"]  # name -> sha256 of every shipped checkpoint ({} when none)
     assert {"models", "estimators", "control"} <= set(m)
     assert 0 <= m["estimators"]["gt"]["approach"]["methods"]["sweep-3d"]["accuracy"]["overall"] <= 1
     assert m["control"]["hvsc-fuzzy"]["oracle"]["n"] == 6
