@@ -10,7 +10,7 @@ export MPLBACKEND := Agg
 # numpy/scipy work here is many small solves: BLAS threads only add contention on 2 cores
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: install evaluate test bench regress chromium
+.PHONY: install evaluate test bench regress chromium yolo weights
 
 install: $(STAMP)
 
@@ -39,6 +39,16 @@ test: install chromium
 
 regress: install
 	$(BIN)/tomatovision regress eval/suites/ci.toml
+
+# optional, AGPL-3.0: ultralytics without its opencv-python (the project keeps opencv-python-headless)
+yolo: install
+	$(BIN)/pip install -q --no-deps ultralytics==8.4.190 ultralytics-thop==2.2.3 polars==2.2.0 polars-runtime-32==2.2.0
+
+# retrain the shipped checkpoints on the default benchmark and publish them to weights/ (CPU: about an hour)
+weights: install
+	$(BIN)/tomatovision dataset build tomato-synth-v1
+	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-v1 --epochs 40 --imgsz 384 --batch 4 --out .cache/train/faster-rcnn
+	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
 
 bench: install
 	$(BIN)/python -m tomatovision.bench
