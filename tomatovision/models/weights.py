@@ -77,6 +77,16 @@ def write_entry(entry: dict, root: Path | None = None) -> Path:
     return p
 
 
+def remove_entry(name: str, root: Path | None = None) -> bool:
+    """Drop the entry ``name`` from the manifest; False when there was none."""
+    entries = read_manifest(root)
+    kept = [e for e in entries if e["name"] != name]
+    if len(kept) == len(entries):
+        return False
+    manifest_path(root).write_text(json.dumps({"weights": kept}, indent=2) + "\n")
+    return True
+
+
 def entries_for(model: str, root: Path | None = None) -> list[dict]:
     return [e for e in read_manifest(root) if e["model"] == model]
 

@@ -172,11 +172,20 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     if start >= epochs:
         print(f"{out / LAST} already holds all {epochs} epochs: finalising it", file=sys.stderr)
     n_bn = precise_bn(net, images, device=dev)
-    recs = _read_log(log)
-    train_time = (sum(r["epoch_s"] for r in recs) if recs and all("epoch_s" in r for r in recs)
-                  else max([r.get("elapsed_s", 0.0) for r in recs] + [time.time() - t0]))
+    train_time = training_time(_read_log(log))
     return W.save_checkpoint(out / FINAL, net.state_dict(), {**meta, "train_time_s": round(train_time, 1),
                                                              "precise_bn_layers": n_bn})
+
+
+def training_time(recs: list[dict]) -> float:
+    """Seconds spent in epochs, summed over every run (``epoch_s``, else the step of ``elapsed_s``, which
+    restarts at 0 in a resumed run)."""
+    total, prev = 0.0, 0.0
+    for r in recs:
+        e = float(r.get("elapsed_s", 0.0))
+        total += float(r["epoch_s"]) if "epoch_s" in r else (e - prev if e >= prev else e)
+        prev = e
+    return total
 
 
 def _read_log(path: Path) -> list[dict]:

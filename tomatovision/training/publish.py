@@ -46,6 +46,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
         raise W.WeightsError(f"{src}: checkpoint not found")
     wdir = W.weights_dir()
     wdir.mkdir(parents=True, exist_ok=True)
+    W.remove_entry(name)  # a re-publish replaces the entry (and must not be checked against the old sha256)
     dst = wdir / f"{name}.pt"
     if src.resolve() != dst.resolve():
         shutil.copyfile(src, dst)
@@ -58,6 +59,16 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     meta = getattr(m, "meta", {}) or {}
     cmd_file = src.parent / "command.txt"
     command = meta.get("command") or (cmd_file.read_text().strip() if cmd_file.is_file() else "")
+    if meta.get("resume_commands"):
+        command = " && ".join([command] + [c for c in meta["resume_commands"] if c])
+    train_time = meta.get("train_time_s")
+    results_csv = src.parent / "run" / "results.csv"  # ultralytics: cumulative seconds in column "time"
+    if train_time is None and results_csv.is_file():
+        import csv
+
+        rows = list(csv.DictReader(results_csv.open()))
+        if rows and "time" in rows[-1]:
+            train_time = round(float(rows[-1]["time"]), 1)
     ann = resolve(data) / "annotations.json"
     entry = {"name": name, "model": model, "file": dst.name,
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
@@ -65,7 +76,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "dataset": {"card": str(data), "split": meta.get("split", "train"), "annotations_sha256": file_sha256(ann)},
              "command": command, "sha256": W.sha256(dst), "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
-             "train_time_s": meta.get("train_time_s"), "metrics": {"test": summary(test), "val": summary(val)},
+             "train_time_s": train_time, "metrics": {"test": summary(test), "val": summary(val)},
              "default": default}
     (wdir / f"{name}.metrics.json").write_text(json.dumps({k: v for k, v in test.items() if k != "pr_curves"},
                                                           indent=1))
