@@ -59,6 +59,8 @@ def test_train_cli_then_publish(split_ds, tmp_path, monkeypatch):
     assert e["name"] == "t1" and e["sha256"] == W.sha256(tmp_path / "weights" / "t1.pt")
     assert e["classes"] == ["fruit"] and e["input_size"] == 64 and e["default"]
     assert e["dataset"]["split"] == "train" and "train faster-rcnn" in e["command"]
+    assert e["dataset"]["card"] == str(split_ds) and e["evaluated_on"]["card"] == str(split_ds)
+    assert e["evaluated_on"]["metrics_split"] == "test" and e["init_weights"] is None
     assert e["metrics"]["test"]["split"] == "test" and "AP50" in e["metrics"]["test"]["bbox"]
     m = get("faster-rcnn")
     assert m.score_threshold == e["score_threshold"]

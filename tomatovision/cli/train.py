@@ -72,14 +72,19 @@ def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, devic
 @click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
 @click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
 @click.option("--seed", default=0, show_default=True)
+@click.option("--val-data", default=None, help="dataset whose val split is validated on (default: --data)")
+@click.option("--weights", default=None, type=click.Path(dir_okay=False),
+              help="ultralytics checkpoint to start from (default: scratch)")
 @click.option("--resume", is_flag=True, help="go on from <out>/run/weights/last.pt")
 @click.option("--no-progress", is_flag=True)
-def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, resume, no_progress):
-    """Train YOLOv8-seg (fruit / peduncle / main_stem) from scratch, offline (needs 'make yolo')."""
+def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_data, weights, resume,
+             no_progress):
+    """Train YOLOv8-seg (fruit / peduncle / main_stem) from scratch or --weights, offline (needs 'make yolo')."""
     from ..training.yolo_seg import train as run
 
     _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, size=size, device=device,
-         resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command())
+         resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command(),
+         val_data=val_data, weights=weights)
 
 
 if __name__ == "__main__":

@@ -3,7 +3,7 @@
 
 ultralytics is AGPL-3.0, so it is the optional extra ``tomatovision[yolo]``, installed without its
 dependencies (it requires opencv-python, which clashes with opencv-python-headless): ``make yolo``, i.e.
-``pip install --no-deps ultralytics==8.4.190 ultralytics-thop==2.2.3 polars==2.2.0 polars-runtime-32==2.2.0``.
+``pip install -e '.[yolo]'`` (its other requirements) then ``pip install --no-deps ultralytics==8.4.190``.
 ``configure_offline`` runs before ultralytics is imported: no network attempt, no auto-install, settings
 in the project's ``.cache/ultralytics`` with ``sync=False`` and a local ``Arial.ttf`` (matplotlib's
 DejaVuSans) so that plotting never downloads a font.
@@ -24,8 +24,8 @@ from .base import Model, ModelError, as_rgb
 CLASSES = ("fruit", "peduncle", "main_stem")
 SIZES = ("n", "s", "m", "l", "x")
 INSTALL_HINT = ("yolo-seg needs the optional extra tomatovision[yolo] (ultralytics, AGPL-3.0): run 'make yolo', "
-                "or '.venv/bin/pip install --no-deps ultralytics==8.4.190 ultralytics-thop==2.2.3 polars==2.2.0 "
-                "polars-runtime-32==2.2.0' (--no-deps keeps opencv-python-headless the only OpenCV)")
+                "or \".venv/bin/pip install -e '.[yolo]' && .venv/bin/pip install --no-deps ultralytics==8.4.190\" "
+                "(--no-deps keeps opencv-python-headless the only OpenCV)")
 REPO = Path(__file__).resolve().parents[2]
 FONTS = ("Arial.ttf", "Arial.Unicode.ttf")
 

@@ -38,8 +38,12 @@ def summary(m: dict) -> dict:
 
 def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-synth-v1",
             task: str = "detection", input_size: int | None = None, target_precision: float = 0.96,
-            eval_dir: str | Path | None = None, default: bool = True, progress: bool = False) -> dict:
-    """Copy ``checkpoint`` to ``weights/<name>.pt`` and write its manifest entry; returns the entry."""
+            eval_dir: str | Path | None = None, default: bool = True, progress: bool = False,
+            train_data: str | None = None) -> dict:
+    """Copy ``checkpoint`` to ``weights/<name>.pt`` and write its manifest entry; returns the entry.
+
+    ``data`` is the benchmark it is scored on (threshold on val, metrics on test); ``train_data`` the data it
+    was trained on (default: the checkpoint's own record, else ``data``)."""
     model_class(model)  # validates the name
     src = Path(checkpoint)
     if not src.is_file():
@@ -69,11 +73,15 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
         rows = list(csv.DictReader(results_csv.open()))
         if rows and "time" in rows[-1]:
             train_time = round(float(rows[-1]["time"]), 1)
-    ann = resolve(data) / "annotations.json"
+    trained_on = str(train_data or meta.get("dataset") or data)
     entry = {"name": name, "model": model, "file": dst.name,
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
              "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
-             "dataset": {"card": str(data), "split": meta.get("split", "train"), "annotations_sha256": file_sha256(ann)},
+             "dataset": {"card": trained_on, "split": meta.get("split", "train"),
+                         "annotations_sha256": file_sha256(resolve(trained_on) / "annotations.json")},
+             "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
+                              "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
+             "init_weights": meta.get("init_weights"),
              "command": command, "sha256": W.sha256(dst), "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
              "train_time_s": train_time, "metrics": {"test": summary(test), "val": summary(val)},

@@ -20,19 +20,33 @@ from . import resolve_device
 FINAL = "model.pt"
 
 
-def export(data, out: Path, splits=("train", "val")) -> Path:
-    """Export ``splits`` of ``data`` for ultralytics; returns the ``data.yaml`` path."""
+def export(data, out: Path, val_data=None) -> Path:
+    """Export the train split of ``data`` and the val split of ``val_data`` (default ``data``) for
+    ultralytics; returns the ``data.yaml`` path."""
+    import yaml
+
     from ..data.yolo import DATA_YAML, export_yolo_seg
 
-    ds = load(resolve(data))
-    export_yolo_seg(ds, out, classes=CLASSES, splits=list(splits), link=True, overwrite=True)
+    if val_data is None or str(val_data) == str(data):
+        export_yolo_seg(load(resolve(data)), out, classes=CLASSES, splits=["train", "val"], link=True,
+                        overwrite=True)
+        return out / DATA_YAML
+    export_yolo_seg(load(resolve(data)), out, classes=CLASSES, splits=["train"], link=True, overwrite=True)
+    export_yolo_seg(load(resolve(val_data)), out, classes=CLASSES, splits=["val"], link=True, overwrite=True)
+    spec = {"path": str(out.resolve()), "train": "images/train", "val": "images/val",
+            "names": dict(enumerate(CLASSES))}
+    (out / DATA_YAML).write_text(yaml.safe_dump(spec, sort_keys=False))
     return out / DATA_YAML
 
 
 def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: str = "n",
           device: str | None = None, resume: bool = False, seed: int = 0, workers: int = 0, threads: int | None = 2,
-          progress: bool = True, command: str = "", fraction: float = 1.0) -> Path:
-    """Train and return ``<out>/model.pt`` (ultralytics checkpoint whose ``names`` are fruit/peduncle/main_stem)."""
+          progress: bool = True, command: str = "", fraction: float = 1.0, val_data=None,
+          weights: str | Path | None = None) -> Path:
+    """Train and return ``<out>/model.pt`` (ultralytics checkpoint whose ``names`` are fruit/peduncle/main_stem).
+
+    ``val_data``: the dataset whose val split ultralytics validates on (default ``data``); ``weights``: an
+    ultralytics checkpoint to start from (fine-tuning; default: scratch)."""
     require_ultralytics()
     import torch
     from ultralytics import YOLO
@@ -48,8 +62,10 @@ def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: s
     if resume and last.is_file():
         YOLO(str(last)).train(resume=True)
     else:
-        data_yaml = export(data, out / "dataset")
-        y = YOLO(f"yolov8{size}-seg.yaml", task="segment")
+        data_yaml = export(data, out / "dataset", val_data)
+        if weights is not None and not Path(weights).is_file():
+            raise ModelError(f"{weights}: initial yolo-seg checkpoint not found")
+        y = YOLO(str(weights) if weights else f"yolov8{size}-seg.yaml", task="segment")
         y.train(data=str(data_yaml), epochs=epochs, imgsz=imgsz, batch=batch, device="cpu" if dev == "cpu" else 0,
                 project=str(out), name="run", exist_ok=True, pretrained=False, amp=False, plots=False,
                 workers=workers, seed=seed, deterministic=True, verbose=progress, fraction=fraction,
