@@ -40,6 +40,9 @@ def test_files_and_fields(result, synth_ds):
     assert op["tp"] + op["fn"] == m["segm"]["n_gt"] and op["tp"] > 0
     assert set(m["fruit_by_ripeness"]) <= {"red", "orange", "green"} and "red" in m["fruit_by_ripeness"]
     assert m["operating_point"]["fruit_recall_by_ripeness"]["green"]["recall"] <= 0.2  # green: expected misses
+    by_vis = m["operating_point"]["fruit_recall_by_visibility"]
+    assert set(by_vis) <= {"0.00-0.25", "0.25-0.50", "0.50-0.75", "0.75-1.00"}
+    assert sum(v["n_gt"] for v in by_vis.values()) == m["operating_point"]["per_class"]["fruit"]["n_gt"]
     assert m["latency_ms"]["median"] > 0 and m["latency_ms"]["n"] == 4
     assert "NaN" not in (out / "metrics.json").read_text()
 
@@ -71,6 +74,7 @@ def test_rgb_only_fruit_only_coco(synth_ds, tmp_path):
     preds = json.loads((tmp_path / "out" / "predictions.json").read_text())
     assert {p["category_id"] for p in preds} == {fruit_id}
     assert "fruit_by_ripeness" not in m and m["segm"]["per_class"]["fruit"]["AP50"] is not None
+    assert m["operating_point"]["fruit_recall_by_visibility"] == {}  # no 3D labels: no visibility
     from tomatovision.data import DatasetError
     with pytest.raises(DatasetError, match="no splits"):
         evaluate_model(get("cr-threshold"), tmp_path / "coco", "test", None, progress=False)
@@ -87,3 +91,11 @@ def test_cli_commands(synth_ds, tmp_path):
     assert json.loads((tmp_path / "o" / "metrics.json").read_text())["operating_point"]["iou_type"] == "bbox"
     r = CliRunner().invoke(grp, ["segmentation", "--data", str(synth_ds), "--model", "nope", "--out", str(tmp_path)])
     assert r.exit_code != 0 and "unknown model 'nope'" in r.output
+
+
+@pytest.mark.parametrize("f, label", [(0.0, "0.00-0.25"), (0.2499, "0.00-0.25"), (0.25, "0.25-0.50"),
+                                      (0.74, "0.50-0.75"), (0.75, "0.75-1.00"), (1.0, "0.75-1.00")])
+def test_visibility_bins(f, label):
+    from tomatovision.metrics.model_eval import visibility_bin
+
+    assert visibility_bin(f) == label

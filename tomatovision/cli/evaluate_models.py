@@ -32,6 +32,10 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, no_
     a = op["all"]
     click.echo(f"at score >= {op['threshold']:g} ({op['iou_type']} IoU >= 0.5): precision {_fmt(a['precision'])}"
                f"  recall {_fmt(a['recall'])}  (tp {a['tp']}, fp {a['fp']}, fn {a['fn']})")
+    for key in ("fruit_recall_by_ripeness", "fruit_recall_by_visibility"):
+        if op.get(key):
+            click.echo(f"  fruit recall by {key.rsplit('_', 1)[1]}: "
+                       + ", ".join(f"{v} {_fmt(d['recall'])} (n {d['n_gt']})" for v, d in op[key].items()))
     lat = r["latency_ms"]
     click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']} (n {lat['n']})")
     click.echo(f"wrote {out}/metrics.json, predictions.json, pr_curves.png")

@@ -24,9 +24,22 @@ PREDICTIONS = "predictions.json"
 PR_PNG = "pr_curves.png"
 
 
+VISIBILITY_BINS = (0.25, 0.5, 0.75)
+
+
+def visibility_bin(fraction: float) -> str:
+    """The bin label of a fruit's visible fraction (``FruitLabel.visible_fraction``): 0-0.25 ... 0.75-1."""
+    edges = (0.0, *VISIBILITY_BINS, 1.0)
+    k = sum(fraction >= e for e in VISIBILITY_BINS)
+    return f"{edges[k]:.2f}-{edges[k + 1]:.2f}"
+
+
 def _gt_items(sample) -> list[dict]:
+    """Ground-truth items for matching; a fruit with a 3D label gets its visibility bin as ``visible``."""
+    vis = {f.fruit_id: visibility_bin(f.visible_fraction) for f in sample.fruits}
     return [{"class_name": i.class_name, "bbox": list(i.bbox), "segmentation": i.rle,
-             "attributes": i.attributes, "iscrowd": 0} for i in sample.instances]
+             "attributes": {**(i.attributes or {}), **({"visible": vis[i.fruit_id]} if i.fruit_id in vis else {})},
+             "iscrowd": 0} for i in sample.instances]
 
 
 def _dt_items(records: list[dict], names: dict[int, str]) -> list[dict]:
@@ -108,6 +121,7 @@ def evaluate_model(model, data, split: str | None = "test", out: str | Path | No
           "per_class": {c: precision_recall(matches, threshold, c) for c in classes}}
     if "fruit" in classes:
         op["fruit_recall_by_ripeness"] = recall_by_attribute(matches, threshold, "ripeness")
+        op["fruit_recall_by_visibility"] = recall_by_attribute(matches, threshold, "visible")
     metrics["operating_point"] = op
     metrics["confusion"] = confusion_matrix(pairs, classes, iou_type, 0.5, threshold)
     curves = {c: pr_curve(matches, c) for c in classes}
