@@ -40,9 +40,14 @@ OFFLINE_SCRIPT = textwrap.dedent("""
     pred = m.predict(np.zeros((72, 96, 3), np.uint8))
     p = train(sys.argv[1], sys.argv[2], epochs=1, imgsz=64, batch=2, progress=False)
     m2 = get("yolo-seg", weights=p, imgsz=64)
+    import torch
+    p2 = train(sys.argv[1], sys.argv[2] + "-ft", epochs=1, imgsz=64, batch=2, progress=False, weights=p)
+    conv = [torch.load(q, map_location="cpu", weights_only=False)["model"].state_dict()["model.0.conv.weight"].float()
+            for q in (p, p2)]
+    change = float((conv[1] - conv[0]).norm() / conv[0].norm())
     from ultralytics import settings
     import os
-    print(json.dumps({"calls": calls, "n": len(pred), "names": m2.yolo.names, "sync": settings["sync"],
+    print(json.dumps({"calls": calls, "n": len(pred), "names": m2.yolo.names, "sync": settings["sync"], "change": change,
                       "env": [os.environ.get(k) for k in ("YOLO_OFFLINE", "YOLO_AUTOINSTALL", "YOLO_CONFIG_DIR")]}))
 """)
 
@@ -58,6 +63,7 @@ def test_offline_predict_and_train(tiny_dataset, tmp_path):
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["calls"] == []  # not one connection attempt
+    assert out["change"] < 0.2  # the fine-tune started from the given weights (a fresh init differs by ~1.4)
     assert out["names"] == {"0": "fruit", "1": "peduncle", "2": "main_stem"}
     assert out["sync"] is False and out["env"] == ["1", "0", str(cfg)]
     assert (cfg / "Arial.ttf").is_file() and (tmp_path / "run" / "model.pt").is_file()

@@ -67,7 +67,9 @@ def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: s
             raise ModelError(f"{weights}: initial yolo-seg checkpoint not found")
         y = YOLO(str(weights) if weights else f"yolov8{size}-seg.yaml", task="segment")
         y.train(data=str(data_yaml), epochs=epochs, imgsz=imgsz, batch=batch, device="cpu" if dev == "cpu" else 0,
-                project=str(out), name="run", exist_ok=True, pretrained=False, amp=False, plots=False,
+                project=str(out), name="run", exist_ok=True,
+                pretrained=weights is not None,  # False would re-initialise a loaded checkpoint
+                amp=False, plots=False,
                 workers=workers, seed=seed, deterministic=True, verbose=progress, fraction=fraction,
                 val=True, save_period=-1)
     best = out / "run" / "weights" / "best.pt"
