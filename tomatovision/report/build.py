@@ -29,7 +29,7 @@ def _ci(d: dict | None, key: str):
 
 def models_section(m: dict, root: Path) -> Section:
     sec = Section("models", "Models: COCO metrics (test split)")
-    rows = []
+    rows, vis_rows = [], []
     for task, models in m.items():
         if not isinstance(models, dict):
             continue
@@ -58,10 +58,14 @@ def models_section(m: dict, root: Path) -> Section:
                 ped = r.get("segm", {}).get("per_class", {}).get("peduncle", {}).get("AP50")
                 sec.rows.append(Row("yolo-seg: peduncle mask AP50", ped, target=">= 0.50",
                                     met=None if ped is None else ped >= 0.5))
+            for b, d in r.get("operating_point", {}).get("fruit_recall_by_visibility", {}).items():
+                vis_rows.append({"model": name, "visible fraction": b, "fruit recall": d["recall"], "n": d["n_gt"]})
             lat = r.get("latency_ms", {}).get("median")
             sec.rows.append(Row(f"{name}: latency ms/image (median, CPU)", lat, digits=1))
     if rows:
         sec.tables.append(("AP per model, IoU type and class", pd.DataFrame(rows)))
+    if vis_rows:
+        sec.tables.append(("Fruit recall at the operating point by visible fraction", pd.DataFrame(vis_rows)))
     sec.images = _pngs(root / "models", ("pr_curves", "confusion"))
     return sec
 
