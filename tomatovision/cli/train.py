@@ -75,16 +75,18 @@ def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, devic
 @click.option("--val-data", default=None, help="dataset whose val split is validated on (default: --data)")
 @click.option("--weights", default=None, type=click.Path(dir_okay=False),
               help="ultralytics checkpoint to start from (default: scratch)")
+@click.option("--warmup-epochs", default=3.0, show_default=True, type=click.FloatRange(0),
+              help="learning-rate warm-up (ultralytics' default 3)")
 @click.option("--resume", is_flag=True, help="go on from <out>/run/weights/last.pt")
 @click.option("--no-progress", is_flag=True)
-def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_data, weights, resume,
-             no_progress):
+def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_data, weights, warmup_epochs,
+             resume, no_progress):
     """Train YOLOv8-seg (fruit / peduncle / main_stem) from scratch or --weights, offline (needs 'make yolo')."""
     from ..training.yolo_seg import train as run
 
     _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, size=size, device=device,
          resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command(),
-         val_data=val_data, weights=weights)
+         val_data=val_data, weights=weights, warmup_epochs=warmup_epochs)
 
 
 if __name__ == "__main__":

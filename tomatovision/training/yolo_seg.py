@@ -42,11 +42,12 @@ def export(data, out: Path, val_data=None) -> Path:
 def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: str = "n",
           device: str | None = None, resume: bool = False, seed: int = 0, workers: int = 0, threads: int | None = 2,
           progress: bool = True, command: str = "", fraction: float = 1.0, val_data=None,
-          weights: str | Path | None = None) -> Path:
+          weights: str | Path | None = None, warmup_epochs: float = 3.0) -> Path:
     """Train and return ``<out>/model.pt`` (ultralytics checkpoint whose ``names`` are fruit/peduncle/main_stem).
 
     ``val_data``: the dataset whose val split ultralytics validates on (default ``data``); ``weights``: an
-    ultralytics checkpoint to start from (fine-tuning; default: scratch)."""
+    ultralytics checkpoint to start from (fine-tuning; default: scratch); ``warmup_epochs``: ultralytics'
+    learning-rate warm-up (its default 3; a short fine-tune wants less)."""
     require_ultralytics()
     import torch
     from ultralytics import YOLO
@@ -71,7 +72,7 @@ def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: s
                 pretrained=weights is not None,  # False would re-initialise a loaded checkpoint
                 amp=False, plots=False,
                 workers=workers, seed=seed, deterministic=True, verbose=progress, fraction=fraction,
-                val=True, save_period=-1)
+                val=True, save_period=-1, warmup_epochs=warmup_epochs)
     best = out / "run" / "weights" / "best.pt"
     src = best if best.is_file() else last
     if not src.is_file():
