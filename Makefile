@@ -10,7 +10,7 @@ export MPLBACKEND := Agg
 # numpy/scipy work here is many small solves: BLAS threads only add contention on 2 cores
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: install evaluate test bench regress chromium yolo weights
+.PHONY: install evaluate test bench regress chromium yolo weights weights-yolo
 
 install: $(STAMP)
 
@@ -42,13 +42,27 @@ regress: install
 
 # optional, AGPL-3.0: ultralytics without its opencv-python (the project keeps opencv-python-headless)
 yolo: install
-	$(BIN)/pip install -q --no-deps ultralytics==8.4.190 ultralytics-thop==2.2.3 polars==2.2.0 polars-runtime-32==2.2.0
+	$(BIN)/pip install -q -e '.[test,yolo]'
+	$(BIN)/pip install -q --no-deps ultralytics==8.4.190
 
-# retrain the shipped checkpoints on the default benchmark and publish them to weights/ (CPU: about an hour)
+# retrain the shipped checkpoints and publish them to weights/ (threshold on tomato-synth-v1 val, metrics on its
+# test split). faster-rcnn: from scratch on the benchmark's train split, then fine-tuned on tomato-synth-train
+# (CPU, 2 cores: about 35 + 55 minutes)
 weights: install
 	$(BIN)/tomatovision dataset build tomato-synth-v1
-	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-v1 --epochs 40 --imgsz 384 --batch 4 --out .cache/train/faster-rcnn
-	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
+	$(BIN)/tomatovision dataset build tomato-synth-train
+	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-v1 --epochs 26 --imgsz 384 --batch 4 --out .cache/train/faster-rcnn-mnv3 --resume
+	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-train --epochs 7 --imgsz 384 --batch 4 --lr 0.0005 --weights .cache/train/faster-rcnn-mnv3/model.pt --out .cache/train/faster-rcnn-ft --resume
+	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
+
+# yolo-seg (needs the AGPL-3.0 extra): from scratch at 320 px on the benchmark, then fine-tuned at 480 px on
+# tomato-synth-train, validated on the benchmark's val split (CPU: about 25 + 55 minutes)
+weights-yolo: yolo
+	$(BIN)/tomatovision dataset build tomato-synth-v1
+	$(BIN)/tomatovision dataset build tomato-synth-train
+	$(BIN)/tomatovision train yolo-seg --data tomato-synth-v1 --epochs 30 --imgsz 320 --batch 8 --out .cache/train/yolo-seg-n
+	$(BIN)/tomatovision train yolo-seg --data tomato-synth-train --val-data tomato-synth-v1 --epochs 6 --imgsz 480 --batch 8 --warmup-epochs 0.5 --weights .cache/train/yolo-seg-n/model.pt --out .cache/train/yolo-seg-ft
+	$(BIN)/tomatovision models publish yolo-seg .cache/train/yolo-seg-ft/model.pt --name yolo-seg-n-synth-v1 --data tomato-synth-v1 --train-data tomato-synth-train --task segmentation
 
 bench: install
 	$(BIN)/python -m tomatovision.bench

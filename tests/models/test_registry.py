@@ -62,6 +62,20 @@ def test_train_cli_then_publish(split_ds, tmp_path, monkeypatch):
     assert e["dataset"]["card"] == str(split_ds) and e["evaluated_on"]["card"] == str(split_ds)
     assert e["evaluated_on"]["metrics_split"] == "test" and e["init_weights"] is None
     assert e["metrics"]["test"]["split"] == "test" and "AP50" in e["metrics"]["test"]["bbox"]
+    # a fine-tune from it: the entry keeps the first stage's file, data and command
+    r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(split_ds), "--epochs", "1", "--imgsz", "64",
+                                 "--batch", "2", "--weights", str(out / "model.pt"), "--out", str(tmp_path / "ft"),
+                                 "--no-progress"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(grp, ["models", "publish", "faster-rcnn", str(tmp_path / "ft" / "model.pt"), "--name",
+                                 "t2", "--data", str(split_ds), "--no-default"])
+    assert r.exit_code == 0, r.output
+    e2 = next(x for x in W.read_manifest() if x["name"] == "t2")
+    stage = e2["init_weights"]
+    assert stage["sha256"] == W.sha256(out / "model.pt") and stage["dataset"] == str(split_ds)
+    assert "train faster-rcnn" in stage["command"] and "--weights" not in stage["command"]
+    assert "--weights" in e2["command"] and stage["init_weights"] is None
+    assert e2["train_time_total_s"] == pytest.approx(e2["train_time_s"] + stage["train_time_s"], abs=0.2)
     m = get("faster-rcnn")
     assert m.score_threshold == e["score_threshold"]
     assert info("faster-rcnn")["status"] == "ready" and info("faster-rcnn")["weights"] == "t1.pt"

@@ -36,6 +36,33 @@ def summary(m: dict) -> dict:
     return out
 
 
+def init_stage(path: str | None) -> dict | None:
+    """What a fine-tune started from: the file's sha256 and, for a tomatovision checkpoint, the data, command
+    and training time recorded in it (so the manifest keeps the whole recipe). None when trained from scratch."""
+    if not path:
+        return None
+    p = Path(path)
+    if not p.is_file():
+        return {"file": str(path), "sha256": None, "note": "file no longer present"}
+    stage: dict = {"file": str(path), "sha256": W.sha256(p)}
+    ck = W.load_torch(p) if p.suffix == ".pt" else {}
+    if isinstance(ck, dict) and ck.get("format") == W.CHECKPOINT_FORMAT:
+        cmds = [ck.get("command") or ""] + list(ck.get("resume_commands") or [])
+        stage.update(dataset=ck.get("dataset"), split=ck.get("split"), train_time_s=ck.get("train_time_s"),
+                     command=" && ".join(c for c in cmds if c), init_weights=init_stage(ck.get("init_weights")))
+    return stage
+
+
+def total_time(seconds: float | None, init: dict | None) -> float | None:
+    """Training seconds of this stage plus every stage it started from (None if any is unknown)."""
+    if seconds is None:
+        return None
+    if init is None:
+        return round(float(seconds), 1)
+    rest = total_time(init.get("train_time_s"), init.get("init_weights"))
+    return None if rest is None else round(float(seconds) + rest, 1)
+
+
 def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-synth-v1",
             task: str = "detection", input_size: int | None = None, target_precision: float = 0.96,
             eval_dir: str | Path | None = None, default: bool = True, progress: bool = False,
@@ -74,6 +101,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
         if rows and "time" in rows[-1]:
             train_time = round(float(rows[-1]["time"]), 1)
     trained_on = str(train_data or meta.get("dataset") or data)
+    init = init_stage(meta.get("init_weights"))
     entry = {"name": name, "model": model, "file": dst.name,
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
              "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
@@ -81,10 +109,10 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
                          "annotations_sha256": file_sha256(resolve(trained_on) / "annotations.json")},
              "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
                               "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
-             "init_weights": meta.get("init_weights"),
+             "init_weights": init,
              "command": command, "sha256": W.sha256(dst), "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
-             "train_time_s": train_time, "metrics": {"test": summary(test), "val": summary(val)},
+             "train_time_s": train_time, "train_time_total_s": total_time(train_time, init), "metrics": {"test": summary(test), "val": summary(val)},
              "default": default}
     (wdir / f"{name}.metrics.json").write_text(json.dumps({k: v for k, v in test.items() if k != "pr_curves"},
                                                           indent=1))
