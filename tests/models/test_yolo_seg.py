@@ -67,3 +67,10 @@ def test_offline_predict_and_train(tiny_dataset, tmp_path):
     assert out["names"] == {"0": "fruit", "1": "peduncle", "2": "main_stem"}
     assert out["sync"] is False and out["env"] == ["1", "0", str(cfg)]
     assert (cfg / "Arial.ttf").is_file() and (tmp_path / "run" / "model.pt").is_file()
+    rec = json.loads((tmp_path / "run-ft" / "train_meta.json").read_text())  # what `models publish` records
+    assert rec["init_weights"] == str(tmp_path / "run" / "model.pt") and rec["dataset"] == str(ds.root)
+    from tomatovision.training.publish import init_stage, run_record
+
+    assert run_record(tmp_path / "run-ft" / "model.pt")["train_time_s"] > 0
+    stage = init_stage(rec["init_weights"])
+    assert stage["init_weights"] is None and stage["command"] == "" and stage["dataset"] == str(ds.root)

@@ -36,6 +36,23 @@ def summary(m: dict) -> dict:
     return out
 
 
+def run_record(checkpoint: Path) -> dict:
+    """The ``train_meta.json`` a ``train yolo-seg`` run writes beside its ``model.pt`` (with the run's training
+    time from ultralytics' ``results.csv``); {} when there is none."""
+    f = Path(checkpoint).parent / "train_meta.json"
+    if not f.is_file():
+        return {}
+    rec = json.loads(f.read_text())
+    results_csv = f.parent / "run" / "results.csv"  # cumulative seconds in column "time"
+    if results_csv.is_file():
+        import csv
+
+        rows = list(csv.DictReader(results_csv.open()))
+        if rows and "time" in rows[-1]:
+            rec["train_time_s"] = round(float(rows[-1]["time"]), 1)
+    return rec
+
+
 def init_stage(path: str | None) -> dict | None:
     """What a fine-tune started from: the file's sha256 and, for a tomatovision checkpoint, the data, command
     and training time recorded in it (so the manifest keeps the whole recipe). None when trained from scratch."""
@@ -45,8 +62,15 @@ def init_stage(path: str | None) -> dict | None:
     if not p.is_file():
         return {"file": str(path), "sha256": None, "note": "file no longer present"}
     stage: dict = {"file": str(path), "sha256": W.sha256(p)}
-    ck = W.load_torch(p) if p.suffix == ".pt" else {}
-    if isinstance(ck, dict) and ck.get("format") == W.CHECKPOINT_FORMAT:
+    try:
+        ck = W.load_torch(p)
+    except W.WeightsError:  # not a plain tomatovision checkpoint (e.g. ultralytics'): its run folder's record
+        ck = {}
+    rec = run_record(p)
+    if rec:
+        stage.update(dataset=rec.get("dataset"), split=rec.get("split"), train_time_s=rec.get("train_time_s"),
+                     command=rec.get("command", ""), init_weights=init_stage(rec.get("init_weights")))
+    elif isinstance(ck, dict) and ck.get("format") == W.CHECKPOINT_FORMAT:
         cmds = [ck.get("command") or ""] + list(ck.get("resume_commands") or [])
         stage.update(dataset=ck.get("dataset"), split=ck.get("split"), train_time_s=ck.get("train_time_s"),
                      command=" && ".join(c for c in cmds if c), init_weights=init_stage(ck.get("init_weights")))
@@ -87,7 +111,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
     test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress)
-    meta = getattr(m, "meta", {}) or {}
+    meta = getattr(m, "meta", None) or run_record(src)
     cmd_file = src.parent / "command.txt"
     command = meta.get("command") or (cmd_file.read_text().strip() if cmd_file.is_file() else "")
     if meta.get("resume_commands"):

@@ -8,6 +8,7 @@ weights are used.
 """
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -18,6 +19,7 @@ from ..models.yolo_seg import CLASSES, SIZES, require_ultralytics
 from . import resolve_device
 
 FINAL = "model.pt"
+TRAIN_META = "train_meta.json"  # what publish records: data, split, initial weights, command
 
 
 def export(data, out: Path, val_data=None) -> Path:
@@ -78,5 +80,10 @@ def train(data, out, epochs: int = 50, imgsz: int = 416, batch: int = 8, size: s
     if not src.is_file():
         raise ModelError(f"ultralytics wrote no checkpoint under {out / 'run' / 'weights'}")
     (out / "command.txt").write_text(command + "\n")
+    if not (resume and last.is_file()):  # a resumed run keeps the record of the run it goes on
+        (out / TRAIN_META).write_text(json.dumps({"dataset": str(data), "split": "train",
+                                                  "val_data": str(val_data or data),
+                                                  "init_weights": None if weights is None else str(weights),
+                                                  "command": command}, indent=1))
     shutil.copyfile(src, out / FINAL)
     return out / FINAL
