@@ -43,14 +43,22 @@ def run_record(checkpoint: Path) -> dict:
     if not f.is_file():
         return {}
     rec = json.loads(f.read_text())
-    results_csv = f.parent / "run" / "results.csv"  # cumulative seconds in column "time"
-    if results_csv.is_file():
-        import csv
-
-        rows = list(csv.DictReader(results_csv.open()))
-        if rows and "time" in rows[-1]:
-            rec["train_time_s"] = round(float(rows[-1]["time"]), 1)
+    t = ultralytics_train_time(f.parent)
+    if t is not None:
+        rec["train_time_s"] = t
     return rec
+
+
+def ultralytics_train_time(folder: Path) -> float | None:
+    """Seconds an ultralytics run in ``<folder>/run`` trained (its ``results.csv``, cumulative column
+    ``time``); None without one."""
+    import csv
+
+    results_csv = Path(folder) / "run" / "results.csv"
+    if not results_csv.is_file():
+        return None
+    rows = list(csv.DictReader(results_csv.open()))
+    return round(float(rows[-1]["time"]), 1) if rows and "time" in rows[-1] else None
 
 
 def init_stage(path: str | None) -> dict | None:
@@ -117,13 +125,8 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     if meta.get("resume_commands"):
         command = " && ".join([command] + [c for c in meta["resume_commands"] if c])
     train_time = meta.get("train_time_s")
-    results_csv = src.parent / "run" / "results.csv"  # ultralytics: cumulative seconds in column "time"
-    if train_time is None and results_csv.is_file():
-        import csv
-
-        rows = list(csv.DictReader(results_csv.open()))
-        if rows and "time" in rows[-1]:
-            train_time = round(float(rows[-1]["time"]), 1)
+    if train_time is None:
+        train_time = ultralytics_train_time(src.parent)
     trained_on = str(train_data or meta.get("dataset") or data)
     init = init_stage(meta.get("init_weights"))
     entry = {"name": name, "model": model, "file": dst.name,
@@ -136,7 +139,8 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "init_weights": init,
              "command": command, "sha256": W.sha256(dst), "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
-             "train_time_s": train_time, "train_time_total_s": total_time(train_time, init), "metrics": {"test": summary(test), "val": summary(val)},
+             "train_time_s": train_time, "train_time_total_s": total_time(train_time, init),
+             "metrics": {"test": summary(test), "val": summary(val)},
              "default": default}
     (wdir / f"{name}.metrics.json").write_text(json.dumps({k: v for k, v in test.items() if k != "pr_curves"},
                                                           indent=1))
