@@ -47,7 +47,8 @@ OFFLINE_SCRIPT = textwrap.dedent("""
     change = float((conv[1] - conv[0]).norm() / conv[0].norm())
     from ultralytics import settings
     import os
-    print(json.dumps({"calls": calls, "n": len(pred), "names": m2.yolo.names, "sync": settings["sync"], "change": change,
+    print(json.dumps({"calls": calls, "n": len(pred), "names": m2.yolo.names, "sync": settings["sync"],
+                      "change": change,
                       "env": [os.environ.get(k) for k in ("YOLO_OFFLINE", "YOLO_AUTOINSTALL", "YOLO_CONFIG_DIR")]}))
 """)
 

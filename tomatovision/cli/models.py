@@ -35,7 +35,8 @@ def list_models(as_json: bool) -> None:
 @click.option("--data", default="tomato-synth-v1", show_default=True, help="dataset with val and test splits")
 @click.option("--task", default="detection", show_default=True, type=click.Choice(["detection", "segmentation"]))
 @click.option("--target-precision", default=0.96, show_default=True, type=click.FloatRange(0, 1))
-@click.option("--train-data", default=None, help="dataset it was trained on (default: the checkpoint's record, else --data)")
+@click.option("--train-data", default=None,
+              help="dataset it was trained on (default: the checkpoint's record, else --data)")
 @click.option("--no-default", is_flag=True, help="do not make it the model's default weights")
 def publish(model, checkpoint, name, data, task, target_precision, train_data, no_default) -> None:
     """Ship CHECKPOINT as MODEL's weights: threshold on val, metrics on test, manifest entry with sha256."""

@@ -11,6 +11,7 @@ from ..data.cards import resolve, sha256 as file_sha256
 from ..metrics.model_eval import evaluate_model
 from ..models import get, model_class
 from ..models import weights as W
+from .yolo_seg import TRAIN_META
 
 
 def threshold_from_curve(curve: dict, target: float, default: float = 0.5) -> float:
@@ -39,7 +40,7 @@ def summary(m: dict) -> dict:
 def run_record(checkpoint: Path) -> dict:
     """The ``train_meta.json`` a ``train yolo-seg`` run writes beside its ``model.pt`` (with the run's training
     time from ultralytics' ``results.csv``); {} when there is none."""
-    f = Path(checkpoint).parent / "train_meta.json"
+    f = Path(checkpoint).parent / TRAIN_META
     if not f.is_file():
         return {}
     rec = json.loads(f.read_text())
@@ -61,27 +62,33 @@ def ultralytics_train_time(folder: Path) -> float | None:
     return round(float(rows[-1]["time"]), 1) if rows and "time" in rows[-1] else None
 
 
+def recipe(meta: dict) -> dict:
+    """Data, split, training time, full command (every resumed run joined with ``&&``) and initial stage, as
+    a checkpoint's meta or a run's ``train_meta.json`` records them."""
+    cmds = [meta.get("command") or ""] + list(meta.get("resume_commands") or [])
+    return {"dataset": meta.get("dataset"), "split": meta.get("split"), "train_time_s": meta.get("train_time_s"),
+            "command": " && ".join(c for c in cmds if c), "init_weights": init_stage(meta.get("init_weights"))}
+
+
 def init_stage(path: str | None) -> dict | None:
-    """What a fine-tune started from: the file's sha256 and, for a tomatovision checkpoint, the data, command
-    and training time recorded in it (so the manifest keeps the whole recipe). None when trained from scratch."""
+    """What a fine-tune started from: the file's sha256 and the recipe recorded for it (its run folder's
+    ``train_meta.json``, else a tomatovision checkpoint's meta), so the manifest keeps the whole chain.
+    None when trained from scratch."""
     if not path:
         return None
     p = Path(path)
     if not p.is_file():
         return {"file": str(path), "sha256": None, "note": "file no longer present"}
     stage: dict = {"file": str(path), "sha256": W.sha256(p)}
-    try:
-        ck = W.load_torch(p)
-    except W.WeightsError:  # not a plain tomatovision checkpoint (e.g. ultralytics'): its run folder's record
-        ck = {}
-    rec = run_record(p)
-    if rec:
-        stage.update(dataset=rec.get("dataset"), split=rec.get("split"), train_time_s=rec.get("train_time_s"),
-                     command=rec.get("command", ""), init_weights=init_stage(rec.get("init_weights")))
-    elif isinstance(ck, dict) and ck.get("format") == W.CHECKPOINT_FORMAT:
-        cmds = [ck.get("command") or ""] + list(ck.get("resume_commands") or [])
-        stage.update(dataset=ck.get("dataset"), split=ck.get("split"), train_time_s=ck.get("train_time_s"),
-                     command=" && ".join(c for c in cmds if c), init_weights=init_stage(ck.get("init_weights")))
+    meta = run_record(p)
+    if not meta:
+        try:
+            ck = W.load_torch(p)
+        except W.WeightsError:  # not a plain torch checkpoint and no run record: the file's hash is all we know
+            ck = {}
+        meta = ck if isinstance(ck, dict) and ck.get("format") == W.CHECKPOINT_FORMAT else {}
+    if meta:
+        stage.update(recipe(meta))
     return stage
 
 
@@ -120,19 +127,18 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
     test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress)
     meta = getattr(m, "meta", None) or run_record(src)
+    rec = recipe(meta)
     cmd_file = src.parent / "command.txt"
-    command = meta.get("command") or (cmd_file.read_text().strip() if cmd_file.is_file() else "")
-    if meta.get("resume_commands"):
-        command = " && ".join([command] + [c for c in meta["resume_commands"] if c])
-    train_time = meta.get("train_time_s")
+    command = rec["command"] or (cmd_file.read_text().strip() if cmd_file.is_file() else "")
+    train_time = rec["train_time_s"]
     if train_time is None:
         train_time = ultralytics_train_time(src.parent)
-    trained_on = str(train_data or meta.get("dataset") or data)
-    init = init_stage(meta.get("init_weights"))
+    trained_on = str(train_data or rec["dataset"] or data)
+    init = rec["init_weights"]
     entry = {"name": name, "model": model, "file": dst.name,
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
              "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
-             "dataset": {"card": trained_on, "split": meta.get("split", "train"),
+             "dataset": {"card": trained_on, "split": rec["split"] or "train",
                          "annotations_sha256": file_sha256(resolve(trained_on) / "annotations.json")},
              "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
                               "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
