@@ -10,18 +10,28 @@ export MPLBACKEND := Agg
 # numpy/scipy work here is many small solves: BLAS threads only add contention on 2 cores
 export OPENBLAS_NUM_THREADS := 1
 
-.PHONY: install evaluate test bench regress chromium yolo weights weights-yolo
+# the exact versions CI tested (transitive ones included): requirements/lock*.txt, refreshed by `make lock`;
+# pyproject.toml keeps the ranges for library users
+LOCK := requirements/lock.txt
+LOCK_YOLO := requirements/lock-yolo.txt
+PIP_VERSION := 26.3.1
+UV_VERSION := 0.13.15
+ULTRALYTICS_VERSION := 8.4.190
+
+.PHONY: install evaluate test bench regress chromium yolo weights weights-yolo lock
 
 install: $(STAMP)
 
 # open3d needs Debian's libusb-1.0-0; CI runs as root, so install it when it is missing.
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	@if ! ldconfig -p | grep -q libusb-1.0.so.0; then \
 	  if [ "$$(id -u)" = 0 ]; then apt-get update -qq && apt-get install -y -qq libusb-1.0-0; \
 	  else echo "open3d needs libusb-1.0-0: run 'sudo apt-get install libusb-1.0-0'"; exit 1; fi; fi
 	test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/pip install -q --upgrade pip
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q pip==$(PIP_VERSION)
+	$(BIN)/pip install -q -r $(LOCK)
+	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
+	$(BIN)/pip check
 	touch $(STAMP)
 
 evaluate: install
@@ -42,8 +52,16 @@ regress: install
 
 # optional, AGPL-3.0: ultralytics without its opencv-python (the project keeps opencv-python-headless)
 yolo: install
-	$(BIN)/pip install -q -e '.[test,yolo]'
-	$(BIN)/pip install -q --no-deps ultralytics==8.4.190
+	$(BIN)/pip install -q -r $(LOCK_YOLO)
+	$(BIN)/pip install -q --no-deps ultralytics==$(ULTRALYTICS_VERSION)
+
+# refresh the lock files from pyproject.toml's ranges (needs the package registry); commit the result
+lock:
+	test -x .cache/uv/bin/uv || { $(PY) -m venv .cache/uv && .cache/uv/bin/pip install -q uv==$(UV_VERSION); }
+	for extras in "test:$(LOCK)" "test,yolo:$(LOCK_YOLO)"; do \
+	  .cache/uv/bin/uv pip compile pyproject.toml requirements/build.in -q --python-version 3.11 \
+	    --python-platform x86_64-manylinux_2_28 --custom-compile-command "make lock" \
+	    $$(echo $${extras%%:*} | tr , '\n' | sed 's/^/--extra /') -o $${extras##*:} || exit 1; done
 
 # retrain the shipped checkpoints and publish them to weights/ (threshold on tomato-synth-v1 val, metrics on its
 # test split). faster-rcnn: from scratch on the benchmark's train split, then fine-tuned on tomato-synth-train

@@ -9,4 +9,5 @@ generator:
 seed: 7
 frames: 120
 splits: {train: 0.5, val: 0.2, test: 0.3}
-sha256: 28952e8757587e8e6ba5832e034906ed56ea8b3aaa32c70f3caad262535a227b
+# verified against tomato-synth-ci.fingerprint.json.gz (tomatovision dataset verify tomato-synth-ci)
+fingerprint: tomato-synth-ci.fingerprint.json.gz

@@ -10,4 +10,5 @@ generator:
 seed: 1001
 frames: 1600
 splits: {train: 1.0}
-sha256: 48e95af85392283d992814de226b86cb25c5b2b3d96e9315511bcf6b6a514510
+# verified against tomato-synth-train.fingerprint.json.gz (tomatovision dataset verify tomato-synth-train)
+fingerprint: tomato-synth-train.fingerprint.json.gz

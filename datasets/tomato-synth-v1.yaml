@@ -10,4 +10,5 @@ generator:
 seed: 20261213
 frames: 400
 splits: {train: 0.7, val: 0.15, test: 0.15}
-sha256: 50c3e0214096639e59768b8e6f5dc9f42dea204604e8e1e3dfecfad2441ae329
+# verified against tomato-synth-v1.fingerprint.json.gz (tomatovision dataset verify tomato-synth-v1)
+fingerprint: tomato-synth-v1.fingerprint.json.gz

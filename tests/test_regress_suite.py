@@ -7,7 +7,8 @@ import pytest
 from click.testing import CliRunner
 
 from tomatovision.cli import main
-from tomatovision.data.cards import build_card
+from tomatovision.data.cards import build_card, fingerprint_path
+from tomatovision.data.fingerprint import verify
 from tomatovision.regress import read_suite, run_suite
 
 SUITE = Path(__file__).resolve().parents[1] / "eval" / "suites" / "ci.toml"
@@ -15,8 +16,10 @@ SUITE = Path(__file__).resolve().parents[1] / "eval" / "suites" / "ci.toml"
 
 @pytest.fixture(scope="module", autouse=True)
 def ci_data():
-    path, digest, expected = build_card(read_suite(SUITE)["data"], progress=False)
-    assert digest == expected, "the CI card's dataset does not match its sha256"
+    card = read_suite(SUITE)["data"]
+    path, _ = build_card(card, progress=False)
+    v = verify(path, fingerprint_path(card))
+    assert v.ok, f"the CI card's dataset does not match its fingerprint:\n{v}"
     return path
 
 

@@ -17,7 +17,8 @@ import traceback
 from pathlib import Path
 
 from . import __version__
-from .data.cards import REPO, resolve, sha256
+from .data.cards import REPO, resolve
+from .data.provenance import provenance
 
 DEFAULT_CONFIG = REPO / "eval" / "configs" / "all.toml"
 STAGE_KEYS = ("models", "estimators", "control")
@@ -177,14 +178,16 @@ def evaluate_all(cfg: dict, reports: str | Path = "reports", run_id: str | None 
         shutil.rmtree(tmp)
     tmp.mkdir(parents=True)
     data = resolve(cfg["data"]).resolve()
+    prov = provenance(data, cfg["data"])  # before the stages: a mismatch warns at the start
     started = time.time()
     metrics, errors = run_stages(cfg, tmp, progress)
     run = {"run_id": run_id, "version": __version__, "started": time.strftime("%Y-%m-%d %H:%M:%S",
                                                                                 time.localtime(started)),
            "seconds": round(time.time() - started, 1), "python": sys.version.split()[0],
            "config": {k: v for k, v in cfg.items() if not k.startswith("_")}, "config_file": cfg.get("_path"),
-           "dataset": {"name": cfg["data"], "path": str(data), "sha256": sha256(data / "annotations.json")},
-           "split": cfg["split"], "weights": weights_digests(), "errors": errors}
+           "dataset": {**prov["dataset"], "name": cfg["data"], "sha256": prov["dataset"]["annotations_sha256"]},
+           "environment": prov["environment"], "split": cfg["split"], "weights": weights_digests(),
+           "errors": errors}
     doc = {"run": run, **metrics}
     (tmp / "metrics.json").write_text(json.dumps(doc, indent=1, default=str, allow_nan=False))
     summary = build_report(tmp, doc)

@@ -1,6 +1,6 @@
-"""The generator: determinism (checksum), self-consistent annotations, the depth-noise model."""
+"""The generator: determinism (bytes on one machine, the fingerprint on any), self-consistent annotations, the
+depth-noise model."""
 import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
@@ -8,12 +8,13 @@ import pytest
 
 from tomatovision.camera import CameraIntrinsics
 from tomatovision.data import load
+from tomatovision.data.fingerprint import verify
 from tomatovision.synth.generator import assign_splits, frame_rng, generate, make_frame
 from tomatovision.synth.noise import DepthNoiseModel
 from tomatovision.synth.render import render
 from tomatovision.synth.scene import sample_scene
 
-CHECKSUMS = Path(__file__).with_name("checksums.json")
+REFERENCE = Path(__file__).with_name("seed3_frames6.fingerprint.json.gz")  # tomatovision dataset fingerprint
 
 
 def tree_sha(root: Path) -> str:
@@ -33,10 +34,15 @@ def small(tmp_path_factory):
 
 
 def test_same_seed_gives_byte_identical_files(small, tmp_path):
-    generate(tmp_path / "again", 6, seed=3, workers=1, progress=False)  # serial == parallel
+    generate(tmp_path / "again", 6, seed=3, workers=1, progress=False)  # serial == parallel, same machine
     assert tree_sha(tmp_path / "again") == tree_sha(small)
-    expected = json.loads(CHECKSUMS.read_text())["seed3_frames6_d405"]
-    assert tree_sha(small) == expected, "generator output changed: bump the version and the card checksums"
+
+
+def test_output_matches_the_reference_fingerprint(small):
+    """Any machine: labels exactly, geometry, masks and pixels within tolerance (a byte checksum would be one of
+    the CPU). A change of the generator fails here: rewrite the reference and the cards' fingerprints with it."""
+    v = verify(small, REFERENCE)
+    assert v.ok, f"generator output changed: {v}"
 
 
 def test_other_seed_differs(small, tmp_path):

@@ -20,6 +20,8 @@ def _register() -> None:
 
     main.add_command(synth.synth)
     dataset.dataset.add_command(dataset_build.build)
+    dataset.dataset.add_command(dataset_build.verify_cmd)
+    dataset.dataset.add_command(dataset_build.fingerprint_cmd)
     dataset.dataset.add_command(dataset_build.path)
     main.add_command(dataset.dataset)
     for cmd in (evaluate_models.segmentation, evaluate_models.detection, control.control, run.evaluate_all_cmd):

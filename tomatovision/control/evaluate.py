@@ -11,12 +11,13 @@ from __future__ import annotations
 import csv
 import json
 import math
-import multiprocessing as mp
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
+from ..environment import environment_record
 from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
 from .scenarios import scenario_set
 from .sim import MODES, PERCEPTIONS
@@ -74,7 +75,12 @@ def trial_row(k: int, variant: str, sc, out) -> dict:
             "placement": m.get("placement"), "distance_m": _r(m.get("distance_m"), 3)}
 
 
-_POOL_CFG: TrialConfig | None = None  # the config the forked workers inherit
+_POOL_CFG: TrialConfig | None = None  # the config of a worker process (set by _init_worker)
+
+
+def _init_worker(cfg: TrialConfig) -> None:
+    global _POOL_CFG
+    _POOL_CFG = cfg
 
 
 def _one(cfg: TrialConfig, set_name: str, seed: int, variant: str, k: int) -> dict:
@@ -89,14 +95,14 @@ def _work(args) -> dict:
 def run_trials(cfg: TrialConfig, set_name: str, trials: int, seed: int, *, workers: int = 1,
                progress: bool = False) -> list[dict]:
     """Rows of ``trials`` trials (deterministic for a seed, whatever ``workers``)."""
-    global _POOL_CFG
     from tqdm import tqdm
+
+    from ..parallel import pool
 
     jobs = [(set_name, seed, v, k) for v, k in scenario_set(set_name, trials, seed)]
     if workers > 1 and len(jobs) > 1:
-        _POOL_CFG = cfg
-        with mp.get_context("fork").Pool(workers) as pool:
-            return list(tqdm(pool.imap(_work, jobs, chunksize=8), total=len(jobs), disable=not progress,
+        with pool(workers, _init_worker, (replace(cfg, arms={}),)) as p:  # the arm cache does not pickle
+            return list(tqdm(p.imap(_work, jobs, chunksize=8), total=len(jobs), disable=not progress,
                              desc=cfg.controller))
     return [_one(cfg, *j) for j in tqdm(jobs, disable=not progress, desc=cfg.controller)]
 
@@ -165,6 +171,7 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
     metrics["by_variant"] = {v: summarise([r for r in rows if r["variant"] == v])
                              for v in sorted({r["variant"] for r in rows})}
     metrics["paper"] = paper_beside(controller, set_name, metrics)
+    metrics["environment"] = environment_record()
     if plots:
         metrics["plots"] = example_plots(cfg, set_name, seed, out / "plots")
     for name in sweeps:

@@ -1,4 +1,5 @@
-"""Dataset cards (``datasets/*.yaml``): a generator recipe, its seed and splits, and the expected sha256."""
+"""Dataset cards (``datasets/*.yaml``): a generator recipe, its seed and splits, and the reference fingerprint
+(``datasets/<name>.fingerprint.json.gz``, tomatovision.data.fingerprint) a build is verified against."""
 from __future__ import annotations
 
 import hashlib
@@ -69,19 +70,35 @@ def resolve(arg: str | Path) -> Path:
     return out
 
 
-def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, str, str | None]:
-    """Generate a card's dataset into the cache (atomically); returns (path, sha256, expected sha256)."""
-    import shutil
+def fingerprint_path(name: str) -> Path:
+    """The card's reference fingerprint file (``fingerprint:`` in the card, default <name>.fingerprint.json.gz)."""
+    card = read_card(name)
+    return Path(card["_path"]).parent / card.get("fingerprint", f"{card['name']}.fingerprint.json.gz")
+
+
+def shared_mkdtemp(prefix: str, parent: Path) -> Path:
+    """A temporary folder whose mode follows the umask (0755 under umask 022), not mkdtemp's 0700."""
     import tempfile
+
+    tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
+    umask = os.umask(0)
+    os.umask(umask)
+    tmp.chmod(0o777 & ~umask)
+    return tmp
+
+
+def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, bool]:
+    """Generate a card's dataset into the cache (atomically); returns (path, whether it was built now)."""
+    import shutil
 
     from ..synth.generator import generate
 
     card = read_card(name)
     out = cache_dir() / card["name"]
     if (out / ANNOTATIONS).is_file() and not force:
-        return out, sha256(out / ANNOTATIONS), card.get("sha256")
+        return out, False
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{card['name']}-", dir=out.parent))
+    tmp = shared_mkdtemp(f".{card['name']}-", out.parent)
     gen = card["generator"]
     generate(tmp, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
              z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),
@@ -89,4 +106,4 @@ def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[P
     if out.exists():
         shutil.rmtree(out)
     tmp.rename(out)
-    return out, sha256(out / ANNOTATIONS), card.get("sha256")
+    return out, True

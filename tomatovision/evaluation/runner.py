@@ -7,6 +7,7 @@ from typing import Iterable
 
 from ..data import Dataset, DatasetError, load
 from ..data.cards import resolve
+from ..data.provenance import provenance
 from .approach import ApproachEvaluator
 from .base import EvaluationResult, Evaluator
 from .matching import gt_masks, matched_masks
@@ -28,7 +29,8 @@ def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
     sub = ds.split(split)
     info = ds.doc.get("info", {})
     ctx = {"dataset": info.get("card") or name, "dataset_path": str(ds.root), "split": split or "all",
-           "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0))}
+           "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0)),
+           "provenance": provenance(ds.root, name)}
     return sub, ctx
 
 
@@ -117,7 +119,12 @@ def _process(job, start: int, stop: int) -> None:
             t2 = t3
 
 
-_JOB = None  # the job a forked worker inherits
+_JOB = None  # the job of a worker process (set by _init_worker)
+
+
+def _init_worker(job) -> None:
+    global _JOB
+    _JOB = job
 
 
 def _chunk(bounds: tuple[int, int]):
@@ -135,17 +142,12 @@ def _chunk(bounds: tuple[int, int]):
 def _run_parallel(job, workers: int):
     """Frames split in order into ``workers`` contiguous chunks, one process each; the evaluators' states are
     merged back in frame order, so the result is the serial one (timings add up the processes' work)."""
-    import multiprocessing as mp
+    from ..parallel import pool
 
-    global _JOB
     n = len(job[1])
     edges = [round(i * n / workers) for i in range(workers + 1)]
-    _JOB = job
-    try:
-        with mp.get_context("fork").Pool(workers) as pool:
-            parts = pool.map(_chunk, list(zip(edges[:-1], edges[1:])))
-    finally:
-        _JOB = None
+    with pool(workers, _init_worker, (job,)) as p:
+        parts = p.map(_chunk, list(zip(edges[:-1], edges[1:])))
     merged, clock = parts[0]
     for evs, c in parts[1:]:
         for e, other in zip(merged, evs):

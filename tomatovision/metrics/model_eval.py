@@ -13,6 +13,7 @@ import numpy as np
 
 from ..data import DatasetError, load
 from ..data.cards import resolve
+from ..data.provenance import provenance
 from .coco import coco_evaluate, results_from_instances
 from .confusion import confusion_matrix
 from .matching import Matches, match_image
@@ -107,6 +108,7 @@ def evaluate_model(model, data, split: str | None = "test", out: str | Path | No
         "model": model.describe(), "task": task, "classes": classes,
         "dataset": {"path": str(path), "arg": str(data), "split": split, "n_images": len(images),
                     "category_ids": {c: cat_ids[c] for c in classes}},
+        "provenance": provenance(path, str(data)),
     }
     for t in ("bbox", "segm"):
         metrics[t] = coco_evaluate(gt, records, t, cat_ids=eval_ids)

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pandas as pd
 
-from .html import render_html
+from .html import provenance_lines, render_html
 from .section import Row, Section
 from .text import render_text
 
@@ -183,4 +183,5 @@ def build_report(root: Path, doc: dict) -> str:
     """Write ``index.html`` into ``root``; return the terminal summary."""
     secs = build_sections(doc, Path(root))
     (Path(root) / "index.html").write_text(render_html("tomatovision evaluation report", doc.get("run", {}), secs))
-    return render_text(secs)
+    facts, warns = provenance_lines(doc.get("run", {}))
+    return "\n".join([*(f"warning: {w}" for w in warns), *facts, "", render_text(secs)]).lstrip("\n")

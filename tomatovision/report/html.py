@@ -20,7 +20,29 @@ th{background:#f0f2f1}td.num{font-variant-numeric:tabular-nums;text-align:right}
 .imgs{display:flex;flex-wrap:wrap;gap:12px}.imgs figure{margin:0;max-width:560px}
 .imgs img{max-width:100%;border:1px solid #e6e6e6}figcaption{font-size:12px;color:#555}
 pre{background:#f6f7f7;padding:8px;overflow:auto;font-size:12px}nav a{margin-right:12px;color:#1f3d2b}
+.warn{background:#fdecea;border:1px solid #c62828;color:#8e1c1c;border-radius:6px;padding:8px 12px;margin:12px 0}
 """
+
+
+def provenance_lines(run: dict) -> tuple[list[str], list[str]]:
+    """(facts, warnings) about the run's dataset and environment: card match, lock file."""
+    ds, env = run.get("dataset", {}), run.get("environment", {})
+    facts, warns = [], []
+    if ds.get("card_match") is True:
+        facts.append(f"dataset matches the fingerprint of card {ds.get('card')} (labels sha256 "
+                     f"{str(ds.get('labels_sha256'))[:12]})")
+    elif ds.get("card_match") is False:
+        warns.append(f"the dataset does not match the fingerprint of its card {ds.get('card')!r}: these figures "
+                     f"are not the benchmark's ({ds.get('verify', '')})")
+    elif ds:
+        facts.append(f"dataset not built from a card with a fingerprint (labels sha256 "
+                     f"{str(ds.get('labels_sha256'))[:12]})")
+    if env.get("matches_lock") is True:
+        facts.append(f"packages match {env.get('lock_file')} (sha256 {str(env.get('lock_sha256'))[:12]})")
+    elif env.get("matches_lock") is False:
+        warns.append(f"{len(env.get('differs', []))} installed packages differ from {env.get('lock_file')}: "
+                     f"{', '.join(env.get('differs', [])[:5])}")
+    return facts, warns
 
 
 def _img(path: Path) -> str:
@@ -65,8 +87,11 @@ def render_html(title: str, run: dict, sections: list[Section]) -> str:
              ("seconds", run.get("seconds")), ("dataset", ds.get("name")), ("split", run.get("split")),
              ("annotations sha256", (ds.get("sha256") or "")[:16] + "…")]
     line = " · ".join(f"{k}: {html.escape(str(v))}" for k, v in facts if v not in (None, "…"))
+    prov, warns = provenance_lines(run)
+    line += "".join(f"<br>{html.escape(f)}" for f in prov)
+    banner = "".join(f'<div class="warn">warning: {html.escape(w)}</div>' for w in warns)
     config = html.escape(json.dumps(run.get("config", {}), indent=1, default=str))
     return (f"<!doctype html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body><header><h1>{html.escape(title)}</h1>"
-            f"<p>{line}</p></header><main><nav>{nav}</nav>"
+            f"<p>{line}</p></header><main>{banner}<nav>{nav}</nav>"
             + "".join(body) + f"<section><h2>Run config</h2><pre>{config}</pre></section></main></body></html>")

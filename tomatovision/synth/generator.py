@@ -1,7 +1,6 @@
 """Generate a labelled RGB-D dataset from procedural scenes (``tomatovision synth``)."""
 from __future__ import annotations
 
-import multiprocessing as mp
 import os
 from pathlib import Path
 
@@ -13,6 +12,7 @@ from ..camera import CameraIntrinsics
 from ..frame import RGBDFrame
 from ..instances import Instance, Instances
 from ..data.writer import DatasetWriter
+from ..parallel import pool
 from .labels import fruit_label
 from .noise import DepthNoiseModel
 from .render import render
@@ -92,8 +92,8 @@ def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
 
     bar = tqdm(total=frames, desc="synth", unit="frame", disable=not progress)
     if workers > 1 and frames > 1:
-        with mp.get_context("fork").Pool(workers) as pool:
-            results = pool.imap(_work, jobs, chunksize=4)
+        with pool(workers) as workers_pool:  # forkserver, not fork (tomatovision.parallel)
+            results = workers_pool.imap(_work, jobs, chunksize=4)
             for res in results:
                 _record(writer, *res)
                 bar.update()

@@ -1,0 +1,95 @@
+"""What a metrics.json records of its dataset: digests, the card it was built from and whether it matches the
+card's fingerprint (verifications are cached under the dataset cache, keyed by the files they read)."""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+
+from .cards import cache_dir, card_path, fingerprint_path, sha256
+from .errors import DatasetError
+from .schema import ANNOTATIONS
+
+
+def card_of(root: Path) -> str | None:
+    try:
+        info = json.loads((root / ANNOTATIONS).read_text()).get("info", {})
+    except (OSError, ValueError, AttributeError):
+        return None
+    card = info.get("card") if isinstance(info, dict) else None
+    return card if isinstance(card, str) else None
+
+
+def _files_key(root: Path, reference: Path) -> str:
+    """A digest of what a verification read: annotations.json, the image files' sizes and times, the reference."""
+    h = hashlib.sha256()
+    h.update(sha256(root / ANNOTATIONS).encode())
+    h.update(sha256(reference).encode())
+    for sub in ("rgb", "depth"):
+        d = root / sub
+        if d.is_dir():
+            for e in sorted(os.scandir(d), key=lambda e: e.name):
+                st = e.stat()
+                h.update(f"{sub}/{e.name}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+def verify_cached(root: Path, reference: Path, name: str | None = None) -> dict:
+    """``fingerprint.verify(root, reference).to_dict()``, reused while none of the files it read changed."""
+    from .fingerprint import verify
+
+    key = _files_key(root, reference)
+    cached = cache_dir() / ".verify" / f"{key}.json"
+    if cached.is_file():
+        try:
+            return json.loads(cached.read_text())
+        except ValueError:
+            pass
+    v = verify(root, reference, name=name).to_dict()
+    try:
+        cached.parent.mkdir(parents=True, exist_ok=True)
+        tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
+        tmp.write_text(json.dumps(v))
+        os.replace(tmp, cached)
+    except OSError:  # a read-only cache only costs the next run the verification again
+        pass
+    return v
+
+
+def dataset_provenance(root: str | Path, name: str | None = None, warn: bool = True) -> dict:
+    """The dataset's record for metrics.json: path, annotations sha256, labels sha256, its card and whether it
+    matches the card's fingerprint (``card_match``: True, False, or None when there is no card to match)."""
+    from .fingerprint import fingerprint
+
+    root = Path(root)
+    rec: dict = {"name": name or root.name, "path": str(root.resolve()),
+                 "annotations_sha256": sha256(root / ANNOTATIONS), "card": card_of(root), "card_match": None}
+    ref = None
+    if rec["card"]:
+        try:
+            card_path(rec["card"])
+            ref = fingerprint_path(rec["card"])
+        except DatasetError:
+            rec["verify"] = f"card {rec['card']!r} not found"
+    if ref is not None and ref.is_file():
+        v = verify_cached(root, ref, rec["card"])
+        rec.update(card_match=v["ok"], labels_sha256=v["labels_sha256"], fingerprint_file=str(ref),
+                   fingerprint_sha256=sha256(ref),
+                   verify="; ".join(f"{c['name']}: {c['summary']}" for c in v["checks"]))
+    else:
+        if ref is not None:
+            rec["verify"] = f"card {rec['card']!r} has no fingerprint file ({ref})"
+        rec["labels_sha256"] = fingerprint(root, frames=False)["labels_sha256"]
+    if warn and rec["card_match"] is False:
+        print(f"warning: {root} does not match the fingerprint of its card {rec['card']!r}: its figures are not "
+              f"the benchmark's; run 'tomatovision dataset verify {root}' to see what differs", file=sys.stderr)
+    return rec
+
+
+def provenance(root: str | Path, name: str | None = None) -> dict:
+    """``{"dataset": dataset_provenance(...), "environment": environment_record()}`` for a metrics.json."""
+    from ..environment import environment_record
+
+    return {"dataset": dataset_provenance(root, name), "environment": environment_record()}
