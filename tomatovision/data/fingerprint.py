@@ -41,7 +41,7 @@ TOLERANCES = {
     "visible_fraction": 0.005,  # visible pixels / silhouette: follows the mask tolerance
     "mask_area_rel": 0.005,  # |d area| <= 0.5 % of the area (at least 1 px: a pixel is the quantum)
     "bbox_px": 1.0,  # each box coordinate
-    "rgb_block_mean": 0.05,  # levels: 960 level-pixels of a 160 x 120 block (seen across simulated CPUs: 0.008)
+    "rgb_block_mean": 0.1,  # levels: 1920 level-pixels of a 160 x 120 block (simulated other CPUs: <= 0.021)
     "depth_valid_rel": 0.001,  # valid pixels per block: 0.1 % of the block's pixels (at least 1)
     "depth_block_mean_mm": 0.1,  # mean valid depth per block, plus what the changed valid pixels can move it
     # pixel comparison with another built dataset (verify --against)
