@@ -19,6 +19,45 @@ def encode_mask(mask: np.ndarray) -> dict:
     return rle
 
 
+def rle_string_counts(counts: str | bytes) -> np.ndarray:
+    """The run lengths of a compressed COCO RLE string (pycocotools' rleFrString, vectorised); ValueError when it
+    is not one (a character outside '0'..'o', a truncated last run, a negative run length)."""
+    b = counts.encode("ascii") if isinstance(counts, str) else bytes(counts)  # UnicodeEncodeError is a ValueError
+    c = np.frombuffer(b, np.uint8).astype(np.int64) - 48
+    if c.size == 0:
+        return np.zeros(0, np.int64)
+    if ((c < 0) | (c > 63)).any():
+        raise ValueError("characters outside the RLE alphabet '0'..'o'")
+    more = (c & 0x20) != 0
+    if more[-1]:
+        raise ValueError("the last run is truncated")
+    end = np.flatnonzero(~more)  # last character of each run
+    start = np.concatenate([[0], end[:-1] + 1])
+    group = np.repeat(np.arange(end.size), end - start + 1)
+    shift = 5 * (np.arange(c.size) - start[group])
+    if shift.max(initial=0) > 55:
+        raise ValueError("a run length does not fit in 64 bits")
+    val = np.zeros(end.size, np.int64)
+    np.add.at(val, group, (c & 0x1F) << shift)
+    neg = (c[end] & 0x10) != 0  # sign bit of each run's last 5-bit chunk
+    val = np.where(neg, val - (np.int64(1) << (5 * (end - start + 1))), val)
+    x = val.copy()
+    if x.size > 2:  # runs after the second are stored as differences to the run two before
+        x[3::2] = val[1] + np.cumsum(val[3::2])
+        x[2::2] = np.cumsum(val[2::2])
+    if (x < 0).any():
+        raise ValueError("a negative run length")
+    return x
+
+
+def check_rle(rle: dict, h: int, w: int) -> None:
+    """ValueError unless ``rle`` (str / bytes counts) is a valid compressed RLE of an h x w mask: its runs must
+    sum to h * w (pycocotools decodes a short string from uninitialised memory)."""
+    total = int(rle_string_counts(rle["counts"]).sum())
+    if total != h * w:
+        raise ValueError(f"run lengths sum to {total}, not h * w = {h * w}")
+
+
 def decode_mask(rle: dict) -> np.ndarray:
     """COCO RLE dict (str or bytes counts) to a boolean (H, W) mask."""
     r = dict(rle)

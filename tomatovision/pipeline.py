@@ -38,9 +38,15 @@ def read_document(path: str | Path, what: str, error: type[ConfigError] = Config
         raise error(path, "<file>", f"{what} not found")
     toml = path.suffix == ".toml"
     try:
-        return tomllib.loads(path.read_text()) if toml else json.loads(path.read_text())
+        text = path.read_text(encoding="utf-8")
+    except UnicodeDecodeError as e:
+        raise error(path, "<encoding>", f"not UTF-8 text: {e}") from None
+    try:
+        return tomllib.loads(text) if toml else json.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
         raise error(path, "<toml>" if toml else "<json>", str(e)) from None
+    except RecursionError:
+        raise error(path, "<toml>" if toml else "<json>", "nested too deeply") from None
 
 
 def load_config(path: str | Path | None = None) -> dict:

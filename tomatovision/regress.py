@@ -49,29 +49,59 @@ def read_suite(path: str | Path) -> dict:
     for key in ("name", "data", "baseline"):
         if key not in suite:
             raise SuiteError(path, key, "missing")
+        if not isinstance(suite[key], str) or not suite[key]:
+            raise SuiteError(path, key, f"must be a non-empty string, got {suite[key]!r}")
     if not any(isinstance(suite.get(k), dict) and suite[k] for k in STAGE_KEYS):
         raise SuiteError(path, "stages", f"needs at least one stage table: {list(STAGE_KEYS)}")
-    for name, m in suite.get("metrics", {}).items():
+    metrics = suite.get("metrics", {})
+    if not isinstance(metrics, dict):
+        raise SuiteError(path, "metrics", "must be a table of metric paths")
+    for name, m in metrics.items():
+        if not isinstance(m, dict):
+            raise SuiteError(path, f"metrics.{name}", "must be a table (direction, allowed)")
         if m.get("direction") not in ("higher", "lower"):
             raise SuiteError(path, f"metrics.{name}.direction", "must be 'higher' or 'lower'")
+        if "allowed" in m and not (_is_number(m["allowed"]) and m["allowed"] >= 0):
+            raise SuiteError(path, f"metrics.{name}.allowed", f"must be a number >= 0, got {m['allowed']!r}")
     suite["_path"] = str(path)
     base = Path(suite["baseline"])  # relative to the suite file
     suite["_baseline_path"] = str(base if base.is_absolute() else path.parent / base)
     return suite
 
 
-def read_baseline(path: str | Path) -> dict[str, dict]:
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def read_baseline(path: str | Path, suite: dict | None = None) -> dict[str, dict]:
+    """The baseline's metrics, validated; with ``suite``, every metric the suite lists must be in it."""
     path = Path(path)
     doc = read_document(path, "baseline (create it with --update-baseline)", SuiteError)
+    if not isinstance(doc, dict):
+        raise SuiteError(path, "<json>", f"top level must be an object, got {type(doc).__name__}")
     metrics = doc.get("metrics")
     if not isinstance(metrics, dict):
         raise SuiteError(path, "metrics", "missing or not an object")
+    if not metrics:
+        raise SuiteError(path, "metrics", "empty: a baseline that checks nothing passes everything "
+                                          "(write it with --update-baseline)")
     for name, m in metrics.items():
+        if not isinstance(m, dict):
+            raise SuiteError(path, f"metrics.{name}", f"must be an object, got {m!r}")
         for key in ("expected", "direction", "allowed"):
             if key not in m:
                 raise SuiteError(path, f"metrics.{name}.{key}", "missing")
+        for key in ("expected", "allowed"):
+            if not _is_number(m[key]):
+                raise SuiteError(path, f"metrics.{name}.{key}", f"must be a finite number, got {m[key]!r}")
+        if m["allowed"] < 0:
+            raise SuiteError(path, f"metrics.{name}.allowed", f"must be >= 0, got {m['allowed']!r}")
         if m["direction"] not in ("higher", "lower"):
             raise SuiteError(path, f"metrics.{name}.direction", f"must be 'higher' or 'lower', got {m['direction']!r}")
+    missing = [n for n in (suite or {}).get("metrics", {}) if n not in metrics]
+    if missing:
+        raise SuiteError(path, f"metrics.{missing[0]}", f"the suite checks {len(missing)} metrics the baseline "
+                                                        f"lacks (update it with --update-baseline)")
     return metrics
 
 
@@ -131,8 +161,13 @@ def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None
 
     suite = read_suite(path)
     old = None
-    if Path(suite["_baseline_path"]).is_file():
-        old = read_baseline(suite["_baseline_path"])
+    if Path(suite["_baseline_path"]).is_file() and not update:
+        old = read_baseline(suite["_baseline_path"], suite)  # before any stage runs
+    elif Path(suite["_baseline_path"]).is_file():
+        try:
+            old = read_baseline(suite["_baseline_path"])
+        except SuiteError:
+            old = None  # --update-baseline rewrites a bad baseline from the suite's own metric table
     elif not update:
         read_baseline(suite["_baseline_path"])  # raises the clear error
     cfg = {k: v for k, v in load_config().items() if k in ("split", "seed", "resamples", "workers")}

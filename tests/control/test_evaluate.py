@@ -75,8 +75,16 @@ def test_cli(tmp_path):
     r = CliRunner().invoke(control, ["--controller", "l1va", "--trials", "1", "--keep-path-occluders",
                                      "--out", str(out)])
     assert r.exit_code != 0 and "applies to the growth-angle set" in r.output
-    r = CliRunner().invoke(control, ["--controller", "hvsc", "--set", "grasp", "--out", str(out)])
+    r = CliRunner().invoke(control, ["--controller", "hvsc", "--set", "grasp", "--out", str(tmp_path / "new")])
     assert r.exit_code != 0 and "runs on the 'growth-angle' set" in r.output
+    assert not (tmp_path / "new").exists()  # a failed run leaves no folder behind
+    again = CliRunner().invoke(control, ["--controller", "b2va", "--trials", "1", "--no-plots", "--no-progress",
+                                         "--out", str(out)])
+    assert again.exit_code == 2 and "not empty" in again.output  # never into a folder holding a report
+    again = CliRunner().invoke(control, ["--controller", "b2va", "--trials", "1", "--no-plots", "--no-progress",
+                                         "--out", str(out), "--overwrite"])
+    assert again.exit_code == 0 and "success 1/1" in again.output
+    assert json.loads((out / "metrics.json").read_text())["n"] == 1
 
 
 def test_bench_hook():

@@ -89,7 +89,8 @@ def test_cli_commands(synth_ds, tmp_path):
     assert r.exit_code == 0, r.output
     assert "bbox: AP" in r.output and (tmp_path / "o" / "metrics.json").is_file()
     assert json.loads((tmp_path / "o" / "metrics.json").read_text())["operating_point"]["iou_type"] == "bbox"
-    r = CliRunner().invoke(grp, ["segmentation", "--data", str(synth_ds), "--model", "nope", "--out", str(tmp_path)])
+    r = CliRunner().invoke(grp, ["segmentation", "--data", str(synth_ds), "--model", "nope",
+                                 "--out", str(tmp_path / "p")])
     assert r.exit_code != 0 and "unknown model 'nope'" in r.output
 
 

@@ -33,8 +33,9 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole).")
 def control(controller, trials, seed, mode, perception, set_name, noise_scale, handeye_error_deg, position_method,
-            model, sweeps, sweep_trials, keep_path_occluders, workers, plots, progress, out) -> None:
+            model, sweeps, sweep_trials, keep_path_occluders, workers, plots, progress, out, overwrite) -> None:
     """Monte Carlo evaluation of a controller: success rate (95 % Wilson), time, errors, paper comparison."""
     from ..control.evaluate import evaluate
 
@@ -42,14 +43,20 @@ def control(controller, trials, seed, mode, perception, set_name, noise_scale, h
         raise click.UsageError("--model needs --mode render (fast mode has no images)")
     if keep_path_occluders and (set_name or ("grasp" if controller in ("l1va", "l2va", "b2va") else "")) == "grasp":
         raise click.UsageError("--keep-path-occluders applies to the growth-angle set")
+    from ..outputs import OutputError, atomic_dir
+
     try:
-        m = evaluate(controller, trials, seed, out, mode=mode, perception=perception, set_name=set_name,
-                     noise_scale=noise_scale, handeye_deg=handeye_error_deg, model=model,
-                     position_method=position_method, plots=plots, sweeps=tuple(sweeps), sweep_trials=sweep_trials,
-                     workers=workers, progress=progress,
-                     scenario_kw={"clear_path": False} if keep_path_occluders else None)
-    except ValueError as e:
-        raise click.ClickException(str(e)) from e
+        with atomic_dir(out, overwrite) as tmp:  # checked before the work; renamed into place when complete
+            try:
+                m = evaluate(controller, trials, seed, tmp, mode=mode, perception=perception, set_name=set_name,
+                             noise_scale=noise_scale, handeye_deg=handeye_error_deg, model=model,
+                             position_method=position_method, plots=plots, sweeps=tuple(sweeps),
+                             sweep_trials=sweep_trials, workers=workers, progress=progress,
+                             scenario_kw={"clear_path": False} if keep_path_occluders else None)
+            except ValueError as e:
+                raise click.ClickException(str(e)) from None
+    except OutputError as e:
+        raise click.UsageError(str(e)) from None
     lo, hi = m["ci95"]
     t = "n/a" if m["mean_time_s"] is None else f"{m['mean_time_s']:.2f} s"
     click.echo(f"{controller} on {m['set']} ({mode}, {perception}): success {m['successes']}/{m['n']} = "

@@ -25,9 +25,12 @@ def _open_dataset(arg: str, split: str | None = None):
 def _run_user_step(fn, *args, **kw):
     """Call fn; bad input (DatasetError), refusals to overwrite and bad arguments become clean CLI errors."""
     from ..data import DatasetError
+    from ..outputs import OutputError
 
     try:
         return fn(*args, **kw)
+    except OutputError as e:  # the output folder: bad usage, checked before the work
+        raise click.UsageError(str(e)) from None
     except (DatasetError, FileExistsError, ValueError) as e:
         raise click.ClickException(str(e)) from None
 
@@ -69,9 +72,13 @@ def show_cmd(dataset_arg: str, index: int, out: str, split: str | None) -> None:
 
     from ..data.draw import show_frame
 
+    if Path(out).suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise click.BadParameter(f"{out!r} needs a .png or .jpg name", param_hint="--out")
     ds = _open_dataset(dataset_arg, split)
     if not 0 <= index < len(ds):
         raise click.BadParameter(f"{index} is not in 0..{len(ds) - 1}", param_hint="--frame")
+    if Path(out).exists():
+        raise click.BadParameter(f"{out} exists; refusing to overwrite it", param_hint="--out")
     img = _run_user_step(show_frame, ds[index])
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     if not cv2.imwrite(str(out), cv2.cvtColor(img, cv2.COLOR_RGB2BGR)):

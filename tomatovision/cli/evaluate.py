@@ -18,12 +18,14 @@ def _common(f):
                      help="Score with the ground-truth masks or a model's predictions matched by mask IoU >= 0.5."),
         click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output folder."),
         click.option("--seed", default=0, show_default=True, help="Seed of the bootstrap and the estimators."),
-        click.option("--resamples", default=2000, show_default=True, help="Bootstrap resamples."),
-        click.option("--limit", default=None, type=int, help="Only the first N frames (quick looks)."),
+        click.option("--resamples", default=2000, show_default=True, type=click.IntRange(100),
+                     help="Bootstrap resamples (>= 100)."),
+        click.option("--limit", default=None, type=click.IntRange(1), help="Only the first N frames (quick looks)."),
         click.option("--score-threshold", default=None, type=float,
                      help="Prediction score threshold for --masks MODEL (default: the model's own)."),
         click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures."),
         click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar."),
+        click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole)."),
     ]
     for o in reversed(opts):
         f = o(f)
@@ -38,20 +40,29 @@ def _split_list(value: str, known: tuple[str, ...], name: str) -> tuple[str, ...
     return items
 
 
-def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, progress) -> None:
-    from pathlib import Path
-
+def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, progress, overwrite=False) -> None:
     from ..data import DatasetError
     from ..evaluation import MasksUnavailable, run
+    from ..outputs import OutputError, atomic_dir
+
+    from ..data.cards import resolve
 
     try:
-        (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
-                     progress=progress, score_threshold=score_threshold)
-    except MasksUnavailable as e:
-        raise click.UsageError(str(e)) from None
+        source = resolve(data)
     except DatasetError as e:
         raise click.ClickException(str(e)) from None
-    paths = res.save(Path(out), plots=plots)
+    try:
+        with atomic_dir(out, overwrite, inputs=(source,)) as tmp:  # checked first; renamed into place when whole
+            try:
+                (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
+                             progress=progress, score_threshold=score_threshold)
+            except MasksUnavailable as e:
+                raise click.UsageError(str(e)) from None
+            except DatasetError as e:
+                raise click.ClickException(str(e)) from None
+            paths = res.save(tmp, plots=plots)
+    except OutputError as e:
+        raise click.UsageError(str(e)) from None
     click.echo(str(res))
     t = res.timing
     if t.get("frames"):
@@ -65,26 +76,28 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
 @click.option("--methods", default=None,
               help="Comma-separated approach methods: ellipse (paper), ellipse-depth, sweep-3d (ours) "
                    "[default: every available one].")
-def approach_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, methods) -> None:
+def approach_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, overwrite,
+                 methods) -> None:
     """Approach-direction accuracy by peduncle category I / II / III, their mean and the confusion matrix."""
     from ..evaluation.approach import ApproachEvaluator, available_methods
 
     known = available_methods()
     chosen = known if methods is None else _split_list(methods, known, "--methods")
     ev = ApproachEvaluator(chosen, seed=seed, n_resamples=resamples)
-    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)
+    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress, overwrite)
 
 
 @evaluate.command("pose")
 @_common
 @click.option("--theta-modes", default="metric,eq7,eq2-pixels,conjugate,spheroid", show_default=True,
               help="Comma-separated theta modes (metric, eq7, eq2-pixels: eqs. 2 / 7; spheroid: ours).")
-def pose_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, theta_modes) -> None:
+def pose_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, overwrite,
+             theta_modes) -> None:
     """phi and theta errors (MAE, median, P90) of the elongated, well-visible fruits, per theta mode."""
     from ..evaluation.pose import MODES, PoseEvaluator
 
     ev = PoseEvaluator(_split_list(theta_modes, MODES, "--theta-modes"), seed=seed, n_resamples=resamples)
-    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)
+    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress, overwrite)
 
 
 @evaluate.command("position")
@@ -92,12 +105,12 @@ def pose_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, p
 @click.option("--methods", default="bbox-mean,cap-mean,sphere-lsq,sphere-ransac", show_default=True,
               help="Comma-separated position methods (bbox-mean = paper).")
 @click.option("--regions", default="mask,box", show_default=True, help="Comma-separated regions (mask, box).")
-def position_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, methods,
-                 regions) -> None:
+def position_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, overwrite,
+                 methods, regions) -> None:
     """Fruit-centre error (median, mean, RMSE, bias) per method x region and 10 cm bin, beside the noise floor."""
     from ..estimators.position import REGIONS
     from ..evaluation.position import METHODS, PositionEvaluator
 
     ev = PositionEvaluator(_split_list(methods, METHODS, "--methods"), _split_list(regions, REGIONS, "--regions"),
                            seed=seed, n_resamples=resamples)
-    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress)
+    _run(ev, data, split, masks, out, limit, score_threshold, plots, progress, overwrite)

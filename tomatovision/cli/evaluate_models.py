@@ -11,16 +11,27 @@ def _fmt(x) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
-def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress) -> None:
+def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
     from ..metrics.model_eval import evaluate_model
     from ..models import get
+    from ..outputs import OutputError, atomic_dir
+
+    from ..data.cards import resolve
 
     try:
-        m = get(model, weights=weights)
-        r = evaluate_model(m, data, split, out, task=task, threshold=threshold, progress=not no_progress,
-                           max_images=max_images)
-    except (DatasetError, ModelError, ValueError) as e:
+        source = resolve(data)
+    except DatasetError as e:
         raise click.ClickException(str(e)) from None
+    try:
+        with atomic_dir(out, overwrite, inputs=(source,)) as tmp:  # checked first; renamed into place when whole
+            try:
+                m = get(model, weights=weights)
+                r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=not no_progress,
+                                   max_images=max_images)
+            except (DatasetError, ModelError, ValueError) as e:
+                raise click.ClickException(str(e)) from None
+    except OutputError as e:
+        raise click.UsageError(str(e)) from None
     for t in ("bbox", "segm"):
         click.echo(f"{t}: AP {_fmt(r[t]['AP'])}  AP50 {_fmt(r[t]['AP50'])}  AP75 {_fmt(r[t]['AP75'])}")
         for c, v in r[t]["per_class"].items():
@@ -51,7 +62,8 @@ def _options(f):
         click.option("--threshold", default=None, type=click.FloatRange(0, 1),
                      help="operating score threshold (default: the model's)"),
         click.option("--max-images", default=None, type=click.IntRange(1), help="score only the first N images"),
-        click.option("--no-progress", is_flag=True),
+        click.option("--no-progress", is_flag=True, help="no progress bar"),
+        click.option("--overwrite", is_flag=True, help="replace a non-empty --out folder (whole)"),
     ]):
         f = opt(f)
     return f
@@ -59,13 +71,13 @@ def _options(f):
 
 @click.command("segmentation")
 @_options
-def segmentation(data, split, model, weights, out, threshold, max_images, no_progress) -> None:
+def segmentation(data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
     """Score a model's instance masks (and boxes); the operating point uses mask IoU."""
-    _run("segmentation", data, split, model, weights, out, threshold, max_images, no_progress)
+    _run("segmentation", data, split, model, weights, out, threshold, max_images, no_progress, overwrite)
 
 
 @click.command("detection")
 @_options
-def detection(data, split, model, weights, out, threshold, max_images, no_progress) -> None:
+def detection(data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
     """Score a model's boxes (and masks); the operating point uses box IoU."""
-    _run("detection", data, split, model, weights, out, threshold, max_images, no_progress)
+    _run("detection", data, split, model, weights, out, threshold, max_images, no_progress, overwrite)

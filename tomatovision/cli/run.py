@@ -24,7 +24,16 @@ def evaluate_all_cmd(config, workers, reports, run_id, progress) -> None:
         raise click.UsageError(str(e)) from None
     if workers:
         cfg["workers"] = workers
-    path, doc, errors = evaluate_all(cfg, reports, run_id, progress)
+    if run_id is not None and (not run_id or run_id in (".", "..") or "/" in run_id or "\\" in run_id):
+        raise click.BadParameter(f"{run_id!r} is not a folder name", param_hint="--run-id")
+    from ..data import DatasetError
+
+    try:
+        path, doc, errors = evaluate_all(cfg, reports, run_id, progress)
+    except FileExistsError as e:
+        raise click.UsageError(str(e)) from None
+    except (DatasetError, ConfigError) as e:
+        raise click.ClickException(str(e)) from None
     click.echo((path / "summary.txt").read_text())
     click.echo(f"report: {path / 'index.html'}")
     if errors:

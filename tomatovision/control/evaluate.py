@@ -173,7 +173,7 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
     metrics["paper"] = paper_beside(controller, set_name, metrics)
     metrics["environment"] = environment_record()
     if plots:
-        metrics["plots"] = example_plots(cfg, set_name, seed, out / "plots")
+        metrics["plots"] = [str(Path(q).relative_to(out)) for q in example_plots(cfg, set_name, seed, out / "plots")]
     for name in sweeps:
         n_sw = int(sweep_trials or min(trials, 60))
         metrics[f"sweep_{name}"] = sweep(cfg, set_name, name, n_sw, seed, out, workers=workers)

@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 
 import yaml
 
+from ..outputs import shared_mkdtemp
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 
@@ -37,9 +39,14 @@ def read_card(name: str) -> dict:
         card = yaml.safe_load(p.read_text())
     except yaml.YAMLError as e:
         raise DatasetError(p, "<yaml>", f"not valid YAML: {e}") from None
+    if not isinstance(card, dict):
+        raise DatasetError(p, "<yaml>", "a card must be a mapping (name, generator, seed, frames, splits)")
     for key in ("name", "generator", "seed", "frames", "splits"):
         if key not in card:
             raise DatasetError(p, key, "missing")
+    if not isinstance(card["name"], str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", card["name"]) \
+            or ".." in card["name"]:
+        raise DatasetError(p, "name", f"{card['name']!r} is not a dataset name (it names the cache folder)")
     card["_path"] = str(p)
     return card
 
@@ -74,17 +81,6 @@ def fingerprint_path(name: str) -> Path:
     """The card's reference fingerprint file (``fingerprint:`` in the card, default <name>.fingerprint.json.gz)."""
     card = read_card(name)
     return Path(card["_path"]).parent / card.get("fingerprint", f"{card['name']}.fingerprint.json.gz")
-
-
-def shared_mkdtemp(prefix: str, parent: Path) -> Path:
-    """A temporary folder whose mode follows the umask (0755 under umask 022), not mkdtemp's 0700."""
-    import tempfile
-
-    tmp = Path(tempfile.mkdtemp(prefix=prefix, dir=parent))
-    umask = os.umask(0)
-    os.umask(umask)
-    tmp.chmod(0o777 & ~umask)
-    return tmp
 
 
 def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, bool]:

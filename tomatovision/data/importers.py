@@ -17,7 +17,7 @@ import numpy as np
 from PIL import Image
 from pycocotools import mask as mask_utils
 
-from ..instances import CLASSES
+from ..instances import CLASSES, check_rle
 from .errors import DatasetError, Skip
 from .loader import load, read_coco_json
 from .schema import ANNOTATIONS, CATEGORIES, CATEGORY_ID, FORMAT_VERSION
@@ -96,13 +96,11 @@ def segmentation_to_rle(seg, h: int, w: int, file, fld: str) -> dict:
                 raise DatasetError(file, f"{fld}.counts", f"uncompressed RLE counts must be >= 0 and sum to {h * w}")
             rle = mask_utils.frPyObjects(seg, h, w)
         elif isinstance(counts, (str, bytes)):
-            rle = {"size": [h, w], "counts": counts.encode("ascii") if isinstance(counts, str) else counts}
             try:
-                ok = mask_utils.decode(rle).shape == (h, w) and int(mask_utils.area(rle)) <= h * w
-            except Exception:  # pycocotools raises bare errors on malformed strings
-                ok = False
-            if not ok:
-                raise DatasetError(file, f"{fld}.counts", "compressed RLE string cannot be decoded")
+                check_rle({"counts": counts}, h, w)
+            except ValueError as e:
+                raise DatasetError(file, f"{fld}.counts", f"compressed RLE string cannot be decoded: {e}") from None
+            rle = {"size": [h, w], "counts": counts.encode("ascii") if isinstance(counts, str) else counts}
         else:
             raise DatasetError(file, f"{fld}.counts", "must be an RLE string or a list of run lengths")
     else:

@@ -12,7 +12,7 @@ from PIL import Image
 
 from ..camera import CameraIntrinsics
 from ..frame import RGBDFrame
-from ..instances import CLASSES, Instance, Instances
+from ..instances import CLASSES, Instance, Instances, check_rle
 from ..labels import FruitLabel
 from .errors import DatasetError, Skip
 from .sample import Sample
@@ -124,9 +124,11 @@ def read_coco_json(path: Path, what: str) -> dict:
     if not path.is_file():
         raise DatasetError(path, "<file>", f"{what} not found")
     try:
-        doc = json.loads(path.read_text())
+        doc = json.loads(path.read_text(encoding="utf-8"))
     except (json.JSONDecodeError, UnicodeDecodeError) as e:
         raise DatasetError(path, "<json>", f"not valid JSON: {e}") from None
+    except RecursionError:
+        raise DatasetError(path, "<json>", "not valid JSON: nested too deeply") from None
     if not isinstance(doc, dict):
         raise DatasetError(path, "<json>", "top level must be an object")
     for key in ("images", "annotations", "categories"):
@@ -135,11 +137,13 @@ def read_coco_json(path: Path, what: str) -> dict:
     return doc
 
 
-def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Dataset:
+def load(path: str | Path, strict: bool = True, check_images: bool = True, allow_outside: bool = False) -> Dataset:
     """Load and validate a dataset folder (or its annotations.json).
 
     strict=True raises DatasetError on the first bad input; strict=False skips each bad image or
-    annotation and records it in ``Dataset.skipped`` (see ``Dataset.report()``).
+    annotation and records it in ``Dataset.skipped`` (see ``Dataset.report()``). Image files must lie inside the
+    image root (the folder, or ``info.image_root``): absolute names and '..' are refused unless
+    ``allow_outside``.
     """
     path = Path(path)
     ann_path = path if path.suffix == ".json" else path / ANNOTATIONS
@@ -157,6 +161,8 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Da
             raise DatasetError(file, field, msg)
         skipped.append(Skip(str(file), field, msg))
 
+    if not doc["images"]:
+        raise DatasetError(ann_path, "images", "empty: a dataset needs at least one image")
     images, seen = [], set()
     for k, rec in enumerate(doc["images"]):
         where = f"images[{k}]"
@@ -167,7 +173,7 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True) -> Da
             raise DatasetError(ann_path, f"{where}.id", f"duplicate image id {rec['id']}")
         seen.add(rec["id"])
         try:
-            _check_image(ann_path, where, rec, image_root, check_images)
+            _check_image(ann_path, where, rec, image_root, check_images, allow_outside)
         except DatasetError as e:
             fail(e.file, e.field, e.message)
             continue
@@ -227,7 +233,16 @@ def _categories(ann_path: Path, cats: list) -> dict[int, str]:
     return out
 
 
-def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_images: bool) -> None:
+def _check_confined(ann_path: Path, field: str, name: str, image_root: Path) -> None:
+    """A file name must name a file inside the image root: no absolute path, no '..' (links are followed)."""
+    p = Path(name)
+    if p.is_absolute() or ".." in p.parts or "\\" in name:
+        raise DatasetError(ann_path, field, f"{name!r} is not a path inside the dataset folder (absolute or '..'); "
+                                            f"load(..., allow_outside=True) reads such files")
+
+
+def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_images: bool,
+                 allow_outside: bool = False) -> None:
     for key in ("file_name", "width", "height"):
         if key not in rec:
             raise DatasetError(ann_path, f"{where}.{key}", "missing")
@@ -237,6 +252,8 @@ def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_
     for key in ("file_name", "depth_file"):
         if key in rec and not (isinstance(rec[key], str) and rec[key]):
             raise DatasetError(ann_path, f"{where}.{key}", f"must be a non-empty string, got {rec[key]!r}")
+        if key in rec and not allow_outside:
+            _check_confined(ann_path, f"{where}.{key}", rec[key], image_root)
     if "depth_file" in rec or "intrinsics" in rec:
         intr = rec.get("intrinsics")
         if not isinstance(intr, dict):
@@ -247,6 +264,11 @@ def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_
                 raise DatasetError(ann_path, f"{where}.intrinsics.{f}", f"missing or not a finite number: {v!r}")
             if f in ("fx", "fy", "depth_scale", "width", "height") and v <= 0:
                 raise DatasetError(ann_path, f"{where}.intrinsics.{f}", f"must be positive, got {v!r}")
+        for f, lo, hi in (("fx", 0, 100 * w), ("fy", 0, 100 * h), ("cx", -w, 2 * w), ("cy", -h, 2 * h),
+                          ("depth_scale", 0, 1.0)):  # beyond these no real camera; depth_scale: metres per unit
+            if not lo < intr[f] <= hi:
+                raise DatasetError(ann_path, f"{where}.intrinsics.{f}",
+                                   f"{intr[f]!r} is outside the plausible range ({lo:g}, {hi:g}]")
         if (intr["width"], intr["height"]) != (w, h):
             raise DatasetError(ann_path, f"{where}.intrinsics.width/height",
                                f"{intr['width']}x{intr['height']} differs from the image record's {w}x{h}")
@@ -305,11 +327,11 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
                                    f"run lengths must be >= 0 and sum to {h * w}")
             rle = mask_utils.frPyObjects(rle, h, w)
         elif isinstance(rle.get("counts"), str):
-            rle["counts"] = rle["counts"].encode("ascii")
             try:
-                mask_utils.decode(rle)
-            except ValueError:
-                raise DatasetError(ann_path, f"{where}.segmentation.counts", "malformed RLE string") from None
+                check_rle(rle, h, w)
+            except ValueError as e:
+                raise DatasetError(ann_path, f"{where}.segmentation.counts", f"malformed RLE string: {e}") from None
+            rle["counts"] = rle["counts"].encode("ascii")
         else:
             raise DatasetError(ann_path, f"{where}.segmentation.counts", "must be an RLE string or list")
     elif isinstance(seg, list) and seg:
@@ -327,6 +349,10 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
     if isinstance(rle["counts"], bytes):
         rle = {**rle, "counts": rle["counts"].decode("ascii")}
     a["_rle"] = rle
+    if "area" not in a:  # COCO's area ranges (small / medium / large) read it: the mask's, never the box's
+        a["area"] = int(mask_utils.area({**rle, "counts": rle["counts"].encode("ascii")}))
+    elif not (_is_num(a["area"]) and math.isfinite(a["area"]) and a["area"] >= 0):
+        raise DatasetError(ann_path, f"{where}.area", f"must be a finite number >= 0, got {a['area']!r}")
     if "fruit_3d" in a:
         try:
             lab = FruitLabel.from_dict(a["fruit_3d"])
@@ -335,6 +361,8 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
         for key in ("center", "semi_axes", "growth_axis"):
             if len(getattr(lab, key)) != 3 or not all(math.isfinite(x) for x in getattr(lab, key)):
                 raise DatasetError(ann_path, f"{where}.fruit_3d.{key}", "must be 3 finite numbers")
+        if min(lab.semi_axes) <= 0:
+            raise DatasetError(ann_path, f"{where}.fruit_3d.semi_axes", f"must be positive, got {list(lab.semi_axes)}")
         for key in ("phi_deg", "theta_deg", "visible_fraction", "distance_m", "radius_m", "peduncle_angle_deg"):
             v = getattr(lab, key)
             if not (_is_num(v) and math.isfinite(v)):

@@ -8,6 +8,7 @@ Images directly under ``images/`` (no split folder) have no split. Polygon verti
 from __future__ import annotations
 
 import os
+import re
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,11 +20,13 @@ import yaml
 from scipy.spatial import cKDTree
 
 from ..instances import CORE_CLASSES, decode_mask, encode_mask
+from ..outputs import atomic_dir
 from .errors import DatasetError, Skip
 from .importers import IMAGE_SUFFIXES, ImportReport, image_size, map_category, new_doc, rle_record, write_annotations
 from .schema import CATEGORY_ID
 
 DATA_YAML = "data.yaml"
+SPLIT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 def mask_to_polygon(mask: np.ndarray) -> np.ndarray | None:
@@ -79,7 +82,9 @@ def export_yolo_seg(dataset, out_dir: str | Path, classes: Sequence[str] = CORE_
     """Write a dataset (``Dataset`` or folder) in the ultralytics segmentation layout with ``data.yaml``.
 
     Class index = position in ``classes``; other classes are left out. ``splits`` None exports every image;
-    images without a split go directly under ``images/``. Images are symlinked (``link``) or copied.
+    images without a split go directly under ``images/``. Images are symlinked (``link``) or copied. The folder
+    is built beside ``out_dir`` and renamed into place (``tomatovision.outputs.atomic_dir``): a non-empty
+    ``out_dir`` needs ``overwrite`` (which replaces it whole) and may not overlap the dataset.
     """
     from .loader import Dataset, load
 
@@ -87,12 +92,28 @@ def export_yolo_seg(dataset, out_dir: str | Path, classes: Sequence[str] = CORE_
     unknown = [c for c in classes if c not in CATEGORY_ID]
     if unknown or not classes:
         raise ValueError(f"classes must be a non-empty subset of {list(CATEGORY_ID)}, got {list(classes)}")
-    out = Path(out_dir)
-    if (out / DATA_YAML).exists() and not overwrite:
-        raise FileExistsError(f"{out / DATA_YAML} exists; refusing to overwrite (pass overwrite=True)")
     recs = [r for r in ds.images if splits is None or r.get("split") in splits]
     if not recs:
         raise DatasetError(ds.annotations_path, "images[].split", f"no image in splits {list(splits or [])}")
+    for rec in recs:  # a split names a folder of the export: never a path
+        sub = rec.get("split")
+        if sub is not None and not (isinstance(sub, str) and SPLIT_NAME.fullmatch(sub) and ".." not in sub):
+            raise DatasetError(ds.annotations_path, f"images[id={rec['id']}].split",
+                               f"{sub!r} is not a split name (letters, digits, '_', '-', '.'; no path)")
+    final = Path(out_dir).absolute()
+    named = sorted({r["split"] for r in recs if r.get("split")})
+    data = {"path": str(final), **{s: f"images/{s}" for s in named}}
+    if not named:
+        data.update(train="images", val="images")
+    data["names"] = {i: c for i, c in enumerate(classes)}
+    with atomic_dir(final, overwrite, inputs=(ds.root, ds.image_root)) as out:
+        report = _write_yolo(ds, recs, out, classes, link)
+        (out / DATA_YAML).write_text(yaml.safe_dump(data, sort_keys=False))
+    report.root = final
+    return report
+
+
+def _write_yolo(ds, recs: list[dict], out: Path, classes: Sequence[str], link: bool) -> ExportReport:
     index = {c: i for i, c in enumerate(classes)}
     report = ExportReport(out, {}, {c: 0 for c in classes})
     for rec in recs:
@@ -121,12 +142,6 @@ def export_yolo_seg(dataset, out_dir: str | Path, classes: Sequence[str] = CORE_
         (lbl_dir / f"{dst.stem}.txt").write_text("".join(f"{ln}\n" for ln in lines))
         key = sub or "(none)"
         report.images[key] = report.images.get(key, 0) + 1
-    named = sorted({r["split"] for r in recs if r.get("split")})
-    data = {"path": str(out.resolve()), **{s: f"images/{s}" for s in named}}
-    if not named:
-        data.update(train="images", val="images")
-    data["names"] = {i: c for i, c in enumerate(classes)}
-    (out / DATA_YAML).write_text(yaml.safe_dump(data, sort_keys=False))
     return report
 
 

@@ -65,6 +65,10 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
     if needs_depth and not ds.has_depth:
         raise DatasetError(ds.annotations_path, "images[].depth_file", "pose and position need depth images; "
                            "some images of this dataset have none")
+    if not any("fruit_3d" in a for r in ds.images for a in ds.anns.get(r["id"], [])):
+        raise DatasetError(ds.annotations_path, "annotations[].fruit_3d", "no fruit in this split has a 3D label; "
+                           "the estimator evaluations score against them (RGB-only datasets: evaluate "
+                           "segmentation|detection)")
     model, source = None, "gt"
     if not (isinstance(masks, str) and masks == "gt"):
         model = load_model(masks) if isinstance(masks, str) else masks

@@ -1,6 +1,7 @@
 """Generate a labelled RGB-D dataset from procedural scenes (``tomatovision synth``)."""
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -13,6 +14,8 @@ from ..frame import RGBDFrame
 from ..instances import Instance, Instances
 from ..data.writer import DatasetWriter
 from ..parallel import pool
+from ..outputs import atomic_dir
+from ..data.schema import ANNOTATIONS
 from .labels import fruit_label
 from .noise import DepthNoiseModel
 from .render import render
@@ -79,8 +82,20 @@ def assign_splits(n: int, fractions: dict[str, float], seed: int) -> list[str]:
 def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
              splits: dict[str, float] | None = None, workers: int | None = None, z_range=(0.15, 0.8),
              noise_scale: float = 1.0, progress: bool = True, info: dict | None = None) -> Path:
-    """Write ``frames`` labelled RGB-D frames to ``out`` (refuses to overwrite an existing dataset)."""
+    """Write ``frames`` labelled RGB-D frames to ``out``: built beside it and renamed into place; an existing
+    non-empty ``out`` is refused (FileExistsError)."""
     CameraIntrinsics.from_model(camera)  # validates the name
+    if not math.isfinite(noise_scale) or noise_scale < 0:
+        raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale!r}")
+    if int(frames) < 1:
+        raise ValueError(f"frames must be >= 1, got {frames!r}")
+    with atomic_dir(out) as tmp:
+        _generate(tmp, frames, seed, camera, splits, workers, z_range, noise_scale, progress, info)
+    return Path(out) / ANNOTATIONS
+
+
+def _generate(out: Path, frames: int, seed: int, camera: str, splits, workers, z_range, noise_scale: float,
+              progress: bool, info: dict | None) -> Path:
     splits = splits or {"train": 0.7, "val": 0.15, "test": 0.15}
     split_of = assign_splits(frames, splits, seed)
     meta = {"generator": "tomatovision.synth", "version": __version__, "seed": seed, "camera": camera,

@@ -33,8 +33,14 @@ def export(data, out: Path, val_data=None) -> Path:
         export_yolo_seg(load(resolve(data)), out, classes=CLASSES, splits=["train", "val"], link=True,
                         overwrite=True)
         return out / DATA_YAML
+    import shutil
+
     export_yolo_seg(load(resolve(data)), out, classes=CLASSES, splits=["train"], link=True, overwrite=True)
-    export_yolo_seg(load(resolve(val_data)), out, classes=CLASSES, splits=["val"], link=True, overwrite=True)
+    val_dir = out.with_name(f".{out.name}.val")  # each export replaces its folder whole: val goes beside, then in
+    export_yolo_seg(load(resolve(val_data)), val_dir, classes=CLASSES, splits=["val"], link=True, overwrite=True)
+    for sub in ("images", "labels"):
+        shutil.move(str(val_dir / sub / "val"), str(out / sub / "val"))
+    shutil.rmtree(val_dir)
     spec = {"path": str(out.resolve()), "train": "images/train", "val": "images/val",
             "names": dict(enumerate(CLASSES))}
     (out / DATA_YAML).write_text(yaml.safe_dump(spec, sort_keys=False))

@@ -1,0 +1,320 @@
+"""A corpus of bad and hostile inputs: each case mutates a small dataset (or passes a bad argument), runs one
+command and checks the exit code (1 bad data, 2 bad usage, 0 a documented acceptance), the words the message
+must contain (file and field), that no traceback reached the user, that no input changed and that nothing
+appeared outside --out."""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import pytest
+from click.testing import CliRunner
+
+from tomatovision.cli import main
+
+from conftest import write_tiny_dataset  # tests/ is on sys.path (rootdir conftest)
+
+ANN = "annotations.json"
+
+
+@dataclass
+class Case:
+    name: str
+    args: list[str]  # {ds}: the mutated dataset, {out}: a fresh output path, {tmp}: the case folder
+    code: int
+    words: tuple[str, ...] = ()
+    edit: Callable[[dict], None] | None = None  # mutates annotations.json
+    files: Callable[[Path, Path], None] | None = None  # (dataset, case folder): other set-up
+    out_may_exist: bool = False
+
+
+def _img(d, k=0):
+    return d["images"][k]
+
+
+def _ann(d, k=0):
+    return d["annotations"][k]
+
+
+def _fruit(d):
+    return next(a for a in d["annotations"] if "fruit_3d" in a)
+
+
+def _set(path: str, value) -> Callable[[dict], None]:
+    """An edit setting a dotted path (images.0.width) to value; value DELETE removes the key."""
+
+    def edit(d):
+        keys = [int(k) if k.isdigit() else k for k in path.split(".")]
+        obj = d
+        for k in keys[:-1]:
+            obj = obj[k]
+        if value is DELETE:
+            del obj[keys[-1]]
+        else:
+            obj[keys[-1]] = value
+    return edit
+
+
+DELETE = object()
+INFO = ["dataset", "info", "{ds}"]
+EVAL = ["evaluate", "approach", "--data", "{ds}", "--split", "all", "--out", "{out}", "--no-plots", "--no-progress",
+        "--resamples", "100"]
+
+
+def _rewrite(text: str | bytes) -> Callable[[Path, Path], None]:
+    def files(ds, tmp):
+        (ds / ANN).write_bytes(text.encode() if isinstance(text, str) else text)
+    return files
+
+
+def _short_rle(d):
+    from tomatovision.instances import encode_mask
+    import numpy as np
+
+    m = np.zeros((72, 95), bool)  # one column short of the 72 x 96 image: well-formed, but 72 runs too few
+    m[10:20, 10:20] = True
+    _ann(d)["segmentation"]["counts"] = encode_mask(m)["counts"]
+
+
+CASES = [
+    # ---- the annotations file itself
+    Case("json-invalid", INFO, 1, (ANN, "<json>"), files=_rewrite("{not json")),
+    Case("json-top-list", INFO, 1, (ANN, "<json>", "object"), files=_rewrite("[]")),
+    Case("json-deep", INFO, 1, (ANN, "nested too deeply"), files=_rewrite("[" * 200_000 + "]" * 200_000)),
+    Case("json-not-utf8", INFO, 1, (ANN, "<json>"), files=_rewrite(b'{"images": "\xff\xfe"}')),
+    Case("json-missing", INFO, 1, (ANN,), files=lambda ds, tmp: (ds / ANN).unlink()),
+    Case("images-not-list", INFO, 1, (ANN, "images"), edit=_set("images", {})),
+    Case("annotations-not-list", INFO, 1, (ANN, "annotations"), edit=_set("annotations", None)),
+    Case("categories-not-list", INFO, 1, (ANN, "categories"), edit=_set("categories", "fruit")),
+    Case("images-empty", INFO, 1, (ANN, "images", "empty"), edit=_set("images", [])),
+    Case("info-not-object", INFO, 1, (ANN, "info"), edit=_set("info", [1])),
+    Case("info-image-root-number", INFO, 1, (ANN, "info"), edit=_set("info.image_root", 5)),
+    # ---- image records
+    Case("image-id-missing", INFO, 1, (ANN, "images[0].id"), edit=_set("images.0.id", DELETE)),
+    Case("image-id-string", INFO, 1, (ANN, "images[0].id"), edit=_set("images.0.id", "1")),
+    Case("image-id-duplicate", INFO, 1, (ANN, "duplicate image id"), edit=_set("images.1.id", 1)),
+    Case("width-negative", INFO, 1, (ANN, "images[0].width/height"), edit=_set("images.0.width", -96)),
+    Case("width-string", INFO, 1, (ANN, "images[0].width/height"), edit=_set("images.0.width", "96")),
+    Case("height-zero", INFO, 1, (ANN, "images[0].width/height"), edit=_set("images.0.height", 0)),
+    Case("file-name-missing", INFO, 1, (ANN, "images[0].file_name"), edit=_set("images.0.file_name", DELETE)),
+    Case("file-name-empty", INFO, 1, (ANN, "images[0].file_name"), edit=_set("images.0.file_name", "")),
+    Case("file-name-number", INFO, 1, (ANN, "images[0].file_name"), edit=_set("images.0.file_name", 3)),
+    Case("file-name-absolute", INFO, 1, (ANN, "images[0].file_name", "inside the dataset"),
+         edit=_set("images.0.file_name", "/etc/hostname")),
+    Case("file-name-dotdot", INFO, 1, (ANN, "images[0].file_name", "inside the dataset"),
+         edit=_set("images.0.file_name", "../ds/rgb/000001.png")),
+    Case("depth-file-dotdot", INFO, 1, (ANN, "images[0].depth_file", "inside the dataset"),
+         edit=_set("images.0.depth_file", "depth/../../x.png")),
+    Case("image-file-absent", INFO, 1, ("000001.png", "file_name", "not found"),
+         files=lambda ds, tmp: (ds / "rgb" / "000001.png").unlink()),
+    Case("image-file-corrupt", INFO, 1, ("000001.png", "file_name"),
+         files=lambda ds, tmp: (ds / "rgb" / "000001.png").write_bytes(b"\x89PNG garbage")),
+    Case("image-file-wrong-size", INFO, 1, ("000001.png", "file_name"),
+         files=lambda ds, tmp: shutil.copy(Path(__file__).parents[1] / "docs" / "images" / "dataset-show.png",
+                                           ds / "rgb" / "000001.png")),
+    Case("depth-file-absent", INFO, 1, ("000001.png", "depth_file"),
+         files=lambda ds, tmp: (ds / "depth" / "000001.png").unlink()),
+    Case("depth-file-is-rgb", INFO, 1, ("000001.png", "depth_file"),
+         files=lambda ds, tmp: shutil.copy(ds / "rgb" / "000001.png", ds / "depth" / "000001.png")),
+    Case("intrinsics-missing", INFO, 1, (ANN, "images[0].intrinsics"), edit=_set("images.0.intrinsics", DELETE)),
+    Case("intrinsics-list", INFO, 1, (ANN, "images[0].intrinsics"), edit=_set("images.0.intrinsics", [1, 2])),
+    *[Case(f"intrinsics-{f}-missing", INFO, 1, (ANN, f"images[0].intrinsics.{f}"),
+           edit=_set(f"images.0.intrinsics.{f}", DELETE)) for f in ("fx", "fy", "cx", "cy", "depth_scale")],
+    *[Case(f"intrinsics-{f}-string", INFO, 1, (ANN, f"images[0].intrinsics.{f}"),
+           edit=_set(f"images.0.intrinsics.{f}", "100")) for f in ("fx", "fy", "cx", "cy")],
+    *[Case(f"intrinsics-{f}-nan", INFO, 1, (ANN, f"images[0].intrinsics.{f}"),
+           edit=_set(f"images.0.intrinsics.{f}", float("nan"))) for f in ("fx", "cx", "depth_scale")],
+    *[Case(f"intrinsics-{f}-negative", INFO, 1, (ANN, f"images[0].intrinsics.{f}"),
+           edit=_set(f"images.0.intrinsics.{f}", -1.0)) for f in ("fx", "fy", "depth_scale")],
+    Case("intrinsics-depth-scale-huge", INFO, 1, (ANN, "images[0].intrinsics.depth_scale", "plausible"),
+         edit=_set("images.0.intrinsics.depth_scale", 1e300)),
+    Case("intrinsics-cx-far-outside", INFO, 1, (ANN, "images[0].intrinsics.cx", "plausible"),
+         edit=_set("images.0.intrinsics.cx", -1e9)),
+    Case("intrinsics-fx-absurd", INFO, 1, (ANN, "images[0].intrinsics.fx", "plausible"),
+         edit=_set("images.0.intrinsics.fx", 1e12)),
+    Case("intrinsics-size-mismatch", INFO, 1, (ANN, "images[0].intrinsics.width/height"),
+         edit=_set("images.0.intrinsics.width", 95)),
+    # ---- categories
+    Case("category-duplicate-id", INFO, 1, (ANN, "categories"),
+         edit=lambda d: d["categories"].append(dict(d["categories"][0]))),
+    Case("category-id-string", INFO, 1, (ANN, "categories"), edit=_set("categories.0.id", "1")),
+    # ---- annotations
+    Case("ann-id-missing", INFO, 1, (ANN, "annotations[0].id"), edit=_set("annotations.0.id", DELETE)),
+    Case("ann-id-duplicate", INFO, 1, (ANN, "duplicate annotation id"), edit=_set("annotations.1.id", 1)),
+    Case("ann-image-dangling", INFO, 1, (ANN, "image_id", "no image with id 99"),
+         edit=_set("annotations.0.image_id", 99)),
+    Case("ann-category-unknown", INFO, 1, (ANN, "category_id", "unknown category id 42"),
+         edit=_set("annotations.0.category_id", 42)),
+    Case("ann-category-bool", INFO, 1, (ANN, "category_id"), edit=_set("annotations.0.category_id", True)),
+    Case("bbox-missing", INFO, 1, (ANN, "bbox"), edit=_set("annotations.0.bbox", DELETE)),
+    Case("bbox-short", INFO, 1, (ANN, "bbox"), edit=_set("annotations.0.bbox", [1, 2, 3])),
+    Case("bbox-strings", INFO, 1, (ANN, "bbox"), edit=_set("annotations.0.bbox", ["1", "2", "3", "4"])),
+    Case("bbox-negative-size", INFO, 1, (ANN, "bbox", "negative"), edit=_set("annotations.0.bbox", [1, 1, -5, 5])),
+    Case("bbox-nan", INFO, 1, (ANN, "bbox"), edit=_set("annotations.0.bbox", [1, 1, float("nan"), 5])),
+    Case("bbox-outside", INFO, 1, (ANN, "bbox", "outside"), edit=_set("annotations.0.bbox", [90, 60, 30, 30])),
+    Case("area-negative", INFO, 1, (ANN, "annotations[0](id=1).area"), edit=_set("annotations.0.area", -4)),
+    Case("area-string", INFO, 1, (ANN, "area"), edit=_set("annotations.0.area", "big")),
+    Case("area-nan", INFO, 1, (ANN, "area"), edit=_set("annotations.0.area", float("nan"))),
+    Case("segmentation-missing", INFO, 1, (ANN, "segmentation"), edit=_set("annotations.0.segmentation", DELETE)),
+    Case("segmentation-number", INFO, 1, (ANN, "segmentation"), edit=_set("annotations.0.segmentation", 3)),
+    Case("rle-size-mismatch", INFO, 1, (ANN, "segmentation.size"),
+         edit=_set("annotations.0.segmentation.size", [10, 10])),
+    Case("rle-short-string", INFO, 1, (ANN, "segmentation.counts", "sum to"), edit=_short_rle),
+    Case("rle-non-ascii", INFO, 1, (ANN, "segmentation.counts"),
+         edit=_set("annotations.0.segmentation.counts", "ab\u00e9c")),
+    Case("rle-bad-chars", INFO, 1, (ANN, "segmentation.counts"),
+         edit=_set("annotations.0.segmentation.counts", "~~~~")),
+    Case("rle-truncated", INFO, 1, (ANN, "segmentation.counts"),
+         edit=_set("annotations.0.segmentation.counts", "hR18n1")),
+    Case("rle-empty-string", INFO, 1, (ANN, "segmentation.counts"),
+         edit=_set("annotations.0.segmentation.counts", "")),
+    Case("rle-counts-number", INFO, 1, (ANN, "segmentation.counts"),
+         edit=_set("annotations.0.segmentation.counts", 12)),
+    Case("rle-list-wrong-sum", INFO, 1, (ANN, "segmentation.counts", "sum to"),
+         edit=_set("annotations.0.segmentation.counts", [10, 20, 30])),
+    Case("rle-list-negative", INFO, 1, (ANN, "segmentation.counts"),
+         edit=_set("annotations.0.segmentation.counts", [-1, 6913])),
+    Case("polygon-odd", INFO, 1, (ANN, "segmentation", "polygon"),
+         edit=_set("annotations.0.segmentation", [[1, 2, 3, 4, 5, 6, 7]])),
+    Case("polygon-short", INFO, 1, (ANN, "segmentation", "polygon"),
+         edit=_set("annotations.0.segmentation", [[1, 2, 3, 4]])),
+    Case("polygon-outside", INFO, 1, (ANN, "segmentation", "outside"),
+         edit=_set("annotations.0.segmentation", [[1, 2, 300, 4, 5, 60]])),
+    Case("polygon-nan", INFO, 1, (ANN, "segmentation"),
+         edit=_set("annotations.0.segmentation", [[1, 2, float("nan"), 4, 5, 6]])),
+    Case("fruit-id-string", INFO, 1, (ANN, "fruit_id"), edit=_set("annotations.0.fruit_id", "1")),
+    Case("score-nan", INFO, 1, (ANN, "score"), edit=_set("annotations.0.score", float("nan"))),
+    # ---- 3D fruit labels
+    Case("fruit3d-center-short", INFO, 1, (ANN, "fruit_3d"), edit=lambda d: _fruit(d)["fruit_3d"].update(center=[0, 0])),
+    Case("fruit3d-center-nan", INFO, 1, (ANN, "fruit_3d.center"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(center=[0, float("nan"), 0.3])),
+    Case("fruit3d-semi-axes-zero", INFO, 1, (ANN, "fruit_3d.semi_axes", "positive"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(semi_axes=[0.03, 0.0, 0.03])),
+    Case("fruit3d-semi-axes-negative", INFO, 1, (ANN, "fruit_3d.semi_axes", "positive"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(semi_axes=[-0.03, 0.03, 0.03])),
+    Case("fruit3d-phi-nan", INFO, 1, (ANN, "fruit_3d.phi_deg"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(phi_deg=float("nan"))),
+    Case("fruit3d-phi-string", INFO, 1, (ANN, "fruit_3d"), edit=lambda d: _fruit(d)["fruit_3d"].update(phi_deg="x")),
+    Case("fruit3d-approach-unknown", INFO, 1, (ANN, "fruit_3d", "approach"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(approach="up")),
+    Case("fruit3d-category-unknown", INFO, 1, (ANN, "fruit_3d", "category"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(category="IV")),
+    Case("fruit3d-missing-key", INFO, 1, (ANN, "fruit_3d"), edit=lambda d: _fruit(d)["fruit_3d"].pop("center")),
+    Case("fruit3d-id-mismatch", INFO, 1, (ANN, "fruit_3d.fruit_id"),
+         edit=lambda d: _fruit(d)["fruit_3d"].update(fruit_id=999)),
+    Case("fruit3d-not-object", INFO, 1, (ANN, "fruit_3d"), edit=lambda d: _fruit(d).update(fruit_3d=[1, 2])),
+    # ---- bad arguments (exit 2)
+    Case("limit-zero", EVAL + ["--limit", "0"], 2, ("--limit",)),
+    Case("limit-negative", EVAL + ["--limit", "-1"], 2, ("--limit",)),
+    Case("resamples-zero", [*EVAL[:-2], "--resamples", "0"], 2, ("--resamples",)),
+    Case("methods-unknown", EVAL + ["--methods", "magic"], 2, ("--methods", "magic")),
+    Case("split-unknown", ["evaluate", "approach", "--data", "{ds}", "--split", "nope", "--out", "{out}"], 1,
+         (ANN, "split", "nope")),
+    Case("masks-unknown-model", EVAL + ["--masks", "no-such-model"], 2, ("no-such-model",)),
+    Case("eval-out-not-empty", EVAL, 2, ("not empty", "--overwrite"),
+         files=lambda ds, tmp: ((tmp / "out").mkdir(), (tmp / "out" / "metrics.json").write_text("{}")),
+         out_may_exist=True),
+    Case("eval-out-is-a-file", EVAL, 2, ("--out", "is a file"), files=lambda ds, tmp: (tmp / "out").write_text("x"),
+         out_may_exist=True),
+    Case("eval-out-inside-dataset", [*EVAL[:7], "{ds}/report", *EVAL[8:]], 2, ("overlaps the input",)),
+    Case("eval-out-is-the-dataset", [*EVAL[:7], "{ds}", *EVAL[8:], "--overwrite"], 2, ("overlaps the input",)),
+    Case("eval-unknown-data", ["evaluate", "pose", "--data", "{tmp}/none", "--out", "{out}"], 1,
+         ("no dataset card named",)),
+    Case("show-out-no-extension", ["dataset", "show", "{ds}", "--frame", "0", "--out", "{tmp}/x"], 2, ("--out", ".png")),
+    Case("show-frame-out-of-range", ["dataset", "show", "{ds}", "--frame", "5", "--out", "{out}.png"], 2, ("0..1",)),
+    Case("build-unknown-card", ["dataset", "build", "no-such-card"], 1, ("no dataset card named",)),
+    Case("build-card-path-traversal", ["dataset", "build", "../../etc/passwd"], 1, ("no dataset card named",)),
+    Case("synth-out-not-empty", ["synth", "--out", "{ds}", "--frames", "1"], 2, ("not empty",)),
+    Case("synth-noise-nan", ["synth", "--out", "{out}", "--frames", "1", "--noise-scale", "nan"], 2,
+         ("--noise-scale",)),
+    Case("synth-frames-zero", ["synth", "--out", "{out}", "--frames", "0"], 2, ("--frames",)),
+    Case("verify-no-card", ["dataset", "verify", "{ds}"], 2, ("--against",)),
+    Case("verify-bad-fingerprint", ["dataset", "verify", "{ds}", "--against", "{tmp}/fp.json"], 1,
+         ("fp.json", "fingerprint_version"), files=lambda ds, tmp: (tmp / "fp.json").write_text('{"a": 1}')),
+    Case("evaluate-all-bad-config", ["evaluate", "all", "--config", "{tmp}/c.toml", "--out", "{out}"], 2,
+         ("c.toml", "<encoding>"), files=lambda ds, tmp: (tmp / "c.toml").write_bytes(b"data = '\xff'")),
+    Case("evaluate-all-unknown-key", ["evaluate", "all", "--config", "{tmp}/c.toml", "--out", "{out}"], 2,
+         ("c.toml", "nonsense", "unknown key"), files=lambda ds, tmp: (tmp / "c.toml").write_text("nonsense = 1\n")),
+    Case("evaluate-all-run-id-path", ["evaluate", "all", "--run-id", "../x", "--out", "{out}"], 2, ("--run-id",)),
+    # ---- export: the split is a folder name, never a path; never into its own source
+    Case("export-split-dotdot", ["dataset", "export", "yolo", "{ds}", "--out", "{out}"], 1,
+         (ANN, "split", "not a split name"), edit=_set("images.0.split", "../../../ds/rgb")),
+    Case("export-split-absolute", ["dataset", "export", "yolo", "{ds}", "--out", "{out}"], 1,
+         (ANN, "split", "not a split name"), edit=_set("images.0.split", "/tmp/evil")),
+    Case("export-into-source", ["dataset", "export", "yolo", "{ds}", "--out", "{ds}/rgb", "--overwrite"], 2,
+         ("overlaps the input",)),
+    Case("export-over-source", ["dataset", "export", "yolo", "{ds}/sub", "--out", "{ds}", "--overwrite"], 2,
+         ("overlaps the input",),
+         files=lambda ds, tmp: (shutil.copytree(ds, ds / "sub"))),
+    Case("export-out-not-empty", ["dataset", "export", "yolo", "{ds}", "--out", "{tmp}/y"], 2, ("not empty",),
+         files=lambda ds, tmp: ((tmp / "y").mkdir(), (tmp / "y" / "keep.txt").write_text("mine"))),
+    # ---- estimator evaluations on data that cannot answer
+    Case("approach-rgb-only", EVAL, 1, (ANN, "fruit_3d", "3D label"),
+         edit=lambda d: [a.pop("fruit_3d", None) for a in d["annotations"]]),
+    Case("position-no-depth", ["evaluate", "position", "--data", "{ds}", "--split", "all", "--out", "{out}"], 1,
+         (ANN, "depth"), edit=lambda d: [r.pop("depth_file") for r in d["images"]]),
+    # ---- accepted as valid (documented)
+    Case("area-missing-taken-from-mask", INFO, 0, ("images: 2",), edit=_set("annotations.0.area", DELETE)),
+    Case("unknown-extra-field-kept", INFO, 0, ("images: 2",), edit=_set("annotations.0.note", "hand-checked")),
+]
+
+
+def tree(root: Path, skip: Path | None = None) -> dict[str, str]:
+    """relative path -> sha256 of the content (or the link target) of everything below root, skip excluded."""
+    out = {}
+    for p in sorted(root.rglob("*")):
+        if skip is not None and (p == skip or skip in p.parents):
+            continue
+        rel = str(p.relative_to(root))
+        if p.is_symlink():
+            out[rel] = "link:" + str(p.readlink())
+        elif p.is_file():
+            out[rel] = hashlib.sha256(p.read_bytes()).hexdigest()
+        else:
+            out[rel] = "dir"
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    root = tmp_path_factory.mktemp("tiny") / "ds"
+    write_tiny_dataset(root)
+    return root
+
+
+def test_the_corpus_is_large_and_named_uniquely():
+    assert len(CASES) >= 100 and len({c.name for c in CASES}) == len(CASES)
+
+
+@pytest.mark.parametrize("case", CASES, ids=[c.name for c in CASES])
+def test_hostile_input(case: Case, tiny, tmp_path, monkeypatch):
+    monkeypatch.setenv("TOMATOVISION_CACHE", str(tmp_path.parent / f"{tmp_path.name}-cache"))
+    ds = tmp_path / "ds"
+    shutil.copytree(tiny, ds)
+    if case.edit is not None:
+        doc = json.loads((ds / ANN).read_text())
+        case.edit(doc)
+        (ds / ANN).write_text(json.dumps(doc))
+    if case.files is not None:
+        case.files(ds, tmp_path)
+    out = tmp_path / "out"
+    before = tree(tmp_path, skip=None if case.out_may_exist else out)
+    args = [a.format(ds=ds, out=out, tmp=tmp_path) for a in case.args]
+    r = CliRunner().invoke(main, args)
+    assert r.exception is None or isinstance(r.exception, SystemExit), f"traceback: {r.exception!r}\n{r.output}"
+    assert r.exit_code == case.code, r.output
+    for w in case.words:
+        assert w in r.output, f"{w!r} not in: {r.output}"
+    produced = {"out", "out.png"}
+    outs = [p for p in args if p.startswith(str(tmp_path))]
+    after = tree(tmp_path)
+    changed = {k for k in before if before[k] != after.get(k)}
+    new = {k for k in after if k not in before}
+    allowed = {k for k in new | changed for o in outs if str(tmp_path / k).startswith(o)} if case.code == 0 else set()
+    allowed |= {k for k in new if k.split("/")[0] in produced and case.code == 0}
+    assert not (changed - allowed), f"inputs changed: {sorted(changed - allowed)}"
+    assert not (new - allowed), f"files appeared outside --out: {sorted(new - allowed)[:5]}"
