@@ -80,6 +80,25 @@ def _short_rle(d):
     _ann(d)["segmentation"]["counts"] = encode_mask(m)["counts"]
 
 
+def _suite(baseline: str) -> Callable[[Path, Path], None]:
+    def files(ds, tmp):
+        (tmp / "s.toml").write_text(f'name = "s"\ndata = "{ds}"\nsplit = "all"\nbaseline = "b.json"\n'
+                                    '[estimators]\nmasks = ["gt"]\n[metrics]\n"a.b" = {direction = "higher"}\n')
+        (tmp / "b.json").write_text(baseline)
+    return files
+
+
+def _coco(edit) -> Callable[[Path, Path], None]:
+    """A plain COCO json of the dataset (file names relative to it), with one edit."""
+    def files(ds, tmp):
+        doc = json.loads((ds / ANN).read_text())
+        for a in doc["annotations"]:
+            a.pop("fruit_3d", None)
+        edit(doc)
+        (tmp / "c.json").write_text(json.dumps(doc))
+    return files
+
+
 CASES = [
     # ---- the annotations file itself
     Case("json-invalid", INFO, 1, (ANN, "<json>"), files=_rewrite("{not json")),
@@ -257,6 +276,30 @@ CASES = [
          edit=lambda d: [a.pop("fruit_3d", None) for a in d["annotations"]]),
     Case("position-no-depth", ["evaluate", "position", "--data", "{ds}", "--split", "all", "--out", "{out}"], 1,
          (ANN, "depth"), edit=lambda d: [r.pop("depth_file") for r in d["images"]]),
+    # ---- regression suites and baselines: checked before any stage runs
+    *[Case(f"regress-baseline-{name}", ["regress", "{tmp}/s.toml"], 2, ("b.json", word), files=_suite(body))
+      for name, body, word in (("empty-metrics", '{"metrics": {}}', "empty"), ("list", "[1, 2]", "object"),
+                               ("number", "3", "object"), ("strings", '{"metrics": {"a.b": {"expected": "x", '
+                                                                     '"direction": "higher", "allowed": "y"}}}',
+                                                          "finite number"),
+                               ("missing-suite-metric", '{"metrics": {"other": {"expected": 1, "direction": '
+                                                        '"higher", "allowed": 0}}}', "lacks"),
+                               ("bad-direction", '{"metrics": {"a.b": {"expected": 1, "direction": "up", '
+                                                 '"allowed": 0}}}', "direction"),
+                               ("negative-allowed", '{"metrics": {"a.b": {"expected": 1, "direction": "higher", '
+                                                    '"allowed": -1}}}', "allowed"))],
+    Case("regress-suite-not-utf8", ["regress", "{tmp}/s.toml"], 2, ("s.toml", "<encoding>"),
+         files=lambda ds, tmp: (tmp / "s.toml").write_bytes(b"name = '\xff'")),
+    Case("evaluate-all-run-id-exists", ["evaluate", "all", "--run-id", "r1", "--out", "{out}"], 2, ("exists",),
+         files=lambda ds, tmp: (tmp / "out" / "r1").mkdir(parents=True), out_may_exist=True),
+    # ---- importers share the loader's checks; lenient mode counts what it skips
+    Case("import-coco-short-rle", ["dataset", "import", "coco", "--json", "{tmp}/c.json", "--images", "{ds}",
+                                   "--out", "{out}"], 1, ("c.json", "counts", "sum to"), files=_coco(_short_rle)),
+    Case("import-coco-short-rle-lenient", ["dataset", "import", "coco", "--json", "{tmp}/c.json", "--images", "{ds}",
+                                           "--out", "{out}", "--lenient"], 0, ("1 skipped",), files=_coco(_short_rle)),
+    Case("import-coco-non-ascii-lenient", ["dataset", "import", "coco", "--json", "{tmp}/c.json", "--images",
+                                           "{ds}", "--out", "{out}", "--lenient"], 0, ("1 skipped",),
+         files=_coco(_set("annotations.0.segmentation.counts", "\u00e9\u00e9"))),
     # ---- accepted as valid (documented)
     Case("area-missing-taken-from-mask", INFO, 0, ("images: 2",), edit=_set("annotations.0.area", DELETE)),
     Case("unknown-extra-field-kept", INFO, 0, ("images: 2",), edit=_set("annotations.0.note", "hand-checked")),

@@ -42,3 +42,39 @@ def test_malformed_manifest(tmp_path):
         W.read_manifest(tmp_path)
     with pytest.raises(W.WeightsError, match="missing"):
         W.write_entry({"name": "x"}, tmp_path)
+
+
+def test_a_copy_of_a_shipped_checkpoint_gets_its_manifest_checks(tmp_path):
+    """--weights PATH: a file whose sha256 is a manifest entry's is that entry (operating threshold, classes);
+    a changed copy matches none: its sha256 is recorded and the default threshold is announced."""
+    import shutil
+    import warnings
+
+    from tomatovision.models import get
+
+    entry = W.default_entry("faster-rcnn")
+    if entry is None or not (W.weights_dir() / entry["file"]).is_file():
+        pytest.skip("no shipped faster-rcnn weights")
+    copy = tmp_path / "elsewhere.pt"
+    shutil.copy(W.weights_dir() / entry["file"], copy)
+    m = get("faster-rcnn", weights=copy)
+    d = m.describe()
+    assert d["weights_entry"] == entry["name"] and d["weights_sha256"] == entry["sha256"]
+    assert m.score_threshold == pytest.approx(entry["score_threshold"])
+    assert d["score_threshold_source"] == f"manifest entry {entry['name']!r}"
+
+    changed = tmp_path / "changed.pt"
+    raw = bytearray(copy.read_bytes())
+    raw[len(raw) // 2] ^= 0x01  # one flipped bit inside the tensor data
+    changed.write_bytes(bytes(raw))
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            m2 = get("faster-rcnn", weights=changed)
+        except W.WeightsError:
+            return  # refused outright: as good
+    d2 = m2.describe()
+    assert d2["weights_entry"] is None and d2["weights_sha256"] == W.sha256(changed) != entry["sha256"]
+    assert d2["score_threshold_source"] in ("default", "checkpoint metadata")
+    if d2["score_threshold_source"] == "default":
+        assert any("matches no manifest entry" in str(w.message) for w in caught)

@@ -38,4 +38,6 @@ class Model(ABC):
     def describe(self) -> dict:
         """Name, classes and the weights in use (for ``tomatovision models list`` and metrics.json)."""
         return {"name": self.name, "classes": list(self.classes), "weights": getattr(self, "weights_path", None),
-                "score_threshold": self.score_threshold}
+                "weights_sha256": getattr(self, "weights_sha256", None),
+                "weights_entry": getattr(self, "weights_entry", None), "score_threshold": self.score_threshold,
+                "score_threshold_source": getattr(self, "threshold_source", "model default")}

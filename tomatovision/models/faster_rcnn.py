@@ -185,9 +185,10 @@ class FasterRCNN(Model):
                                      f"(background + {list(CLASSES)}) or COCO's {COCO_NUM_CLASSES}")
         self.meta = meta
         self.weights_path = None if path is None else str(path)
-        if score_threshold is None:  # the manifest's operating threshold, else the checkpoint's, else 0.5
-            score_threshold = (entry or {}).get("score_threshold", meta.get("score_threshold", 0.5))
-        self.score_threshold = float(score_threshold)
+        self.weights_sha256 = None if path is None else W.sha256(path)
+        self.weights_entry = None if entry is None else entry["name"]
+        # the manifest's operating threshold, else the checkpoint's, else 0.5 (with a warning)
+        self.score_threshold, self.threshold_source = W.operating_threshold(path, entry, meta, score_threshold)
         self.net.to(self.device).eval()
 
     def _load(self, path: Path, sd: dict) -> None:

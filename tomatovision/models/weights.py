@@ -117,10 +117,29 @@ def resolve(model: str, weights: str | Path | None, root: Path | None = None) ->
     if not p.is_file():
         raise WeightsError(f"{p}: weights file not found (and no manifest entry named {str(weights)!r}; "
                            f"known: {sorted(by_name)})")
-    for e in by_name.values():
-        if (root / e["file"]).resolve() == p.resolve():
+    digest = sha256(p)
+    for e in by_name.values():  # the same file, or a copy of it anywhere: the entry's checks apply
+        if (root / e["file"]).resolve() == p.resolve() or (e["model"] == model and e["sha256"] == digest):
             return p, e
     return p, None
+
+
+def operating_threshold(path: Path | None, entry: dict | None, meta: dict, given: float | None) -> tuple[float, str]:
+    """(score threshold, where it came from): the caller's, the manifest entry's, the checkpoint's, or 0.5 with
+    a warning (a file matching no manifest entry has no tuned operating point)."""
+    if given is not None:
+        return float(given), "given"
+    if entry is not None and "score_threshold" in entry:
+        return float(entry["score_threshold"]), f"manifest entry {entry['name']!r}"
+    if "score_threshold" in meta:
+        return float(meta["score_threshold"]), "checkpoint metadata"
+    if path is not None:
+        import warnings
+
+        warnings.warn(f"{path} (sha256 {sha256(path)[:12]}) matches no manifest entry and records no operating "
+                      f"threshold: using the default score threshold 0.5 (pass --threshold / score_threshold)",
+                      stacklevel=3)
+    return 0.5, "default"
 
 
 def verify(path: Path, entry: dict | None) -> None:

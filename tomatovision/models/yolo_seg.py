@@ -136,8 +136,9 @@ class YoloSeg(Model):
             self.size = size
             self.imgsz = imgsz or (entry or {}).get("input_size") or int(args.get("imgsz", 416))
         self.weights_path = None if path is None else str(path)
-        self.score_threshold = float(score_threshold if score_threshold is not None
-                                     else (entry or {}).get("score_threshold", 0.5))
+        self.weights_sha256 = None if path is None else W.sha256(path)
+        self.weights_entry = None if entry is None else entry["name"]
+        self.score_threshold, self.threshold_source = W.operating_threshold(path, entry, {}, score_threshold)
 
     def predict(self, frame: RGBDFrame | np.ndarray) -> Instances:
         """Instances scoring >= ``score_min`` with masks at the image's resolution (``retina_masks``)."""
