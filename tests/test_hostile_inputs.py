@@ -80,6 +80,18 @@ def _short_rle(d):
     _ann(d)["segmentation"]["counts"] = encode_mask(m)["counts"]
 
 
+def _link_out(ds: Path, tmp: Path) -> None:
+    """rgb/000001.png becomes a link to a copy outside the dataset folder."""
+    shutil.copy(ds / "rgb" / "000001.png", tmp / "elsewhere.png")
+    (ds / "rgb" / "000001.png").unlink()
+    (ds / "rgb" / "000001.png").symlink_to(tmp / "elsewhere.png")
+
+
+def _link_inside(ds: Path) -> None:
+    shutil.move(ds / "rgb" / "000001.png", ds / "rgb" / "real.png")
+    (ds / "rgb" / "000001.png").symlink_to("real.png")
+
+
 def _suite(baseline: str) -> Callable[[Path, Path], None]:
     def files(ds, tmp):
         (tmp / "s.toml").write_text(f'name = "s"\ndata = "{ds}"\nsplit = "all"\nbaseline = "b.json"\n'
@@ -128,6 +140,12 @@ CASES = [
          edit=_set("images.0.file_name", "../ds/rgb/000001.png")),
     Case("depth-file-dotdot", INFO, 1, (ANN, "images[0].depth_file", "inside the dataset"),
          edit=_set("images.0.depth_file", "depth/../../x.png")),
+    Case("file-name-link-out", INFO, 1, (ANN, "images[0].file_name", "symbolic link", "--allow-outside"),
+         files=lambda ds, tmp: _link_out(ds, tmp)),
+    Case("file-name-link-out-allowed", ["--allow-outside", *INFO], 0, ("images: 2",),
+         files=lambda ds, tmp: _link_out(ds, tmp)),
+    Case("file-name-link-inside-ok", INFO, 0, ("images: 2",),
+         files=lambda ds, tmp: _link_inside(ds)),
     Case("image-file-absent", INFO, 1, ("000001.png", "file_name", "not found"),
          files=lambda ds, tmp: (ds / "rgb" / "000001.png").unlink()),
     Case("image-file-corrupt", INFO, 1, ("000001.png", "file_name"),

@@ -216,7 +216,8 @@ def test_mask_to_polygon_merges_parts_and_pads_dots():
     assert mask_to_polygon(np.zeros((5, 5), bool)) is None
 
 
-def test_yolo_round_trip_preserves_masks(tiny_dataset, tmp_path):
+def test_yolo_round_trip_preserves_masks(tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("TOMATOVISION_ALLOW_OUTSIDE", "1")  # the export links its images to the source
     tiny = tiny_dataset()
     ds = load(tiny.root)
     rep = export_yolo_seg(ds, tmp_path / "yolo")
@@ -310,7 +311,8 @@ def test_import_yolo_bad_yaml(tmp_path):
 
 # --- CLI ------------------------------------------------------------------------------------------------------
 
-def test_cli_import_coco_and_yolo_export_import(laboro, tiny_dataset, tmp_path):
+def test_cli_import_coco_and_yolo_export_import(laboro, tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("TOMATOVISION_ALLOW_OUTSIDE", "1")  # the export links its images to the source
     ann, img_dir, _ = laboro
     r = CliRunner()
     res = r.invoke(main, ["dataset", "import", "coco", "--json", str(ann), "--images", str(img_dir),

@@ -46,7 +46,8 @@ def test_dataset_info_of_one_split(tiny_dataset):
     assert info["visible_fraction"]["median"] == pytest.approx(VIS3, abs=1e-4)
 
 
-def test_dataset_info_rgb_only_has_no_3d_stats(tiny_dataset, tmp_path):
+def test_dataset_info_rgb_only_has_no_3d_stats(tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("TOMATOVISION_ALLOW_OUTSIDE", "1")  # the export links its images to the source
     tiny = tiny_dataset()
     export_yolo_seg(load(tiny.root), tmp_path / "y")
     info = dataset_info(load(import_yolo_seg(tmp_path / "y", tmp_path / "b").path))
@@ -113,7 +114,8 @@ def test_show_frame_layout_and_marks(tiny_dataset):
     assert tuple(img1[v, u]) == BLOCKED_COLOUR
 
 
-def test_show_frame_rgb_only_sample(tiny_dataset, tmp_path):
+def test_show_frame_rgb_only_sample(tiny_dataset, tmp_path, monkeypatch):
+    monkeypatch.setenv("TOMATOVISION_ALLOW_OUTSIDE", "1")  # the export links its images to the source
     export_yolo_seg(load(tiny_dataset().root), tmp_path / "y")
     s = load(import_yolo_seg(tmp_path / "y", tmp_path / "b").path)[1]
     img = show_frame(s)

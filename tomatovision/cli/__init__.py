@@ -8,9 +8,20 @@ from .. import __version__
 
 @click.group()
 @click.version_option(__version__, prog_name="tomatovision")
-def main() -> None:
+@click.option("--allow-outside", is_flag=True,
+              help="Read image files outside a dataset's folder (absolute names, '..', links leading out).")
+@click.pass_context
+def main(ctx: click.Context, allow_outside: bool) -> None:
     """Offline perception evaluation for tomato-harvesting robots."""
+    import os
+
     from threadpoolctl import threadpool_limits
+
+    if allow_outside:  # read by tomatovision.data.load (worker processes inherit it); restored afterwards
+        old = os.environ.get("TOMATOVISION_ALLOW_OUTSIDE")
+        os.environ["TOMATOVISION_ALLOW_OUTSIDE"] = "1"
+        ctx.call_on_close(lambda: os.environ.pop("TOMATOVISION_ALLOW_OUTSIDE") if old is None
+                          else os.environ.__setitem__("TOMATOVISION_ALLOW_OUTSIDE", old))
 
     threadpool_limits(1, user_api="blas")  # many small solves: BLAS threads only add contention
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from collections import defaultdict
 from pathlib import Path
 
@@ -137,14 +138,21 @@ def read_coco_json(path: Path, what: str) -> dict:
     return doc
 
 
-def load(path: str | Path, strict: bool = True, check_images: bool = True, allow_outside: bool = False) -> Dataset:
+ALLOW_OUTSIDE_ENV = "TOMATOVISION_ALLOW_OUTSIDE"  # set by ``tomatovision --allow-outside``
+
+
+def load(path: str | Path, strict: bool = True, check_images: bool = True,
+         allow_outside: bool | None = None) -> Dataset:
     """Load and validate a dataset folder (or its annotations.json).
 
     strict=True raises DatasetError on the first bad input; strict=False skips each bad image or
     annotation and records it in ``Dataset.skipped`` (see ``Dataset.report()``). Image files must lie inside the
-    image root (the folder, or ``info.image_root``): absolute names and '..' are refused unless
-    ``allow_outside``.
+    image root (the folder, or ``info.image_root``): absolute names, '..' and symbolic links leading out of it
+    are refused unless ``allow_outside`` (default: the environment variable TOMATOVISION_ALLOW_OUTSIDE=1, which
+    ``tomatovision --allow-outside`` sets).
     """
+    if allow_outside is None:
+        allow_outside = os.environ.get(ALLOW_OUTSIDE_ENV, "") == "1"
     path = Path(path)
     ann_path = path if path.suffix == ".json" else path / ANNOTATIONS
     root = ann_path.parent
@@ -234,11 +242,17 @@ def _categories(ann_path: Path, cats: list) -> dict[int, str]:
 
 
 def _check_confined(ann_path: Path, field: str, name: str, image_root: Path) -> None:
-    """A file name must name a file inside the image root: no absolute path, no '..' (links are followed)."""
+    """A file name must name a file inside the image root: no absolute path, no '..', no link leading out."""
     p = Path(name)
+    hint = "pass --allow-outside (tomatovision --allow-outside ...) or load(..., allow_outside=True) to read it"
     if p.is_absolute() or ".." in p.parts or "\\" in name:
         raise DatasetError(ann_path, field, f"{name!r} is not a path inside the dataset folder (absolute or '..'); "
-                                            f"load(..., allow_outside=True) reads such files")
+                                            f"{hint}")
+    root = os.path.realpath(image_root)
+    real = os.path.realpath(image_root / p)
+    if os.path.commonpath([root, real]) != root:
+        raise DatasetError(ann_path, field, f"{name!r} is a symbolic link leading out of the dataset folder "
+                                            f"(to {real}); {hint}")
 
 
 def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_images: bool,
