@@ -42,10 +42,9 @@ def _split_list(value: str, known: tuple[str, ...], name: str) -> tuple[str, ...
 
 def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, progress, overwrite=False) -> None:
     from ..data import DatasetError
+    from ..data.cards import resolve
     from ..evaluation import MasksUnavailable, run
     from ..outputs import OutputError, atomic_dir
-
-    from ..data.cards import resolve
 
     try:
         source = resolve(data)

@@ -12,11 +12,10 @@ def _fmt(x) -> str:
 
 
 def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
+    from ..data.cards import resolve
     from ..metrics.model_eval import evaluate_model
     from ..models import get
     from ..outputs import OutputError, atomic_dir
-
-    from ..data.cards import resolve
 
     try:
         source = resolve(data)
