@@ -18,19 +18,32 @@ from tomatovision.data.fingerprint import TOLERANCES, fingerprint, read_fingerpr
 from tomatovision.synth.generator import generate
 
 SEED, FRAMES = 3, 6
-CV_CPU_AVX2 = 11  # cv::CPU_AVX2 (cv2 exports no constant for it)
 
 
 def other_cpu_env() -> dict:
     """Environment variables that make this CPU take other SIMD paths (OpenCV, NumPy) and another OpenBLAS
-    kernel: what a different machine changes (docs/format.md)."""
+    kernel: what a different machine changes (docs/format.md). Toggled against this process's own environment,
+    so that the child always takes the other path (under OPENCV_CPU_DISABLE=AVX2 the child gets AVX2 back)."""
     from numpy._core import _multiarray_umath as mu
 
     npy = [t for t in mu.__cpu_dispatch__ if mu.__cpu_features__.get(t) and t not in ("X86_V2", "X86_V3")]
-    env = {**os.environ, "OPENCV_CPU_DISABLE": "AVX2", "OPENBLAS_CORETYPE": "Sandybridge"}
-    if npy:
-        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(npy)
+    other = {"OPENCV_CPU_DISABLE": "AVX2", "OPENBLAS_CORETYPE": "Sandybridge",
+             "NPY_DISABLE_CPU_FEATURES": " ".join(npy)}
+    env = dict(os.environ)
+    for k, v in other.items():
+        if k in env:
+            del env[k]
+        elif v:
+            env[k] = v
     return env
+
+
+def opencv_paths_differ() -> bool:
+    """This CPU has AVX2 (NumPy reads the hardware; OpenCV's own answer follows OPENCV_CPU_DISABLE), so the parent
+    and the child of ``other_cpu_env`` run different OpenCV kernels."""
+    from numpy._core import _multiarray_umath as mu
+
+    return bool(mu.__cpu_features__.get("AVX2"))
 
 
 @pytest.fixture(scope="module")
@@ -76,7 +89,7 @@ def test_other_cpu_regeneration_passes_verify(built, other_cpu):
     assert pixels.ok, str(pixels)
     names = {c.name: c for c in pixels.checks}
     assert names["labels"].summary.startswith("identical") and names["mask pixels"].summary == "identical"
-    if cv2.checkHardwareSupport(CV_CPU_AVX2):  # the simulation really took another path: bytes moved
+    if opencv_paths_differ():  # the simulation really took another path: bytes moved
         assert names["RGB pixels"].summary != "identical", "OPENCV_CPU_DISABLE=AVX2 changed no pixel"
         rgb = sorted((root / "rgb").glob("*.png"))
         assert any(p.read_bytes() != (other_cpu / "rgb" / p.name).read_bytes() for p in rgb)
