@@ -50,8 +50,11 @@ def test_several_statistics_share_resamples_and_match_point_values():
 
 
 def test_degenerate_and_tiny_samples_never_give_nan():
-    ones = bootstrap_ci(np.ones(50), np.mean)
-    assert (ones.value, ones.lo, ones.hi, ones.n) == (1.0, 1.0, 1.0, 50)
+    ones = bootstrap_ci(np.ones(50), np.mean)  # a proportion: Wilson, not a certainty
+    assert (ones.value, ones.hi, ones.n, ones.method) == (1.0, 1.0, 50, "Wilson")
+    assert ones.lo == pytest.approx(0.9287, abs=1e-3)
+    const = bootstrap_ci(np.full(20, 3.5), np.mean)  # a constant measurement stays degenerate
+    assert (const.value, const.lo, const.hi) == (3.5, 3.5, 3.5)
     one = bootstrap_ci([0.25], np.mean)
     assert one.value == 0.25 and one.lo is None and one.hi is None and one.n == 1
     empty = bootstrap_ci([], np.mean)
@@ -70,3 +73,18 @@ def test_mean_of_category_accuracies_is_stratified():
     # an empty category is left out of the mean; a one-fruit category still allows an interval
     iv2 = mean_of_groups_ci([groups[0], [], [1.0]], seed=0)
     assert iv2.value == pytest.approx((0.8 + 1.0) / 2) and iv2.lo is not None and iv2.lo < iv2.value
+
+
+def test_small_n_proportions_do_not_read_as_certainty():
+    """I (n=2) 0 of 2 correct: [0, 0.66] (Wilson), never [0, 0]; the stratified mean covers a constant group."""
+    two = bootstrap_ci([0.0, 0.0], np.mean)
+    assert two.value == 0.0 and two.lo == 0.0 and two.hi == pytest.approx(0.6576, abs=1e-3)
+    from scipy.stats import binomtest
+
+    ref = binomtest(7, 9).proportion_ci(method="wilson")
+    iv = bootstrap_ci(np.r_[np.ones(7), np.zeros(2)], np.mean)
+    assert (iv.lo, iv.hi) == pytest.approx((ref.low, ref.high))
+    mixed = mean_of_groups_ci([[0.0, 0.0], np.r_[np.ones(30), np.zeros(10)], np.r_[np.ones(20), np.zeros(20)]])
+    assert mixed.lo < mixed.value < mixed.hi and mixed.hi - mixed.lo > 0.2
+    allc = mean_of_groups_ci([[0.0, 0.0], [1.0, 1.0, 1.0]])
+    assert allc.value == 0.5 and 0.0 < allc.lo < 0.5 < allc.hi < 1.0

@@ -227,7 +227,7 @@ class Evaluator(ABC):
         """The metrics.json fields every task shares."""
         head = {"task": self.task, **self.context, "masks": self.source, "n_frames": self.n_frames,
                 "bootstrap": {"n_resamples": n_resamples, "seed": seed, "level": 0.95,
-                              "method": "BCa (percentile where BCa is undefined)"}}
+                              "method": "BCa (percentile where BCa is undefined); Wilson for proportions"}}
         if self.source != "gt":
             head["matching"] = {"iou_threshold": 0.5, "predicted_fruits": self.n_predictions,
                                 "unmatched_predictions": self.n_unmatched_predictions}

@@ -1,8 +1,11 @@
-"""Seeded bootstrap confidence intervals (scipy.stats.bootstrap) that never return NaN.
+"""Seeded bootstrap confidence intervals (scipy.stats.bootstrap) that never return NaN, and that do not read as
+certainty at small n.
 
-BCa by default; where BCa is undefined (degenerate data such as an all-correct Bernoulli sample, whose
-jackknife has no spread) the percentile interval is used instead, and the method used is recorded. Fewer
-than two observations give no interval (``lo = hi = None``).
+BCa by default; where BCa is undefined the percentile interval is used instead, and the method used is recorded.
+The mean of a 0/1 sample (an accuracy, a success rate) gets the Wilson score interval instead: a bootstrap of
+2 wrong answers out of 2 is [0, 0], Wilson's is [0, 0.66]. A stratified mean of such groups where a group is
+degenerate (constant, or a single observation) widens to cover the mean of the groups' Wilson bounds. Fewer
+than two observations of a non-binary sample give no interval (``lo = hi = None``).
 """
 from __future__ import annotations
 
@@ -72,6 +75,8 @@ def bootstrap_stats(values, statistics: dict[str, Callable], *, n_resamples: int
     n = len(x)
     if n == 0:
         return {k: Interval(None, None, None, 0, level, method) for k in names}
+    if is_binary(x) and all(statistics[k] is np.mean for k in names):
+        return {k: wilson(x, level) for k in names}
     point = {k: _clean(statistics[k](x, axis=-1)) for k in names}
     if n < 2 or np.ptp(x) == 0.0:
         return {k: Interval(point[k], point[k] if n >= 2 else None, point[k] if n >= 2 else None, n, level,
@@ -82,6 +87,18 @@ def bootstrap_stats(values, statistics: dict[str, Callable], *, n_resamples: int
 
     lo, hi, used = _run((x,), stat, n_resamples, seed, level, method)
     return {k: Interval(point[k], _clean(lo[i]), _clean(hi[i]), n, level, used) for i, k in enumerate(names)}
+
+
+def is_binary(x: np.ndarray) -> bool:
+    return bool(len(x)) and bool(np.all((x == 0) | (x == 1)))
+
+
+def wilson(x, level: float = LEVEL) -> Interval:
+    """The Wilson score interval of the proportion of ones in a 0/1 sample (scipy.stats.binomtest)."""
+    x = np.asarray(x, dtype=float).ravel()
+    k, n = int(x.sum()), len(x)
+    ci = stats.binomtest(k, n).proportion_ci(confidence_level=level, method="wilson")
+    return Interval(k / n, float(ci.low), float(ci.high), n, level, "Wilson")
 
 
 def bootstrap_ci(values, statistic: Callable = np.mean, **kw) -> Interval:
@@ -102,7 +119,19 @@ def mean_of_groups_ci(groups: Sequence, *, n_resamples: int = N_RESAMPLES, seed:
     if not gs:
         return Interval(None, None, None, 0, level, method)
     value = _clean(np.mean([g.mean() for g in gs]))
-    if all(len(g) < 2 or np.ptp(g) == 0.0 for g in gs):
+    degenerate = [len(g) < 2 or np.ptp(g) == 0.0 for g in gs]
+    binary = all(is_binary(g) for g in gs)
+    if binary and any(degenerate):  # a constant group's resamples are all alike: cover its Wilson bounds
+        w = [wilson(g, level) for g in gs]
+        lo_w, hi_w = float(np.mean([i.lo for i in w])), float(np.mean([i.hi for i in w]))
+        if all(degenerate):
+            return Interval(value, lo_w, hi_w, n, level, "mean of Wilson bounds")
+        data = tuple(g if len(g) >= 2 else np.repeat(g, 2) for g in gs)
+        lo, hi, used = _run(data, lambda *a, axis=-1: np.mean([np.mean(g, axis=axis) for g in a], axis=0),
+                            n_resamples, seed, level, method)
+        return Interval(value, min(_clean(lo[0]), lo_w), max(_clean(hi[0]), hi_w), n, level,
+                        f"{used}, widened to the mean of Wilson bounds")
+    if all(degenerate):
         small = any(len(g) < 2 for g in gs)
         return Interval(value, None if small else value, None if small else value, n, level, "degenerate")
 
