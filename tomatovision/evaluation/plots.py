@@ -86,7 +86,7 @@ def _accuracy(m: dict, path: Path) -> Path:
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("accuracy")
     ax.legend(fontsize=8, loc="lower right")
-    ax.set_title("approach accuracy by peduncle category (95 % bootstrap CI)")
+    ax.set_title("approach accuracy by peduncle category (95 % Wilson CI)")
     return _save(fig, path)
 
 

@@ -55,7 +55,7 @@ def format_approach(m: dict) -> str:
     if classes is not None and "peduncle" not in classes:
         note = [f"note: model {m['model'].get('name')!r} predicts no peduncle, so the rule sees none (all 'front')"]
     out = [_header(m), *note, f"blocked fruits (reported apart): {m['protocol'].get('n_blocked')}", "",
-           "accuracy [95 % bootstrap CI]", _table(rows)]
+           "accuracy [95 % CI: Wilson per category, stratified bootstrap for the mean]", _table(rows)]
     confs = []
     for name, mm in m["methods"].items():
         c = mm["confusion"]
