@@ -309,7 +309,8 @@ CASES = [
     Case("regress-suite-not-utf8", ["regress", "{tmp}/s.toml"], 2, ("s.toml", "<encoding>"),
          files=lambda ds, tmp: (tmp / "s.toml").write_bytes(b"name = '\xff'")),
     Case("evaluate-all-run-id-exists", ["evaluate", "all", "--run-id", "r1", "--out", "{out}"], 2, ("exists",),
-         files=lambda ds, tmp: (tmp / "out" / "r1").mkdir(parents=True), out_may_exist=True),
+         files=lambda ds, tmp: ((tmp / "out" / "r1").mkdir(parents=True),
+                                (tmp / "out" / "r1" / "metrics.json").write_text("{}")), out_may_exist=True),
     # ---- importers share the loader's checks; lenient mode counts what it skips
     Case("import-coco-short-rle", ["dataset", "import", "coco", "--json", "{tmp}/c.json", "--images", "{ds}",
                                    "--out", "{out}"], 1, ("c.json", "counts", "sum to"), files=_coco(_short_rle)),
@@ -370,12 +371,11 @@ def test_hostile_input(case: Case, tiny, tmp_path, monkeypatch):
     assert r.exit_code == case.code, r.output
     for w in case.words:
         assert w in r.output, f"{w!r} not in: {r.output}"
-    produced = {"out", "out.png"}
-    outs = [p for p in args if p.startswith(str(tmp_path))]
     after = tree(tmp_path)
     changed = {k for k in before if before[k] != after.get(k)}
     new = {k for k in after if k not in before}
-    allowed = {k for k in new | changed for o in outs if str(tmp_path / k).startswith(o)} if case.code == 0 else set()
-    allowed |= {k for k in new if k.split("/")[0] in produced and case.code == 0}
+    # only a successful command may write, and only under the paths it was given as --out
+    outs = [Path(args[i + 1]) for i, a in enumerate(args[:-1]) if a == "--out"] if case.code == 0 else []
+    allowed = {k for k in changed | new for o in outs if (tmp_path / k) == o or o in (tmp_path / k).parents}
     assert not (changed - allowed), f"inputs changed: {sorted(changed - allowed)}"
     assert not (new - allowed), f"files appeared outside --out: {sorted(new - allowed)[:5]}"

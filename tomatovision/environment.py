@@ -2,6 +2,7 @@
 whether the installed packages match it, and the CPU facts that move floating-point bits (SIMD, BLAS kernel)."""
 from __future__ import annotations
 
+import copy
 import hashlib
 import os
 import platform
@@ -24,8 +25,10 @@ def read_lock(path: Path = LOCK) -> dict[str, str]:
     return {_norm(m[1]): m[2] for line in path.read_text().splitlines() if (m := _PIN.match(line.strip()))}
 
 
+@lru_cache(maxsize=4)
 def lock_record(path: Path = LOCK) -> dict:
-    """The lock file's sha256 and the installed packages that differ from it (version, or missing)."""
+    """The lock file's sha256 and the installed packages that differ from it (version, or missing); read once
+    per process (every run() records it)."""
     if not path.is_file():
         return {"lock_file": str(path), "error": "no lock file"}
     pins = read_lock(path)
@@ -63,5 +66,5 @@ def machine_record() -> dict:
 
 
 def environment_record() -> dict:
-    """The record of metrics.json's ``environment``: lock and machine."""
-    return {**lock_record(), "machine": machine_record()}
+    """The record of metrics.json's ``environment``: lock and machine (copies: callers may extend them)."""
+    return copy.deepcopy({**lock_record(), "machine": machine_record()})

@@ -8,8 +8,6 @@ from __future__ import annotations
 
 
 import json
-import os
-import shutil
 import sys
 import time
 import tomllib
@@ -19,6 +17,7 @@ from pathlib import Path
 from . import __version__
 from .data.cards import REPO, resolve
 from .data.provenance import provenance
+from .outputs import atomic_dir
 
 DEFAULT_CONFIG = REPO / "eval" / "configs" / "all.toml"
 STAGE_KEYS = ("models", "estimators", "control")
@@ -171,34 +170,28 @@ def weights_digests() -> dict:
 
 def evaluate_all(cfg: dict, reports: str | Path = "reports", run_id: str | None = None,
                  progress: bool = True) -> tuple[Path, dict, dict]:
-    """Run every stage and write ``reports/<run-id>/`` atomically (built in a temporary folder, then moved)."""
+    """Run every stage and write ``reports/<run-id>/`` atomically (``tomatovision.outputs.atomic_dir``)."""
     from .report.build import build_report
 
     run_id = run_id or time.strftime("%Y%m%d-%H%M%S")
     reports = Path(reports)
     final = reports / run_id
-    if final.exists():
-        raise FileExistsError(f"{final} exists; choose another --run-id")
-    tmp = reports / f".{run_id}.partial"
-    if tmp.exists():
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
-    data = resolve(cfg["data"]).resolve()
-    prov = provenance(data, cfg["data"])  # before the stages: a mismatch warns at the start
-    started = time.time()
-    metrics, errors = run_stages(cfg, tmp, progress)
-    run = {"run_id": run_id, "version": __version__, "started": time.strftime("%Y-%m-%d %H:%M:%S",
-                                                                                time.localtime(started)),
-           "seconds": round(time.time() - started, 1), "python": sys.version.split()[0],
-           "config": {k: v for k, v in cfg.items() if not k.startswith("_")}, "config_file": cfg.get("_path"),
-           "dataset": {**prov["dataset"], "name": cfg["data"], "sha256": prov["dataset"]["annotations_sha256"]},
-           "environment": prov["environment"], "split": cfg["split"], "weights": weights_digests(),
-           "errors": errors}
-    doc = {"run": run, **metrics}
-    (tmp / "metrics.json").write_text(json.dumps(doc, indent=1, default=str, allow_nan=False))
-    summary = build_report(tmp, doc)
-    (tmp / "summary.txt").write_text(summary + "\n")
-    os.replace(tmp, final)
+    with atomic_dir(final) as tmp:  # an existing run folder is refused (OutputExists, a FileExistsError)
+        data = resolve(cfg["data"]).resolve()
+        prov = provenance(data, cfg["data"])  # before the stages: a mismatch warns at the start
+        started = time.time()
+        metrics, errors = run_stages(cfg, tmp, progress)
+        run = {"run_id": run_id, "version": __version__,
+               "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)),
+               "seconds": round(time.time() - started, 1), "python": sys.version.split()[0],
+               "config": {k: v for k, v in cfg.items() if not k.startswith("_")}, "config_file": cfg.get("_path"),
+               "dataset": {**prov["dataset"], "name": cfg["data"], "sha256": prov["dataset"]["annotations_sha256"]},
+               "environment": prov["environment"], "split": cfg["split"], "weights": weights_digests(),
+               "errors": errors}
+        doc = {"run": run, **metrics}
+        (tmp / "metrics.json").write_text(json.dumps(doc, indent=1, default=str, allow_nan=False))
+        summary = build_report(tmp, doc)
+        (tmp / "summary.txt").write_text(summary + "\n")
     return final, doc, errors
 
 

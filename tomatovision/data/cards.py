@@ -9,7 +9,6 @@ from pathlib import Path
 
 import yaml
 
-from ..outputs import shared_mkdtemp
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 
@@ -85,21 +84,14 @@ def fingerprint_path(name: str) -> Path:
 
 def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, bool]:
     """Generate a card's dataset into the cache (atomically); returns (path, whether it was built now)."""
-    import shutil
-
     from ..synth.generator import generate
 
     card = read_card(name)
     out = cache_dir() / card["name"]
     if (out / ANNOTATIONS).is_file() and not force:
         return out, False
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = shared_mkdtemp(f".{card['name']}-", out.parent)
     gen = card["generator"]
-    generate(tmp, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
+    generate(out, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
              z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),
-             progress=progress, info={"card": card["name"]})
-    if out.exists():
-        shutil.rmtree(out)
-    tmp.rename(out)
+             progress=progress, info={"card": card["name"]}, overwrite=True)
     return out, True

@@ -215,10 +215,6 @@ class Verification:
     def failed(self) -> list[Check]:
         return [c for c in self.checks if not c.ok]
 
-    def summary(self) -> str:
-        """One line: what differs, by part."""
-        return "; ".join(f"{c.name}: {c.summary}" for c in self.checks)
-
     def __str__(self) -> str:
         verdict = "within tolerance" if self.ok else f"BEYOND TOLERANCE ({', '.join(c.name for c in self.failed)})"
         return "\n".join([f"verify {self.dataset} against {self.reference}", *(f"  {c}" for c in self.checks),

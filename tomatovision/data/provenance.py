@@ -22,11 +22,11 @@ def card_of(root: Path) -> str | None:
     return card if isinstance(card, str) else None
 
 
-def _files_key(root: Path, reference: Path) -> str:
+def _files_key(root: Path, annotations_sha256: str, reference_sha256: str) -> str:
     """A digest of what a verification read: annotations.json, the image files' sizes and times, the reference."""
     h = hashlib.sha256()
-    h.update(sha256(root / ANNOTATIONS).encode())
-    h.update(sha256(reference).encode())
+    h.update(annotations_sha256.encode())
+    h.update(reference_sha256.encode())
     for sub in ("rgb", "depth"):
         d = root / sub
         if d.is_dir():
@@ -36,18 +36,21 @@ def _files_key(root: Path, reference: Path) -> str:
     return h.hexdigest()
 
 
-def verify_cached(root: Path, reference: Path, name: str | None = None) -> dict:
-    """``fingerprint.verify(root, reference).to_dict()``, reused while none of the files it read changed."""
+def verify_cached(root: Path, reference: Path, name: str | None = None,
+                  annotations_sha256: str | None = None) -> dict:
+    """``fingerprint.verify(root, reference).to_dict()`` plus the reference's ``fingerprint_sha256``, reused
+    while none of the files it read changed."""
     from .fingerprint import verify
 
-    key = _files_key(root, reference)
+    ref_sha = sha256(reference)
+    key = _files_key(root, annotations_sha256 or sha256(root / ANNOTATIONS), ref_sha)
     cached = cache_dir() / ".verify" / f"{key}.json"
     if cached.is_file():
         try:
             return json.loads(cached.read_text())
         except ValueError:
             pass
-    v = verify(root, reference, name=name).to_dict()
+    v = {**verify(root, reference, name=name).to_dict(), "fingerprint_sha256": ref_sha}
     try:
         cached.parent.mkdir(parents=True, exist_ok=True)
         tmp = cached.with_name(f".{cached.name}.{os.getpid()}.tmp")
@@ -74,9 +77,9 @@ def dataset_provenance(root: str | Path, name: str | None = None, warn: bool = T
         except DatasetError:
             rec["verify"] = f"card {rec['card']!r} not found"
     if ref is not None and ref.is_file():
-        v = verify_cached(root, ref, rec["card"])
+        v = verify_cached(root, ref, rec["card"], rec["annotations_sha256"])
         rec.update(card_match=v["ok"], labels_sha256=v["labels_sha256"], fingerprint_file=str(ref),
-                   fingerprint_sha256=sha256(ref),
+                   fingerprint_sha256=v.get("fingerprint_sha256") or sha256(ref),
                    verify="; ".join(f"{c['name']}: {c['summary']}" for c in v["checks"]))
     else:
         if ref is not None:

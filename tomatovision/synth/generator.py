@@ -81,15 +81,16 @@ def assign_splits(n: int, fractions: dict[str, float], seed: int) -> list[str]:
 
 def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
              splits: dict[str, float] | None = None, workers: int | None = None, z_range=(0.15, 0.8),
-             noise_scale: float = 1.0, progress: bool = True, info: dict | None = None) -> Path:
+             noise_scale: float = 1.0, progress: bool = True, info: dict | None = None,
+             overwrite: bool = False) -> Path:
     """Write ``frames`` labelled RGB-D frames to ``out``: built beside it and renamed into place; an existing
-    non-empty ``out`` is refused (FileExistsError)."""
+    non-empty ``out`` is refused (FileExistsError) unless ``overwrite``, which replaces it whole."""
     CameraIntrinsics.from_model(camera)  # validates the name
     if not math.isfinite(noise_scale) or noise_scale < 0:
         raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale!r}")
     if int(frames) < 1:
         raise ValueError(f"frames must be >= 1, got {frames!r}")
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, overwrite) as tmp:
         _generate(tmp, frames, seed, camera, splits, workers, z_range, noise_scale, progress, info)
     return Path(out) / ANNOTATIONS
 
