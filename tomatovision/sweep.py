@@ -18,6 +18,20 @@ SWEEP_LENGTH_M = 0.25
 DIRECTIONS = ("front", "left", "right")
 
 
+def protocol(ee_radius_m: float = EE_RADIUS_M, sweep_length_m: float = SWEEP_LENGTH_M) -> dict:
+    """The approach label's protocol (a dataset card's ``labels:``, recorded as ``info.label_protocol``)."""
+    for name, v, lo, hi in (("ee_radius_m", ee_radius_m, 0.005, 0.2), ("sweep_length_m", sweep_length_m, 0.02, 2.0)):
+        if not isinstance(v, (int, float)) or not math.isfinite(v) or not lo <= v <= hi:
+            raise ValueError(f"label protocol {name} must be a number in [{lo}, {hi}] m, got {v!r}")
+    return {"ee_radius_m": float(ee_radius_m), "sweep_length_m": float(sweep_length_m)}
+
+
+def protocol_of(info: dict | None) -> dict:
+    """The label protocol a dataset records (``info.label_protocol``); datasets without one used the defaults."""
+    rec = (info or {}).get("label_protocol") or {}
+    return protocol(float(rec.get("ee_radius_m", EE_RADIUS_M)), float(rec.get("sweep_length_m", SWEEP_LENGTH_M)))
+
+
 def approach_directions(center) -> dict[str, np.ndarray]:
     """Unit motion directions: front along the line of sight, left/right horizontal across it.
 

@@ -82,6 +82,21 @@ def fingerprint_path(name: str) -> Path:
     return Path(card["_path"]).parent / card.get("fingerprint", f"{card['name']}.fingerprint.json.gz")
 
 
+def card_protocol(card: dict) -> dict:
+    """The card's approach-label protocol (``labels: {ee_radius_m, sweep_length_m}``), validated."""
+    from ..sweep import protocol
+
+    labels = card.get("labels") or {}
+    unknown = set(labels) - {"ee_radius_m", "sweep_length_m"} if isinstance(labels, dict) else None
+    if unknown is None or unknown:
+        raise DatasetError(Path(card["_path"]), "labels",
+                           f"expected a mapping with ee_radius_m / sweep_length_m, got {labels!r}")
+    try:
+        return protocol(**labels)
+    except (TypeError, ValueError) as e:
+        raise DatasetError(Path(card["_path"]), "labels", str(e)) from None
+
+
 def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, bool]:
     """Generate a card's dataset into the cache (atomically); returns (path, whether it was built now)."""
     from ..synth.generator import generate
@@ -93,5 +108,6 @@ def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[P
     gen = card["generator"]
     generate(out, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
              z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),
-             progress=progress, info={"card": card["name"]}, overwrite=True)
+             progress=progress, info={"card": card["name"]}, overwrite=True,
+             label_protocol=card_protocol(card))
     return out, True

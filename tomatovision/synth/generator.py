@@ -3,13 +3,15 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from pathlib import Path
 
 import cv2
 import numpy as np
 
 from .. import __version__
-from ..camera import CameraIntrinsics
+from .. import sweep
+from ..camera import CAMERA_MODELS, CameraIntrinsics
 from ..frame import RGBDFrame
 from ..instances import Instance, Instances
 from ..data.writer import DatasetWriter
@@ -29,8 +31,10 @@ def frame_rng(seed: int, k: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), int(k)])
 
 
-def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8), noise_scale: float = 1.0):
-    """Sample, render and label frame ``k``: returns (RGBDFrame, Instances, [FruitLabel])."""
+def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8), noise_scale: float = 1.0,
+               protocol: dict | None = None):
+    """Sample, render and label frame ``k``: returns (RGBDFrame, Instances, [FruitLabel]); ``protocol`` is the
+    approach label's (tomatovision.sweep.protocol)."""
     rng = frame_rng(seed, k)
     intr = CameraIntrinsics.from_model(camera)
     scene = sample_scene(rng, z_range=z_range)
@@ -47,7 +51,7 @@ def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8
         fruit_ids[i] = fid
         inst.append(Instance.from_mask("fruit", ids_f == gid, fruit_id=fid,
                                        attributes={"ripeness": scene.fruits[i].ripeness}))
-        fruits.append(fruit_label(scene.fruits[i], scene, intr, int(counts[gid]), fid))
+        fruits.append(fruit_label(scene.fruits[i], scene, intr, int(counts[gid]), fid, protocol))
     for gid, (kind, i) in enumerate(r.objects):
         if kind == "fruit" or counts[gid] < MIN_AREA_PX:
             continue
@@ -58,8 +62,8 @@ def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8
 
 def _work(args):
     cv2.setNumThreads(1)
-    root, seed, k, camera, image_id, split, z_range, noise_scale = args
-    frame, inst, fruits = make_frame(seed, k, camera, image_id, z_range, noise_scale)
+    root, seed, k, camera, image_id, split, z_range, noise_scale, protocol = args
+    frame, inst, fruits = make_frame(seed, k, camera, image_id, z_range, noise_scale, protocol)
     w = DatasetWriter.__new__(DatasetWriter)
     w.root = Path(root)
     rec = {"file_name": f"rgb/{image_id:06d}.png", "depth_file": f"depth/{image_id:06d}.png"}
@@ -82,27 +86,50 @@ def assign_splits(n: int, fractions: dict[str, float], seed: int) -> list[str]:
 def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
              splits: dict[str, float] | None = None, workers: int | None = None, z_range=(0.15, 0.8),
              noise_scale: float = 1.0, progress: bool = True, info: dict | None = None,
-             overwrite: bool = False) -> Path:
+             overwrite: bool = False, label_protocol: dict | None = None) -> Path:
     """Write ``frames`` labelled RGB-D frames to ``out``: built beside it and renamed into place; an existing
-    non-empty ``out`` is refused (FileExistsError) unless ``overwrite``, which replaces it whole."""
+    non-empty ``out`` is refused (FileExistsError) unless ``overwrite``, which replaces it whole.
+
+    ``z_range`` (m) bounds the fruit distances; a range reaching inside the camera's minimum depth range warns
+    (those fruits get no depth). ``label_protocol``: tomatovision.sweep.protocol(...) (defaults: 40 mm, 0.25 m)."""
     CameraIntrinsics.from_model(camera)  # validates the name
+    z_range = check_z_range(z_range, camera)
+    label_protocol = sweep.protocol(**(label_protocol or {}))
     if not math.isfinite(noise_scale) or noise_scale < 0:
         raise ValueError(f"noise_scale must be a finite number >= 0, got {noise_scale!r}")
     if int(frames) < 1:
         raise ValueError(f"frames must be >= 1, got {frames!r}")
     with atomic_dir(out, overwrite) as tmp:
-        _generate(tmp, frames, seed, camera, splits, workers, z_range, noise_scale, progress, info)
+        _generate(tmp, frames, seed, camera, splits, workers, z_range, noise_scale, progress, info, label_protocol)
     return Path(out) / ANNOTATIONS
 
 
+def check_z_range(z_range, camera: str) -> tuple[float, float]:
+    """Validate a fruit-distance range (m) and warn when it reaches inside the camera's minimum depth range."""
+    try:
+        lo, hi = (float(z) for z in z_range)
+    except (TypeError, ValueError):
+        raise ValueError(f"z_range must be two numbers (metres), got {z_range!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi)) or not 0.05 <= lo < hi - 0.1 or hi > 5.0:
+        raise ValueError(f"z_range must satisfy 0.05 <= near < far - 0.1 <= 4.9 m, got [{lo}, {hi}]")
+    min_z = CAMERA_MODELS[camera]["min_z"]
+    if lo < min_z:
+        warnings.warn(f"z_range starts at {lo:g} m, inside the {camera} camera's minimum depth range "
+                      f"({min_z:g} m): fruit nearer than that gets no depth, and the position and pose "
+                      f"estimators must refuse it", stacklevel=3)
+    return lo, hi
+
+
 def _generate(out: Path, frames: int, seed: int, camera: str, splits, workers, z_range, noise_scale: float,
-              progress: bool, info: dict | None) -> Path:
+              progress: bool, info: dict | None, label_protocol: dict) -> Path:
     splits = splits or {"train": 0.7, "val": 0.15, "test": 0.15}
     split_of = assign_splits(frames, splits, seed)
     meta = {"generator": "tomatovision.synth", "version": __version__, "seed": seed, "camera": camera,
-            "frames": frames, "z_range": list(z_range), "noise_scale": noise_scale, **(info or {})}
+            "frames": frames, "z_range": list(z_range), "noise_scale": noise_scale,
+            "label_protocol": label_protocol, **(info or {})}
     writer = DatasetWriter(out, info=meta)
-    jobs = [(str(out), seed, k, camera, k + 1, split_of[k], tuple(z_range), noise_scale) for k in range(frames)]
+    jobs = [(str(out), seed, k, camera, k + 1, split_of[k], tuple(z_range), noise_scale, label_protocol)
+            for k in range(frames)]
     workers = workers or min(os.cpu_count() or 1, 4)
     from tqdm import tqdm
 

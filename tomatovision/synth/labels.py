@@ -9,7 +9,7 @@ from ..camera import CameraIntrinsics
 from ..conventions import phi_theta_from_axis
 from ..labels import FruitLabel
 from .. import sweep
-from ..sweep import EE_RADIUS_M, approach_directions
+from ..sweep import EE_RADIUS_M, SWEEP_LENGTH_M, approach_directions
 from .scene import Fruit, Scene
 
 CATEGORY_LIMITS_DEG = (60.0, 120.0)  # I below, III above, II between
@@ -32,12 +32,15 @@ def tube_points(scene: Scene, step: float = 0.002) -> tuple[np.ndarray, np.ndarr
     return np.concatenate(pts), np.concatenate([np.full(len(p), t.radius) for p, t in zip(pts, scene.tubes)])
 
 
-def approach_label(f: Fruit, scene: Scene, radius: float = EE_RADIUS_M) -> tuple[str, dict[str, float]]:
-    """The approach label from the true stem geometry (tomatovision.sweep): front, left, right or blocked."""
+def approach_label(f: Fruit, scene: Scene, radius: float = EE_RADIUS_M,
+                   length: float = SWEEP_LENGTH_M) -> tuple[str, dict[str, float]]:
+    """The approach label from the true stem geometry (tomatovision.sweep): front, left, right or blocked.
+
+    ``radius`` is the end-effector's, ``length`` how far before the fruit the sweep starts (the protocol)."""
     pts, radii = tube_points(scene)
     dirs = approach_directions(f.center)
-    gaps = {k: sweep.gap(pts, f.center, d, -f.support(d), radii) for k, d in dirs.items()}
-    deep = {k: sweep.gap(pts, f.center, dirs[k], 0.0, radii) for k in ("left", "right")}
+    gaps = {k: sweep.gap(pts, f.center, d, -f.support(d), radii, length) for k, d in dirs.items()}
+    deep = {k: sweep.gap(pts, f.center, dirs[k], 0.0, radii, length) for k in ("left", "right")}
     label = sweep.decide(gaps, deep, radius)
     return label, {k: (round(v, 4) if math.isfinite(v) else 1.0) for k, v in gaps.items()}
 
@@ -69,9 +72,11 @@ def silhouette_area(f: Fruit, intr: CameraIntrinsics) -> int:
     return int(((dmc**2 - dmd * cmc) >= 0).sum())
 
 
-def fruit_label(f: Fruit, scene: Scene, intr: CameraIntrinsics, visible_px: int, fruit_id: int) -> FruitLabel:
+def fruit_label(f: Fruit, scene: Scene, intr: CameraIntrinsics, visible_px: int, fruit_id: int,
+                protocol: dict | None = None) -> FruitLabel:
     phi, theta = phi_theta_from_axis(f.axis)
-    approach, gaps = approach_label(f, scene)
+    protocol = protocol or sweep.protocol()
+    approach, gaps = approach_label(f, scene, protocol["ee_radius_m"], protocol["sweep_length_m"])
     cat, alpha = category(f)
     full = silhouette_area(f, intr)
     a, b, c = f.semi_axes
