@@ -103,7 +103,9 @@ def test_radius_prior_helps_on_a_small_cap():
     for seed in range(6):
         frame, mask = scene(center, noise=NOISE, seed=seed)
         cap = mask & (np.hypot(u - INTR.cx, v - INTR.cy) < 0.4 * R * INTR.fx / 0.5)  # central 40 % of the disk
-        errs["free"].append(np.linalg.norm(err_mm(estimate_position(frame, mask=cap, method="sphere-lsq"), center)))
+        box = mask_bbox(mask)  # the fruit's box; only its central cap has depth
+        errs["free"].append(np.linalg.norm(err_mm(estimate_position(frame, mask=cap, bbox=box, method="sphere-lsq"),
+                                                  center)))
         fixed = estimate_position(frame, mask=cap, method="sphere-lsq", radius_prior=R, prior_sigma_m=0.0)
         assert fixed.radius_m == R
         errs["fixed"].append(np.linalg.norm(err_mm(fixed, center)))

@@ -92,3 +92,30 @@ def test_failure_reasons_are_grouped_by_kind():
     got = reason_counts(["fitted radius 505044.8 mm outside (0.004, 0.12)", "empty region",
                          "fitted radius 1e5 mm outside (0.004, 0.12)"])
     assert got == {"fitted radius # mm outside (#, #)": 2, "empty region": 1}
+
+
+def test_headline_compares_methods_on_the_same_fruits_and_never_picks_an_absurd_one():
+    import pandas as pd
+
+    from tomatovision.evaluation.position import _best, _headline_compare
+    from tomatovision.evaluation.protocol import PositionProtocol
+
+    n = 40
+    rng = np.random.default_rng(0)
+    df = pd.DataFrame({"distance_m": np.full(n, 0.3)})
+    df["a.ok"], df["a.err_mm"] = True, rng.uniform(2, 4, n)  # good, answers all
+    df["b.ok"], df["b.err_mm"] = True, rng.uniform(0.5, 1, n)  # best median, but 3 answers absurd
+    df.loc[:2, "b.err_mm"] = 900.0
+    df["c.ok"] = np.arange(n) >= 10  # tiny errors, but refuses a quarter of the fruits
+    df["c.err_mm"] = np.where(df["c.ok"], 0.3, np.nan)
+    cmp = _headline_compare(df, ["a", "b", "c"], PositionProtocol(), dict(n_resamples=200, seed=0))
+    m = cmp["methods"]
+    assert cmp["n"] == n and cmp["n_common"] == 30
+    assert not m["b"]["eligible"] and "50 mm" in m["b"]["not_eligible_because"]
+    assert not m["c"]["eligible"] and "fails on 25.0 %" in m["c"]["not_eligible_because"]
+    assert m["a"]["eligible"] and _best(cmp) == "a"
+    # with failures counted: c's misses count, so within-10-mm is 0.75 and its median lands on a real answer
+    assert m["c"]["with_failures"]["within_10mm"] == pytest.approx(0.75)
+    assert m["c"]["with_failures"]["failure_rate"] == pytest.approx(0.25)
+    assert m["c"]["common"]["median_mm"] == pytest.approx(0.3)
+    assert m["b"]["max_error_mm"] == 900.0

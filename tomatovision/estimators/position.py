@@ -27,7 +27,9 @@ from scipy.optimize import least_squares
 
 from ..frame import RGBDFrame
 from ..instances import mask_bbox
-from .pointcloud import box_mask, region_points, remove_outliers
+from .plausibility import (RADIUS_AGREEMENT, TOMATO_RADIUS_M, coverage_reason, inscribed_ellipse, no_depth_hint,
+                           radius_reason, range_reason)
+from .pointcloud import box_mask, remove_outliers
 
 METHODS = ("bbox-mean", "cap-mean", "sphere-lsq", "sphere-ransac")
 REGIONS = ("mask", "box")
@@ -202,11 +204,38 @@ def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, ite
     return best
 
 
+def _implausible(frame, sel, region, mask, bbox, pu, pv, z_cons, r_est, apparent: bool) -> str:
+    """Why the consensus points (pixels ``pu, pv``, median depth ``z_cons``) are not this fruit's surface."""
+    intr = frame.intrinsics
+    why = range_reason(z_cons, intr)
+    if why:
+        return why
+    if region == "box" and bbox is not None:
+        centre = inscribed_ellipse(bbox, sel.shape) & sel
+        n_c = int(centre.sum())
+        if n_c:
+            hit = int(centre[pv, pu].sum())
+            why = coverage_reason(hit, n_c, "of the box's central pixels are in its depth cluster")
+            if why:
+                return why + ": the cluster is not the fruit's surface"
+        if mask is not None and mask.any():
+            zm = np.asarray(frame.depth, float)[mask & sel]
+            zm = zm[np.isfinite(zm) & (zm > 0)]
+            if len(zm) >= MIN_POINTS:
+                z_mask = float(np.median(zm))
+                if abs(z_cons - z_mask) > max(2.0 * r_est, 0.02):
+                    return (f"the box's depth cluster at {z_cons:.3f} m is not the mask's surface at "
+                            f"{z_mask:.3f} m")
+    if apparent:
+        return radius_reason(r_est, "the apparent radius (box size at the measured depth)")
+    return ""
+
+
 def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=None, method: str = "bbox-mean",
                       region: str = "mask", radius_prior: float | None = None, seed: int = 0,
                       prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
                       loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
-                      ransac_iters: int = 500, radius_range: tuple[float, float] = (0.004, 0.12),
+                      ransac_iters: int = 500, radius_range: tuple[float, float] = TOMATO_RADIUS_M,
                       max_points: int | None = None) -> PositionResult:
     """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
 
@@ -217,8 +246,11 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
     max_points: thin a larger region to about that many points by a fixed pixel stride (deterministic;
         the fits cost grows with the points; default None keeps every point, as the noise floor assumes).
-    Returns ok=False with a reason (centre None) for an empty region, no/too few valid points or a fit outside
-    ``radius_range`` / in front of the surface; never NaN.
+    Returns ok=False with a reason (centre None), never NaN, for: an empty region; too few valid points; a mask
+    whose pixels mostly lack depth; a box whose depth cluster does not cover the box's centre or is not the
+    mask's surface; depth outside the camera's range; an apparent or fitted radius outside tomato sizes
+    (``radius_range``, default plausibility.TOMATO_RADIUS_M) or a fit disagreeing with the apparent size by
+    more than a factor 2; a fitted centre in front of the surface (tomatovision.estimators.plausibility).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
@@ -245,15 +277,25 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         return _fail(method, region, "empty region")
     truncated = bool(sel[0].any() or sel[-1].any() or sel[:, 0].any() or sel[:, -1].any())
     intr = frame.intrinsics
-    pts = region_points(frame.depth, intr, sel)
+    depth = np.asarray(frame.depth, dtype=np.float64)
+    valid = sel & np.isfinite(depth) & (depth > 0)
+    pv, pu = np.nonzero(valid)
+    pts = intr.backproject(np.stack([pu, pv], axis=-1), depth[pv, pu]).reshape(-1, 3)
     n_all = len(pts)
     if max_points and n_all > max_points:
-        pts = pts[:: -(-n_all // max_points)]
+        step = -(-n_all // max_points)
+        pts, pu, pv = pts[::step], pu[::step], pv[::step]
     if n_all < MIN_POINTS:
-        return _fail(method, region, f"{n_all} valid depth points in the region (< {MIN_POINTS})", n_all, truncated)
+        return _fail(method, region, f"{n_all} valid depth points in the region (< {MIN_POINTS})"
+                     f"{no_depth_hint(intr)}", n_all, truncated)
+    if region == "mask":  # refuse a fruit whose pixels mostly lack depth (plausibility.MIN_DEPTH_COVERAGE)
+        why = coverage_reason(n_all, int(sel.sum()))
+        if why:
+            return _fail(method, region, why, n_all, truncated)
 
     if outlier_removal:
-        pts = pts[remove_outliers(pts)]
+        keep_idx = remove_outliers(pts)
+        pts, pu, pv = pts[keep_idx], pu[keep_idx], pv[keep_idx]
         if len(pts) < MIN_POINTS:
             return _fail(method, region, f"{len(pts)} points after outlier removal (< {MIN_POINTS})", n_all,
                          truncated)
@@ -268,12 +310,16 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         r_est = 0.03
     sigma = depth_noise_sigma(frame.depth, sel)
     keep = depth_consensus(pts[:, 2], max(0.004, 0.25 * r_est, 4.0 * sigma))
-    pts = pts[keep]
+    pts, pu, pv = pts[keep], pu[keep], pv[keep]
     if len(pts) < MIN_POINTS:
         return _fail(method, region, f"{len(pts)} points after the consensus filter (< {MIN_POINTS})", n_all,
                      truncated)
+    z_cons = float(np.median(pts[:, 2]))
     if radius_prior is None and bbox is not None:
-        r_est, _ = box_radius(bbox, float(np.median(pts[:, 2])), intr, shape)
+        r_est, _ = box_radius(bbox, z_cons, intr, shape)
+    why = _implausible(frame, sel, region, mask, bbox, pu, pv, z_cons, r_est, radius_prior is None and bbox is not None)
+    if why:
+        return _fail(method, region, why, n_all, truncated)
 
     extra = {"radius_box_m": r_est, "noise_sigma_m": sigma}
     if method in ("bbox-mean", "cap-mean"):
@@ -314,7 +360,14 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     n_in = int((res <= (thr if method == "sphere-ransac" else 3.0 * sig)).sum())
     extra["residual_sd_m"] = sig
     if not (radius_range[0] <= r <= radius_range[1]):
-        out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm outside {radius_range}", n_all, truncated)
+        out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm outside [{radius_range[0] * 1000:g}, "
+                    f"{radius_range[1] * 1000:g}] mm", n_all, truncated)
+        out.extra = extra
+        return out
+    if radius_prior is None and bbox is not None and not truncated and \
+            not (1 / RADIUS_AGREEMENT <= r / r_est <= RADIUS_AGREEMENT):
+        out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm disagrees with the apparent size "
+                    f"({r_est * 1000:.1f} mm) by more than a factor {RADIUS_AGREEMENT:g}", n_all, truncated)
         out.extra = extra
         return out
     if c[2] <= float(np.median(pts[:, 2])):

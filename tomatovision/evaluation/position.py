@@ -24,13 +24,17 @@ from ..estimators.position import REGIONS, estimate_position
 from ..synth.noise import DepthNoiseModel
 from . import paper
 from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
-from .bootstrap import N_RESAMPLES, bootstrap_stats, p90, rmse
+from .bootstrap import N_RESAMPLES, bootstrap_stats, p90, rmse, wilson
 from .crop import fruit_crop
 from .protocol import Exclusions, PositionProtocol, bin_label, distance_bin
 
 METHODS = tuple(POSITION_METHODS)  # bbox-mean (paper), cap-mean, sphere-lsq, sphere-ransac
 STATS = {"median_mm": np.median, "mean_mm": np.mean, "rmse_mm": rmse, "p90_mm": p90}
-MAX_FAILURE_FOR_BEST = 0.05  # the headline "best" method must estimate at least 95 % of the fruits in range
+MAX_EXTRA_FAILURE = 0.05  # the headline may fail on at most 5 points more of the fruits than the surest method
+ABSURD_MM = 50.0  # an error beyond a fruit's diameter: the end-effector misses the fruit
+MAX_ABSURD_SHARE = 0.01  # a method with more than 1 % absurd answers cannot be headline
+WITHIN_MM = (5.0, 10.0)  # "located within" rates, failures counted as misses
+SENTINEL_MM = 1e6  # a failure ranks as the worst error in the with-failures median
 
 
 def combo(method: str, region: str) -> str:
@@ -155,17 +159,25 @@ class PositionEvaluator(Evaluator):
         kw = dict(n_resamples=self.n_resamples, seed=self.seed)
         p = self.protocol
         methods = {k: _combo_metrics(df, k, p, kw) for k in self.combos}
-        best = _best(methods)
+        compare = _headline_compare(df, self.combos, p, kw)
+        best = _best(compare)
         floor_all = _floor_stats(df[df["floor_ok"].astype(bool)] if len(df) else df)
         prot = {**self.exclusions.to_dict(), "n_scored": len(df),
                 "rules": {"min_visible_fraction": p.min_visible, "headline_range_m": list(p.headline_range_m),
                           "bin_m": p.bin_m}}
-        headline = {"range_m": list(p.headline_range_m), "best": best}
+        headline = {"range_m": list(p.headline_range_m), "best": best,
+                    "rule": (f"smallest median over the fruits every method answered, among the methods failing on at "
+                             f"most {100 * MAX_EXTRA_FAILURE:g} points more fruits than the surest and with at most "
+                             f"{100 * MAX_ABSURD_SHARE:g} % answers off by more than {ABSURD_MM:g} mm"),
+                    "n_common": compare["n_common"], "n_in_range": compare["n"]}
         if best is not None:
             h = methods[best]["headline"]
             headline.update({k: h[k] for k in ("median_mm", "mean_mm", "rmse_mm", "bias_mm", "n", "n_ok",
                                                 "failure_rate", "noise_floor_median_mm", "ratio_to_floor")})
             headline["ci95"] = h["ci95"]
+            headline["common"] = compare["methods"][best]["common"]
+            headline["with_failures"] = compare["methods"][best]["with_failures"]
+        headline["compare"] = compare["methods"]
         paper_cmp = dict(paper.POSITION)
         same = combo(paper.POSITION["method"], paper.POSITION["region"])
         if same in methods:
@@ -235,12 +247,58 @@ def _combo_metrics(df: pd.DataFrame, k: str, p: PositionProtocol, kw) -> dict:
     return res
 
 
-def _best(methods: dict) -> str | None:
-    """The combination of smallest headline median among those failing on <= 5 % of the fruits in range."""
-    cand = [(v["headline"]["median_mm"], k) for k, v in methods.items()
-            if v["headline"]["median_mm"] is not None and (v["headline"]["failure_rate"] or 0) <= MAX_FAILURE_FOR_BEST]
-    if not cand:
-        cand = [(v["headline"]["median_mm"], k) for k, v in methods.items() if v["headline"]["median_mm"] is not None]
+def _headline_compare(df: pd.DataFrame, combos: list[str], p: PositionProtocol, kw) -> dict:
+    """Every method on the same fruits of the headline range: over the fruits all methods answered (``common``)
+    and over all of them with failures counted (``with_failures``: a failure is a miss, and ranks worst)."""
+    lo, hi = p.headline_range_m
+    g = df[(df["distance_m"] >= lo) & (df["distance_m"] < hi)] if len(df) else df
+    n = len(g)
+    ok = {k: g[f"{k}.ok"].astype(bool).to_numpy() if n else np.zeros(0, bool) for k in combos}
+    common = np.logical_and.reduce(list(ok.values())) if n else np.zeros(0, bool)
+    out = {"n": n, "n_common": int(common.sum()), "methods": {}}
+    for k in combos:
+        err = g[f"{k}.err_mm"].to_numpy(float) if n else np.zeros(0)
+        answered = err[ok[k]]
+        ivs = bootstrap_stats(err[common], {"median_mm": np.median, "mean_mm": np.mean, "p90_mm": p90}, **kw)
+        worst = np.where(ok[k], np.nan_to_num(err, nan=SENTINEL_MM), SENTINEL_MM)
+        med_all = bootstrap_stats(worst, {"median_mm": np.median}, **kw)["median_mm"]
+        wf = {"n": n, "failure_rate": (1 - float(ok[k].mean())) if n else None,
+              "median_mm": _below(med_all.value),
+              "ci95": {"median_mm": None if med_all.lo is None else [_below(med_all.lo), _below(med_all.hi)]}}
+        for t in WITHIN_MM:
+            iv = wilson((ok[k] & (np.nan_to_num(err, nan=np.inf) <= t)).astype(float)) if n else None
+            wf[f"within_{t:g}mm"] = None if iv is None else iv.value
+            wf["ci95"][f"within_{t:g}mm"] = None if iv is None else [iv.lo, iv.hi]
+        absurd = float((answered > ABSURD_MM).mean()) if len(answered) else None
+        out["methods"][k] = {
+            "common": {**{s: iv.value for s, iv in ivs.items()}, "n": int(common.sum()),
+                       "ci95": {s: (None if iv.lo is None else [iv.lo, iv.hi]) for s, iv in ivs.items()}},
+            "with_failures": wf, "absurd_share": absurd, "max_error_mm": float(answered.max()) if len(answered) else None}
+    rates = [v["with_failures"]["failure_rate"] for v in out["methods"].values()
+             if v["with_failures"]["failure_rate"] is not None]
+    floor = min(rates) if rates else 0.0
+    for k, v in out["methods"].items():
+        fr, ab = v["with_failures"]["failure_rate"], v["absurd_share"]
+        why = []
+        if fr is not None and fr > floor + MAX_EXTRA_FAILURE + 1e-12:
+            why.append(f"fails on {100 * fr:.1f} % (the surest method {100 * floor:.1f} %)")
+        if ab is not None and ab > MAX_ABSURD_SHARE:
+            why.append(f"{100 * ab:.1f} % of its answers are off by more than {ABSURD_MM:g} mm")
+        if v["common"]["median_mm"] is None:
+            why.append("no fruit that every method answered")
+        v["eligible"] = not why
+        v["not_eligible_because"] = "; ".join(why) or None
+    return out
+
+
+def _below(x: float | None) -> float | None:
+    """A with-failures statistic that landed on a failure's rank is undefined (None)."""
+    return None if x is None or x >= SENTINEL_MM else x
+
+
+def _best(compare: dict) -> str | None:
+    """The eligible method of smallest median over the fruits every method answered (rule in the headline)."""
+    cand = [(v["common"]["median_mm"], k) for k, v in compare["methods"].items() if v["eligible"]]
     return min(cand)[1] if cand else None
 
 

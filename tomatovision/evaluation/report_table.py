@@ -16,6 +16,14 @@ def fmt(value, ci=None, digits: int = 3) -> str:
     return s
 
 
+MIN_N = 10  # fewer observations than this: the figure is flagged "too few" in tables and plots
+
+
+def n_label(n) -> str:
+    """``n=N``, flagged when N is too few for the figure to mean much (the interval says how little)."""
+    return f"n={n}" + (", too few" if n is not None and n < MIN_N else "")
+
+
 def _table(rows: dict[str, dict[str, str]]) -> str:
     df = pd.DataFrame(rows).T.fillna("")
     return df.to_string()
@@ -40,7 +48,7 @@ def format_approach(m: dict) -> str:
     names = list(m["methods"])
     for key in list(CATEGORIES) + ["mean", "overall"]:
         n = m["methods"][names[0]]["n"].get(key)
-        label = f"{key} (n={n})" if key in CATEGORIES else f"{key} (n={n})"
+        label = f"{key} ({n_label(n)})"
         r = {}
         for name in names:
             mm = m["methods"][name]
@@ -74,7 +82,8 @@ def format_pose(m: dict) -> str:
         rows[label]["paper"] = "-"
     rows["theta gain (pred/label)"] = {mode: fmt(v.get("theta_gain"), None, 2) for mode, v in m["modes"].items()}
     rows["failure rate"] = {mode: fmt(v.get("failure_rate")) for mode, v in m["modes"].items()}
-    rows["n scored / ok"] = {mode: f"{v['n']} / {v['n_ok']}" for mode, v in m["modes"].items()}
+    rows["n scored / ok"] = {mode: f"{v['n']} / {v['n_ok']}" + (" (too few)" if v["n_ok"] < MIN_N else "")
+                             for mode, v in m["modes"].items()}
     for r in rows.values():
         r.setdefault("paper", "-")
     return "\n".join([_header(m), "", "pose errors by theta_mode [95 % bootstrap CI] (the paper reports none)",
@@ -98,13 +107,30 @@ def format_position(m: dict) -> str:
            _table(rows)]
     if p:
         out.append(f"paper Table I mean error per scene (mm): {scenes}")
-    best = m["headline"].get("best")
+    h = m["headline"]
+    best = h.get("best")
+    if h.get("compare"):
+        same = {}
+        for k, v in h["compare"].items():
+            c, w = v["common"], v["with_failures"]
+            same[k] = {f"same fruits median mm (n={h['n_common']})": fmt(c["median_mm"], c["ci95"]["median_mm"], 1),
+                       "p90 mm": fmt(c["p90_mm"], None, 1),
+                       f"all fruits (n={h['n_in_range']}): fail": fmt(w["failure_rate"], None, 3),
+                       "median, failures worst": fmt(w["median_mm"], w["ci95"]["median_mm"], 1),
+                       "within 10 mm": fmt(w["within_10mm"], w["ci95"]["within_10mm"], 3),
+                       "max mm": fmt(v["max_error_mm"], None, 0),
+                       "headline?": "yes" if v["eligible"] else f"no: {v['not_eligible_because']}"}
+        out += ["", f"every method on the same fruits ({h_range(m)}; {h['rule']}):", _table(same)]
     if best:
-        h = m["headline"]
-        out += ["", f"headline ({h_range(m)}): best {best} median {fmt(h['median_mm'], h['ci95']['median_mm'], 2)} mm"
-                    f" (n={h['n_ok']}), noise floor {fmt(h['noise_floor_median_mm'], None, 2)} mm,"
-                    f" ratio {fmt(h['ratio_to_floor'], None, 2)}"]
-        bins = {b: {"n": str(v["n"]), "median mm": fmt(v["median_mm"], v["ci95"]["median_mm"], 1),
+        c, w = h["common"], h["with_failures"]
+        out += ["", f"headline ({h_range(m)}): best {best}: median {fmt(c['median_mm'], c['ci95']['median_mm'], 2)} mm"
+                    f" over the {c['n']} fruits every method answered; with failures counted ({w['n']} fruits, "
+                    f"{fmt(w['failure_rate'], None, 3)} failed): median {fmt(w['median_mm'], w['ci95']['median_mm'], 2)}"
+                    f" mm, within 10 mm {fmt(w['within_10mm'], w['ci95']['within_10mm'], 3)}",
+                f"    over its own answers: median {fmt(h['median_mm'], h['ci95']['median_mm'], 2)} mm "
+                f"({n_label(h['n_ok'])}), noise floor {fmt(h['noise_floor_median_mm'], None, 2)} mm, "
+                f"ratio {fmt(h['ratio_to_floor'], None, 2)}"]
+        bins = {b: {"n": n_label(v["n"]), "median mm": fmt(v["median_mm"], v["ci95"]["median_mm"], 1),
                     "bias mm": fmt(v["bias_mm"], None, 1), "floor mm": fmt(v["noise_floor_median_mm"], None, 2),
                     "fail": fmt(v["failure_rate"], None, 3)} for b, v in m["methods"][best]["by_distance"].items()}
         out += [f"{best} by distance (m):", _table(bins)]
