@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..labels import CATEGORIES  # noqa: E402
+from .report_table import MIN_N, n_label  # noqa: E402
 
 TILE_PX = 160
 ELLIPSE_COLOURS = ((255, 255, 0), (0, 255, 0), (255, 0, 255))  # E_base, E_in, E_out
@@ -80,13 +81,19 @@ def _accuracy(m: dict, path: Path) -> Path:
             err = np.array([[v - ci[0], ci[1] - v] if (v is not None and ci) else [0, 0]
                             for v, ci in zip(vals, cis)]).T
         v = np.array([np.nan if a is None else a for a in vals], float)
-        ax.bar(x + (k - len(names) / 2) * width, np.nan_to_num(v), width, yerr=err, capsize=3,
-               label="paper Table 2" if name == "paper" else name)
-    ax.set_xticks(x, keys)
+        bars = ax.bar(x + (k - len(names) / 2) * width, np.nan_to_num(v), width, yerr=err, capsize=3,
+                      label="paper Table 2" if name == "paper" else name)
+        if name != "paper":  # too few fruits: hatched and faint, the interval says how little it means
+            for b, c in zip(bars, keys):
+                if (mm["n"].get(c) or 0) < MIN_N:
+                    b.set_alpha(0.35)
+                    b.set_hatch("//")
+    n0 = m["methods"][names[0]]["n"]
+    ax.set_xticks(x, [f"{c}\n{n_label(n0.get(c))}" for c in keys], fontsize=8)
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("accuracy")
     ax.legend(fontsize=8, loc="lower right")
-    ax.set_title("approach accuracy by peduncle category (95 % Wilson CI)")
+    ax.set_title(f"approach accuracy by peduncle category (95 % Wilson CI; hatched: n < {MIN_N})")
     return _save(fig, path)
 
 
@@ -99,7 +106,11 @@ def _accuracy_vs_distance(m: dict, path: Path) -> Path:
         ys = np.array([b["accuracy"] for b in items], float)
         lo = np.array([b["ci95"][0] if b["ci95"] else b["accuracy"] for b in items], float)
         hi = np.array([b["ci95"][1] if b["ci95"] else b["accuracy"] for b in items], float)
-        ax.errorbar(xs, ys, yerr=[ys - lo, hi - ys], marker="o", capsize=3, label=name)
+        line = ax.errorbar(xs, ys, yerr=[ys - lo, hi - ys], marker="o", capsize=3, label=name)
+        few = np.array([(b.get("n") or 0) < MIN_N for b in items])
+        if few.any():  # open markers: fewer than MIN_N fruits in the bin
+            ax.plot(xs[few], ys[few], "o", mfc="white", mec=line[0].get_color(), zorder=3)
+    ax.plot([], [], "o", mfc="white", mec="k", label=f"n < {MIN_N} (too few)")
     ax.set_xlabel("fruit distance (m)")
     ax.set_ylabel("accuracy")
     ax.set_ylim(0, 1.05)
@@ -217,7 +228,10 @@ def _position_vs_distance(m: dict, path: Path) -> Path:
         ok = [i for i, b in enumerate(items) if b["median_mm"] is not None]
         if not ok:
             continue
-        ax.plot(xs[ok], [items[i]["median_mm"] for i in ok], marker="o", ms=3, label=k)
+        line, = ax.plot(xs[ok], [items[i]["median_mm"] for i in ok], marker="o", ms=3, label=k)
+        few = [i for i in ok if (items[i].get("n") or 0) < MIN_N]
+        if few:  # open markers: too few fruits in the bin
+            ax.plot(xs[few], [items[i]["median_mm"] for i in few], "o", ms=5, mfc="white", mec=line.get_color())
         if not floor_done:
             fl = [i for i in ok if items[i]["noise_floor_median_mm"] is not None]
             if fl:
@@ -229,7 +243,8 @@ def _position_vs_distance(m: dict, path: Path) -> Path:
     ax.set_xlabel("fruit distance (m)")
     ax.set_ylabel("median centre error (mm)")
     ax.legend(fontsize=7, ncol=2)
-    ax.set_title(f"position error vs distance (10 cm bins; headline range {lo:g}-{hi:g} m shaded)")
+    ax.set_title(f"position error vs distance (10 cm bins; headline range {lo:g}-{hi:g} m shaded; "
+                 f"open: n < {MIN_N})", fontsize=9)
     return _save(fig, path)
 
 
