@@ -37,11 +37,38 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..camera import CameraIntrinsics
+from ..camera import CAMERA_MODELS, CameraIntrinsics
 from ..conventions import normalise_axis, phi_theta_from_axis, wrap_axial_deg
 
 THETA_MODES = ("metric", "eq7", "eq2-pixels", "spheroid", "conjugate")
 ENDPOINTS = ("refined", "paper")
+MIN_VALID_FRACTION = 0.5  # refuse a fruit whose mask has in-range depth on less than this share of its pixels
+MIN_VALID_PX = 20  # ... or on fewer pixels than this
+
+
+def depth_range(intrinsics: CameraIntrinsics) -> tuple[float, float] | None:
+    """(min_z, max_z) metres of the frame's camera model (``intrinsics.model`` in ``CAMERA_MODELS``), else None."""
+    m = CAMERA_MODELS.get(getattr(intrinsics, "model", None) or "")
+    return None if m is None else (float(m["min_z"]), float(m["max_z"]))
+
+
+def depth_refusal(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
+                  min_valid_fraction: float = MIN_VALID_FRACTION, min_valid_px: int = MIN_VALID_PX) -> str:
+    """Why a fruit's depth is unusable for a pose ("" when it is usable): too few mask pixels with depth, or
+    depth outside the camera model's range [min_z, max_z] (a reading there is not a measurement)."""
+    n = int(mask.sum())
+    has = mask & (depth > 0)
+    rng = depth_range(intrinsics)
+    ok = has if rng is None else has & (depth >= rng[0]) & (depth <= rng[1])
+    n_ok = int(ok.sum())
+    if n_ok >= max(min_valid_px, min_valid_fraction * n):
+        return ""
+    n_out = int(has.sum()) - n_ok
+    if n_out > 0 and n_out >= n_ok:
+        return (f"depth outside the {intrinsics.model} range [{rng[0]:g}, {rng[1]:g}] m on {n_out} of {n} mask "
+                f"pixels (median {float(np.median(depth[has])):.3f} m)")
+    return (f"too little valid depth: {n_ok} of {n} mask pixels ({100.0 * n_ok / max(n, 1):.0f} %; needs "
+            f"{100 * min_valid_fraction:.0f} % and {min_valid_px})")
 
 
 @dataclass
@@ -129,13 +156,19 @@ def _sample_depth(depth_ok: np.ndarray, depth: np.ndarray, p: np.ndarray, c: np.
 
 def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
                   theta_mode: str = "metric", inset_px: float = 3, endpoints: str = "refined", window_px: int = 2,
-                  erode_px: int = 1, max_points: int = 1500) -> PoseResult:
+                  erode_px: int = 1, max_points: int = 1500, peduncle_mask: np.ndarray | None = None,
+                  conjugate_kwargs: dict | None = None) -> PoseResult:
     """phi and theta of one fruit by eqs. (1), (2), (7) of hybrid-visual-servo-cherry-tomato.txt (see module doc).
 
     fruit_mask: bool (H, W); depth: float metres (H, W), 0 = invalid; theta_mode: "metric" | "eq7" |
     "eq2-pixels" (paper) | "spheroid" (ours: phi and theta of a fitted spheroid's axis) | "conjugate" (ours:
-    silhouette moments + depth gradient, :mod:`.pose_conjugate`).
-    ok=False with a reason for an empty mask, a contour of < 5 points, or no valid depth.
+    silhouette moments + depth gradient, :mod:`.pose_conjugate`). peduncle_mask: bool (H, W), the fruit's
+    peduncle (its own instance, or the peduncle pixels near it; :mod:`.pose_peduncle` takes the component
+    nearest the fruit): in "conjugate" mode the point where it meets the fruit decides prolate vs oblate and
+    steadies phi of near-round silhouettes.
+    ok=False with a reason (never a made-up angle) for an empty mask, a contour of < 5 points, or depth on less
+    than MIN_VALID_FRACTION of the mask (or MIN_VALID_PX pixels) inside the camera model's [min_z, max_z]
+    (``intrinsics.model`` in ``CAMERA_MODELS``; readings outside it are treated as invalid).
     """
     if theta_mode not in THETA_MODES:
         raise ValueError(f"theta_mode must be one of {THETA_MODES}, got {theta_mode!r}")
@@ -146,6 +179,7 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     if mask.ndim != 2 or dep.shape != mask.shape:
         return _fail(f"mask {mask.shape} and depth {dep.shape} must be the same 2-D shape", theta_mode)
     dep = np.where(np.isfinite(dep) & (dep > 0), dep, 0.0)
+    rng = depth_range(intrinsics)
     contour, why = largest_contour(mask)
     if contour is None:
         return _fail(why, theta_mode)
@@ -170,9 +204,12 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
         return _fail("feature points P1 and P2 coincide", theta_mode, centroid=centroid, truncated=truncated)
     phi_img = wrap_axial_deg(math.degrees(math.atan2(du, dv)))
 
+    refusal = depth_refusal(comp, dep, intrinsics)
+    if refusal:
+        return _fail(refusal, theta_mode, centroid=centroid, truncated=truncated)
+    if rng is not None:  # out-of-range readings are not measurements
+        dep = np.where((dep >= rng[0]) & (dep <= rng[1]), dep, 0.0)
     valid = comp & (dep > 0)
-    if not valid.any():
-        return _fail("no valid depth in the mask", theta_mode, centroid=centroid, truncated=truncated)
     zc = float(np.median(dep[valid]))
     k = 2 * int(erode_px) + 1
     inner = cv2.erode(comp.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
@@ -197,8 +234,14 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     if theta_mode in ("conjugate", "spheroid"):  # ours: phi and theta of a 3-D axis fitted to the depth
         if theta_mode == "conjugate":
             from .pose_conjugate import conjugate_axis
+            from .pose_peduncle import attachment_point
 
-            fit, why = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px), "too few depth pixels for the fit"
+            att = attachment_point(comp, peduncle_mask)
+            fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px, attachment=None if att is None else att["uv"],
+                                 **(conjugate_kwargs or {}))
+            why = "too few depth pixels for the fit"
+            if fit is not None:
+                fit["attachment"] = att
         else:
             fit = fit_spheroid(dep, comp, intrinsics, max_points=max_points, erode_px=erode_px)
             why = "spheroid fit failed"

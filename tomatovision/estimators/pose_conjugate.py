@@ -39,7 +39,9 @@ def los_frame(c: np.ndarray) -> np.ndarray:
 
 
 def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *, erode_px: int = 1,
-                   prior: str = "hanging", min_sigmas: float = 3.0, decide_sigmas: float = 3.0) -> dict | None:
+                   prior: str = "hanging", min_sigmas: float = 3.0, decide_sigmas: float = 3.0,
+                   attachment: tuple[float, float] | None = None, min_attach_frac: float = 0.3,
+                   blend_k: float = 0.1, max_tilt_deg: float = 90.0) -> dict | None:
     """The 3-D growth axis (camera frame) and the fit's facts; None when there is too little depth.
 
     prior: what decides prolate vs oblate when the depth gradient cannot: "hanging" (the hypothesis whose axis
@@ -81,22 +83,62 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
     cov = (res @ res / dof) * np.linalg.pinv(a.T @ a)
     g = beta[1:3]
     g_sd = math.sqrt(max(cov[1, 1] + cov[2, 2], 1e-18) / 2)
+    sig = np.cov((sil - mu).T)
+    tan_max = math.tan(math.radians(max_tilt_deg)) if max_tilt_deg < 90 else math.inf
     hyps = {}
-    for name, e, e_perp, h, b in (("prolate", e_major, e_minor, semi_major, semi_minor),
-                                  ("oblate", e_minor, e_major, semi_minor, semi_major)):
-        slope = float(g @ e)
-        denom = h * h - b * b
-        tan_t = slope * h * h / denom if abs(denom) > 1e-12 else math.copysign(1e6, slope)
-        theta = math.atan(tan_t)
-        hyps[name] = {"axis": normalise_axis(rot @ np.r_[math.cos(theta) * e, math.sin(theta)]),
-                      "perp": abs(float(g @ e_perp)), "tan_theta": tan_t}
+    for name, e, e_perp in (("prolate", e_major, e_minor), ("oblate", e_minor, e_major)):
+        axis, tan_t = _tilted_axis(e, sig, g, rot, name == "prolate", tan_max)
+        hyps[name] = {"axis": axis, "perp": abs(float(g @ e_perp)), "tan_theta": tan_t, "e": e}
     g_norm = float(np.linalg.norm(g))
-    if g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd:
+    att = None
+    if attachment is not None:  # the peduncle's attachment lies on the growth axis' projection
+        ra = np.array([(attachment[0] - intrinsics.cx) / intrinsics.fx, (attachment[1] - intrinsics.cy) / intrinsics.fy,
+                       1.0])
+        sa = ra * ((c0 @ zl) / (ra @ zl))
+        da = ((sa - c0) @ rot)[:2] - mu
+        if np.linalg.norm(da) > min_attach_frac * semi_minor:
+            att = da / np.linalg.norm(da)
+            for name, e in (("prolate", e_major), ("oblate", e_minor)):
+                hyps[name]["attach_cos"] = abs(float(att @ e))
+    if att is not None:
+        choice, why = max(hyps, key=lambda n: hyps[n]["attach_cos"]), "peduncle"
+    elif g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd:
         choice, why = min(hyps, key=lambda n: hyps[n]["perp"]), "gradient"
     elif prior == "hanging":  # a fruit hangs from its peduncle: its axis is nearer the vertical than not
         choice, why = max(hyps, key=lambda n: abs(hyps[n]["axis"][1])), "prior"
     else:
         choice, why = prior, "prior"
     axis, tan_t = hyps[choice]["axis"], hyps[choice]["tan_theta"]
+    aniso = float((lam[1] - lam[0]) / (lam[1] + lam[0]))
+    w_sil = 1.0
+    if att is not None and blend_k > 0:  # near-round silhouette: its axes say little, the attachment more
+        w_sil = aniso * aniso / (aniso * aniso + blend_k * blend_k)
+        e_h = hyps[choice]["e"]
+        e_h = e_h if e_h @ att >= 0 else -e_h
+        e = w_sil * e_h + (1.0 - w_sil) * att
+        if np.linalg.norm(e) > 1e-9:
+            axis, tan_t = _tilted_axis(e / np.linalg.norm(e), sig, g, rot, choice == "prolate", tan_max)
     return {"axis": axis, "tan_theta": tan_t, "hypothesis": choice, "decided_by": why, "gradient": g.tolist(),
-            "gradient_sd": g_sd, "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x))}
+            "gradient_sd": g_sd, "anisotropy": aniso, "silhouette_weight": w_sil,
+            "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x))}
+
+
+def _tilted_axis(e: np.ndarray, sig: np.ndarray, g: np.ndarray, rot: np.ndarray, prolate: bool,
+                 tan_max: float = math.inf):
+    """The 3-D axis (camera frame) whose projection runs along the unit in-plane direction ``e`` (line-of-sight
+    frame), tilted by the inversion of the conjugate slope ``g @ e`` (module doc); (axis, tan_theta).
+
+    h and b are the silhouette's half-length along ``e`` and half-width across it (from its covariance
+    ``sig``); a prolate axis has h >= b, an oblate one h <= b, so a near-round silhouette that says otherwise
+    is taken as round (the tilt then follows the slope's sign, capped)."""
+    e_perp = np.array([-e[1], e[0]])
+    h2, b2 = 4.0 * float(e @ sig @ e), 4.0 * float(e_perp @ sig @ e_perp)
+    slope = float(g @ e)
+    denom = h2 - b2
+    if (denom > 1e-12) if prolate else (denom < -1e-12):
+        tan_t = slope * h2 / denom
+    else:
+        tan_t = math.copysign(math.inf, slope if prolate else -slope)
+    tan_t = max(-tan_max, min(tan_max, tan_t))
+    theta = math.atan(tan_t)
+    return normalise_axis(rot @ np.r_[math.cos(theta) * e, math.sin(theta)]), tan_t

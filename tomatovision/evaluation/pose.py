@@ -23,6 +23,8 @@ import pandas as pd
 
 from ..conventions import axial_diff_deg
 from ..estimators.pose import estimate_pose
+from ..estimators.pose_peduncle import MAX_GAP_PX
+from ..instances import decode_mask
 from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
 from .bootstrap import N_RESAMPLES, bootstrap_stats, p90
 from .crop import fruit_crop
@@ -56,13 +58,14 @@ class PoseEvaluator(Evaluator):
     task = "pose"
 
     def __init__(self, theta_modes=MODES, *, protocol: PoseProtocol | None = None, estimator_kwargs=None,
-                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
+                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12, use_peduncle: bool = True):
         bad = [m for m in theta_modes if m not in MODES]
         if bad or not theta_modes:
             raise ValueError(f"theta modes must be among {MODES}, got {tuple(theta_modes)}")
         self.modes = tuple(theta_modes)
         self.protocol = protocol or PoseProtocol()
         self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.use_peduncle = bool(use_peduncle)  # conjugate mode: the peduncle's attachment (module doc)
         self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
         super().__init__()
 
@@ -72,7 +75,7 @@ class PoseEvaluator(Evaluator):
         self.exclusions = Exclusions()
         self.worst = {m: WorstK(self.gallery_k) for m in self.modes}
 
-    def _estimate(self, crop, mask_c) -> dict:
+    def _estimate(self, crop, mask_c, peduncle_c=None) -> dict:
         """mode -> (phi, theta, PoseResult): one call for all paper modes, one per 3-D axis mode."""
         out = {}
         kw = dict(self.estimator_kwargs)
@@ -90,12 +93,38 @@ class PoseEvaluator(Evaluator):
                     out[m] = (rm.phi_deg, rm.theta_deg, rm)
         for m in self.modes:  # the 3-D axis modes (ours): one call each
             if m not in PAPER_MODES:
-                r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=m, **kw)
+                extra = {"peduncle_mask": peduncle_c} if m == "conjugate" and self.use_peduncle else {}
+                r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=m, **kw, **extra)
                 out[m] = (r.phi_deg, r.theta_deg, r)
         return out
 
+    def _peduncles(self, sample, fms):
+        """fruit_id -> its peduncle mask (ground truth: its own instances, by ``fruit_id``), or None -> the union of
+        the predicted peduncles (a model's carry no fruit id: the estimator associates them by proximity)."""
+        if fms.source != "gt":
+            return None
+        own: dict[int, list] = {}
+        for inst in sample.instances.of_class("peduncle"):
+            if inst.fruit_id is not None:
+                own.setdefault(inst.fruit_id, []).append(inst)
+        return own
+
+    def _peduncle_crop(self, own, fms, fruit_id, crop):
+        if not self.use_peduncle:
+            return None
+        if own is None:
+            return crop.cut(fms.peduncle())
+        insts = own.get(fruit_id)
+        if not insts:
+            return None
+        m = decode_mask(insts[0].rle)
+        for inst in insts[1:]:
+            m |= decode_mask(inst.rle)
+        return crop.cut(m)
+
     def process(self, sample, predictions=None) -> None:
         fms = self._begin_frame(sample, predictions)
+        own = self._peduncles(sample, fms) if self.use_peduncle and "conjugate" in self.modes else None
         for lab in sample.fruits:
             if not self.exclusions.check(self.protocol.rules(lab)):
                 continue
@@ -103,8 +132,10 @@ class PoseEvaluator(Evaluator):
             row = fruit_ids(sample, lab, fm)
             row.update({"phi_label": round(lab.phi_deg, 4), "theta_label": round(lab.theta_deg, 4),
                         "elongation": round(elongation(lab), 4), "fruit_shape": shape_of(lab)})
-            crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=4) if fm.matched else None
-            est = self._estimate(crop, crop.cut(fm.mask)) if crop is not None else {}
+            # the margin holds the peduncle pixels up to MAX_GAP_PX from the fruit (where it meets the fruit)
+            crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=4 + int(math.ceil(MAX_GAP_PX))) if fm.matched else None
+            ped = self._peduncle_crop(own, fms, lab.fruit_id, crop) if crop is not None and "conjugate" in self.modes else None
+            est = self._estimate(crop, crop.cut(fm.mask), ped) if crop is not None else {}
             for m in self.modes:
                 if m not in est:
                     row.update({f"{m}.ok": False, f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
