@@ -345,3 +345,16 @@ def test_load_from_a_relative_path(tiny_dataset, monkeypatch):
     monkeypatch.chdir(ds.root.parent)
     loaded = load(ds.root.name)  # the image paths must not get the folder prefixed twice
     assert loaded[0].frame.rgb.shape[2] == 3
+
+
+def test_load_takes_a_built_card_by_name(tmp_path, monkeypatch):
+    from tomatovision.data.errors import DatasetError
+    from tomatovision.synth.generator import generate
+
+    monkeypatch.setenv("TOMATOVISION_CACHE", str(tmp_path))
+    with pytest.raises(DatasetError, match="dataset build tomato-synth-ci"):
+        load("tomato-synth-ci")  # a card, not built in this cache
+    generate(tmp_path / "tomato-synth-ci", 1, seed=3, workers=1, progress=False)
+    assert len(load("tomato-synth-ci").images) == 1
+    with pytest.raises(DatasetError, match="not found"):
+        load("no-such-card-or-folder")

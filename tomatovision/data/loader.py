@@ -143,7 +143,7 @@ ALLOW_OUTSIDE_ENV = "TOMATOVISION_ALLOW_OUTSIDE"  # set by ``tomatovision --allo
 
 def load(path: str | Path, strict: bool = True, check_images: bool = True,
          allow_outside: bool | None = None) -> Dataset:
-    """Load and validate a dataset folder (or its annotations.json).
+    """Load and validate a dataset folder (or its annotations.json), or a built card by name (``"tomato-synth-v1"``).
 
     strict=True raises DatasetError on the first bad input; strict=False skips each bad image or
     annotation and records it in ``Dataset.skipped`` (see ``Dataset.report()``). Image files must lie inside the
@@ -154,6 +154,11 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True,
     if allow_outside is None:
         allow_outside = os.environ.get(ALLOW_OUTSIDE_ENV, "") == "1"
     path = Path(path)
+    if not path.exists() and path.suffix != ".json" and len(path.parts) == 1:  # a card name, not a folder
+        from .cards import CARDS_DIR, resolve
+
+        if (CARDS_DIR / f"{path}.yaml").is_file():
+            path = resolve(str(path))  # DatasetError naming the build command when it is not built
     ann_path = path if path.suffix == ".json" else path / ANNOTATIONS
     root = ann_path.parent
     doc = read_coco_json(ann_path, "annotations file")
