@@ -65,8 +65,17 @@ def build(card: str, force: bool, progress: bool) -> None:
     from ..data.cards import build_card, fingerprint_path, read_card
     from ..data.provenance import verify_cached
 
+    import warnings
+
     _user_error(read_card, card)
-    path, built = _user_error(build_card, card, force=force, progress=progress)
+    with warnings.catch_warnings(record=True) as caught:  # the generator's z-range warning, said plainly
+        warnings.simplefilter("always")
+        path, built = _user_error(build_card, card, force=force, progress=progress)
+    for w in caught:
+        if "z_range" in str(w.message):
+            click.echo(f"warning: {w.message}", err=True)
+        else:
+            warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     click.echo(f"{card}: {path} ({'built' if built else 'already built; --force rebuilds'})")
     ref = fingerprint_path(card)
     if not ref.is_file():
