@@ -69,7 +69,7 @@ def build(card: str, force: bool, progress: bool) -> None:
 
     _user_error(read_card, card)
     with warnings.catch_warnings(record=True) as caught:  # the generator's z-range warning, said plainly
-        warnings.simplefilter("always")
+        warnings.filterwarnings("always", message="z_range starts at")
         path, built = _user_error(build_card, card, force=force, progress=progress)
     for w in caught:
         if "z_range" in str(w.message):
