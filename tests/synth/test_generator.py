@@ -1,5 +1,6 @@
 """The generator: determinism (bytes on one machine, the fingerprint on any), self-consistent annotations, the
 depth-noise model."""
+import json
 import hashlib
 from pathlib import Path
 
@@ -115,3 +116,44 @@ def test_splits_follow_fractions():
     s = assign_splits(200, {"train": 0.7, "val": 0.15, "test": 0.15}, 1)
     assert (s.count("train"), s.count("val"), s.count("test")) == (140, 30, 30)
     assert s == assign_splits(200, {"train": 0.7, "val": 0.15, "test": 0.15}, 1)
+
+
+def test_z_range_reaching_inside_the_cameras_minimum_range_warns(tmp_path):
+    with pytest.warns(UserWarning, match=r"inside the d435 camera's minimum depth range \(0.28 m\)"):
+        generate(tmp_path / "near", 1, seed=2, camera="d435", z_range=(0.2, 0.9), workers=1, progress=False)
+    info = json.loads((tmp_path / "near" / "annotations.json").read_text())["info"]
+    assert info["z_range"] == [0.2, 0.9] and info["label_protocol"] == {"ee_radius_m": 0.04, "sweep_length_m": 0.25}
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # d405 reaches 0.07 m: no warning
+        generate(tmp_path / "far", 1, seed=2, camera="d405", z_range=(0.2, 0.9), workers=1, progress=False)
+    for bad in ((0.8, 0.2), (0.5, 0.55), (float("nan"), 1.0), (0.01, 1.0), "near"):
+        with pytest.raises(ValueError, match="z_range"):
+            generate(tmp_path / "bad", 1, z_range=bad, workers=1, progress=False)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_synth_cli_z_range_and_label_protocol(tmp_path):
+    from click.testing import CliRunner
+
+    from tomatovision.cli import main
+
+    res = CliRunner().invoke(main, ["synth", "--out", str(tmp_path / "d"), "--frames", "1", "--camera", "d435",
+                                    "--z-range", "0.2", "0.9", "--ee-radius", "0.03", "--workers", "1"])
+    assert res.exit_code == 0, res.output
+    assert "warning: z_range starts at 0.2 m" in res.output
+    info = json.loads((tmp_path / "d" / "annotations.json").read_text())["info"]
+    assert info["label_protocol"]["ee_radius_m"] == 0.03 and info["z_range"] == [0.2, 0.9]
+
+
+def test_card_label_protocol_is_validated(tmp_path):
+    from tomatovision.data.cards import card_protocol
+    from tomatovision.data.errors import DatasetError
+
+    card = {"_path": str(tmp_path / "c.yaml")}
+    assert card_protocol(card) == {"ee_radius_m": 0.04, "sweep_length_m": 0.25}
+    assert card_protocol({**card, "labels": {"ee_radius_m": 0.02}})["ee_radius_m"] == 0.02
+    for bad in ({"ee_radius_m": 0}, {"radius": 0.04}, [0.04], {"ee_radius_m": "big"}):
+        with pytest.raises(DatasetError, match="labels"):
+            card_protocol({**card, "labels": bad})
