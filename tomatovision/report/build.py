@@ -24,7 +24,8 @@ def _pngs(folder: Path, names: tuple[str, ...] = ()) -> list[Path]:
 
 def _ci(d: dict | None, key: str):
     v = (d or {}).get(key)
-    return tuple(v) if isinstance(v, (list, tuple)) and len(v) == 2 else None
+    ok = isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)
+    return tuple(v) if ok else None
 
 
 def models_section(m: dict, root: Path) -> Section:
@@ -110,10 +111,24 @@ def position_section(masks: str, m: dict, root: Path) -> Section:
     if h:
         rng = h.get("range_m", [0.15, 0.5])
         val = h.get("median_mm")
-        sec.rows.append(Row(f"best ({h.get('best')}) median error mm, {rng[0]}-{rng[1]} m", val,
-                            _ci(h.get("ci95"), "median_mm"), h.get("n_ok"), ptxt,
-                            "<= 5" if masks == "gt" else "", None if masks != "gt" or val is None else val <= 5,
-                            digits=2))
+        common, wf = h.get("common") or {}, h.get("with_failures") or {}
+        if common:  # the two figures side by side: the fruits every method answered, and all with failures
+            val = common.get("median_mm")
+            sec.rows.append(Row(f"best ({h.get('best')}) median error mm, {rng[0]}-{rng[1]} m, fruits every "
+                                f"method answered", val, _ci(common.get("ci95"), "median_mm"), common.get("n"), ptxt,
+                                "<= 5" if masks == "gt" else "",
+                                None if masks != "gt" or val is None else val <= 5, digits=2))
+            sec.rows.append(Row(f"best ({h.get('best')}) median error mm, all fruits, failures ranked worst "
+                                f"(failure rate {wf.get('failure_rate') or 0:.3f})", wf.get("median_mm"),
+                                _ci(wf.get("ci95"), "median_mm"), wf.get("n"), "-", digits=2))
+            sec.rows.append(Row("best: share of fruits located within 10 mm (failures are misses)",
+                                wf.get("within_10mm"), _ci(wf.get("ci95"), "within_10mm"), wf.get("n"), "-",
+                                digits=3))
+        else:
+            sec.rows.append(Row(f"best ({h.get('best')}) median error mm, {rng[0]}-{rng[1]} m", val,
+                                _ci(h.get("ci95"), "median_mm"), h.get("n_ok"), ptxt,
+                                "<= 5" if masks == "gt" else "", None if masks != "gt" or val is None else val <= 5,
+                                digits=2))
         ratio = h.get("ratio_to_floor")
         sec.rows.append(Row("best method / noise floor (median)", ratio, paper="-",
                             target="<= 1.5" if masks == "gt" else "",
