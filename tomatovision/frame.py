@@ -26,6 +26,12 @@ class RGBDFrame:
         if self.depth.dtype != np.float32:
             self.depth = self.depth.astype(np.float32)
 
+    def __repr__(self) -> str:
+        v = self.depth[self.depth > 0]
+        z = f"{float(v.min()):.3f}-{float(v.max()):.3f} m" if v.size else "none"
+        return (f"RGBDFrame(id={self.frame_id!r}, {self.intrinsics.width}x{self.intrinsics.height}, "
+                f"camera={self.intrinsics.model!r}, depth {100 * v.size / self.depth.size:.0f} % valid, {z})")
+
     @property
     def valid(self) -> np.ndarray:
         """Boolean mask of pixels with a depth reading."""

@@ -1,6 +1,8 @@
 """Instance annotations and predictions (COCO RLE masks, xywh boxes)."""
 from __future__ import annotations
 
+from collections import Counter
+
 from dataclasses import dataclass, field
 from typing import Iterator
 
@@ -90,6 +92,12 @@ class Instance:
         if self.class_name not in CLASSES:
             raise ValueError(f"unknown class {self.class_name!r}; known: {CLASSES}")
 
+    def __repr__(self) -> str:
+        x, y, w, h = self.bbox
+        extra = "".join(f", {k}={v!r}" for k, v in (("score", None if self.score is None else round(self.score, 3)),
+                                                    ("fruit_id", self.fruit_id), ("id", self.id)) if v is not None)
+        return f"Instance({self.class_name!r}, bbox=({x:.0f}, {y:.0f}, {w:.0f}, {h:.0f}), area={self.area:.0f}{extra})"
+
     @classmethod
     def from_mask(cls, class_name: str, mask: np.ndarray, **kw) -> "Instance":
         rle = encode_mask(mask)
@@ -117,6 +125,11 @@ class Instances:
 
     def __len__(self) -> int:
         return len(self.items)
+
+    def __repr__(self) -> str:
+        counts = Counter(i.class_name for i in self.items)
+        size = "" if self.image_size is None else f", image_size={tuple(self.image_size)}"
+        return f"Instances({len(self)}: {', '.join(f'{n} {c}' for c, n in counts.items()) or 'none'}{size})"
 
     def __iter__(self) -> Iterator[Instance]:
         return iter(self.items)

@@ -358,3 +358,16 @@ def test_load_takes_a_built_card_by_name(tmp_path, monkeypatch):
     assert len(load("tomato-synth-ci").images) == 1
     with pytest.raises(DatasetError, match="not found"):
         load("no-such-card-or-folder")
+
+
+def test_short_reprs(tmp_path):
+    from tomatovision.synth.generator import generate
+
+    generate(tmp_path / "d", 2, seed=3, workers=1, progress=False)
+    ds = load(tmp_path / "d")
+    s = ds[0]
+    for obj, start, most in ((ds, "Dataset('d', 2 images", 300), (s, "Sample(image_id=1", 300),
+                             (s.frame, "RGBDFrame(id=1, 640x480, camera='d405', depth", 120),
+                             (s.instances, "Instances(", 200), (s.instances[0], "Instance('fruit', bbox=(", 120)):
+        r = repr(obj)
+        assert r.startswith(start) and len(r) <= most and "array" not in r and "counts" not in r, r

@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections import defaultdict
+from collections import Counter, defaultdict
 from pathlib import Path
 
 import cv2
@@ -31,6 +31,15 @@ class Dataset:
 
     def __len__(self) -> int:
         return len(self.images)
+
+    def __repr__(self) -> str:
+        splits = Counter(str(r.get("split")) for r in self.images)
+        info = self.doc.get("info", {})
+        name = info.get("card") or self.root.name
+        return (f"Dataset({name!r}, {len(self)} images ({', '.join(f'{k} {v}' for k, v in sorted(splits.items()))}), "
+                f"{sum(len(self.anns.get(r['id'], [])) for r in self.images)} annotations, "
+                f"classes {sorted(set(self.cat_names.values()))}, root={str(self.root)!r}"
+                + (f", {len(self.skipped)} skipped" if self.skipped else "") + ")")
 
     def __getitem__(self, i: int) -> Sample:
         return self.sample(self.images[i])

@@ -17,6 +17,10 @@ class Sample:
     split: str | None = None
     file_name: str = ""
 
+    def __repr__(self) -> str:
+        return (f"Sample(image_id={self.image_id}, split={self.split!r}, file_name={self.file_name!r}, "
+                f"{self.instances!r}, {len(self.fruits)} fruit labels)")
+
     def fruit(self, fruit_id: int) -> FruitLabel:
         for f in self.fruits:
             if f.fruit_id == fruit_id:
