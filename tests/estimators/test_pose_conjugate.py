@@ -26,12 +26,15 @@ def rendered(phi, theta, semi_axes, center=(0.0, 0.0, 0.35), camera="ideal", see
 
 @pytest.mark.parametrize("phi, theta", [(0, 0), (30, 25), (-40, -30), (15, 50), (60, 10)])
 @pytest.mark.parametrize("shape", [(0.020, 0.014, 0.014), (0.016, 0.024, 0.024)], ids=["prolate", "oblate"])
-def test_known_axis_noise_free(phi, theta, shape):
+@pytest.mark.parametrize("fit, tol", [("inversion", 3.0), ("grid", 5.0)])
+def test_known_axis_noise_free(phi, theta, shape, fit, tol):
+    # the closed-form inversion is exact without noise; the grid fit (the default) trades a little of that for
+    # robustness where the silhouette is near round (its relief scale is set on noisy frames)
     mask, depth = rendered(phi, theta, shape)
-    r = estimate_pose(mask, depth, INTR, theta_mode="conjugate")
+    r = estimate_pose(mask, depth, INTR, theta_mode="conjugate", conjugate_kwargs={"theta_fit": fit})
     assert r.ok
     assert axial_diff_deg(r.phi_deg, phi) < 2.0
-    assert abs(r.theta_deg - theta) < 3.0
+    assert abs(r.theta_deg - theta) < tol
     assert r.spheroid["hypothesis"] == ("prolate" if shape[0] > shape[1] else "oblate")
 
 

@@ -80,3 +80,30 @@ def test_metrics_json_and_plots(result):
     for name in ("error_histograms", "error_vs_distance", "gallery_metric", "gallery_conjugate", "gallery_spheroid"):
         img = cv2.imread(str(out / f"{name}.png"))
         assert img is not None and img.shape[0] > 100, name
+
+
+def test_flip_share_per_mode(result):
+    _, out, res = result
+    df = pd.read_csv(out / "per_fruit.csv")
+    m = json.loads((out / "metrics.json").read_text())
+    for mode, mm in m["modes"].items():
+        g = df[df[f"{mode}.ok"].astype(bool)]
+        flips = (g[f"{mode}.phi_err_deg"] > 45).to_numpy()
+        assert mm["flip_share"] == pytest.approx(flips.mean()) and mm["n_flips"] == flips.sum()
+        lo, hi = mm["ci95"]["flip_share"]
+        assert 0 <= lo <= mm["flip_share"] <= hi <= 1
+    assert m["flip_share"] == m["modes"]["conjugate"]["flip_share"]
+    assert "prolate/oblate flips" in str(res) and "phi error > 45 deg" in str(res)
+
+
+def test_ground_truth_peduncles_reach_the_conjugate_estimator(tmp_path_factory):
+    from tomatovision.evaluation.pose import PoseEvaluator
+    from tomatovision.evaluation.runner import run
+
+    path = small_dataset(tmp_path_factory, frames=6, seed=2)
+    with_ped, without = run([PoseEvaluator(("conjugate",), n_resamples=200),
+                             PoseEvaluator(("conjugate",), n_resamples=200, use_peduncle=False)], path, split=None)
+    assert len(with_ped.per_fruit) == len(without.per_fruit) > 0
+    # the attachment decides prolate vs oblate wherever a peduncle is seen near the fruit
+    assert (with_ped.per_fruit["conjugate.decided_by"] == "peduncle").mean() > 0.5
+    assert not (without.per_fruit["conjugate.decided_by"] == "peduncle").any()

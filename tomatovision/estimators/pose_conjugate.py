@@ -14,10 +14,22 @@ as ``d_e / l`` (its tan(theta_hat)); inverting it gives the tilt itself:
 
     tan(theta) = |g| h^2 / (h^2 - b^2).
 
-The in-plane direction is the silhouette's long side (prolate) or short side (oblate). ``g`` runs along the
-axis' projection, so the hypothesis it is more nearly parallel to wins; when ``g`` is too small to tell (an
-untilted fruit), a prior decides: by default the hypothesis whose axis is nearer the vertical, since a fruit
-hangs from its peduncle. (The direction of ``g`` itself is noisier than the silhouette's axes for phi.) All of it is done in the line-of-sight frame, so phi and theta are perspective-correct.
+The in-plane direction is the silhouette's long side (prolate) or short side (oblate). Which one is decided,
+in this order, by: the point where the fruit's peduncle meets it (:mod:`.pose_peduncle`; it lies on the axis'
+projection, so the hypothesis whose direction is nearer the centroid-to-attachment direction wins); else the
+gradient (``g`` runs along the axis' projection, so the hypothesis it is more nearly parallel to wins, when
+``g`` is clear of noise); else a prior (the hypothesis whose axis is nearer the vertical: fruit hang). Where
+the silhouette is nearly round its axes say little about phi: the in-plane direction is then blended with the
+attachment direction, with the silhouette's weight ``k^2 / (k^2 + blend_k^2)``, k = (l1 - l2) / (l1 + l2) of
+its covariance eigenvalues.
+
+The inversion above blows up where ``h ~ b`` (a fruit seen near end-on). ``theta_fit="grid"`` (default)
+therefore fits the tilt and the ratio a / b of a spheroid whose axis projects along the chosen direction to
+three measurements at once, each over its standard error: the silhouette's half-length h (b is its
+half-width), the conjugate slope and the relief ``t = a b / h`` (the front surface's depth below the
+conjugate plane at the centre, fitted as ``z = z0 + g.x - t sqrt(1 - r^2)`` over the silhouette ellipse).
+``theta_fit="inversion"`` keeps the closed form. All of it is done in the line-of-sight frame, so phi and
+theta are perspective-correct.
 """
 from __future__ import annotations
 
@@ -41,13 +53,20 @@ def los_frame(c: np.ndarray) -> np.ndarray:
 def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *, erode_px: int = 1,
                    prior: str = "hanging", min_sigmas: float = 3.0, decide_sigmas: float = 3.0,
                    attachment: tuple[float, float] | None = None, min_attach_frac: float = 0.3,
-                   blend_k: float = 0.1, max_tilt_deg: float = 90.0) -> dict | None:
+                   blend_k: float = 0.1, max_tilt_deg: float = 90.0, theta_fit: str = "grid",
+                   grid_kw: dict | None = None) -> dict | None:
     """The 3-D growth axis (camera frame) and the fit's facts; None when there is too little depth.
 
     prior: what decides prolate vs oblate when the depth gradient cannot: "hanging" (the hypothesis whose axis
     is nearer the image vertical: fruit hang from their peduncles), "prolate" or "oblate". The gradient decides
     when it is ``min_sigmas`` standard errors from zero and the two hypotheses' residual cross-components differ
-    by ``decide_sigmas`` standard errors (3 and 3: chosen on the val split).
+    by ``decide_sigmas`` standard errors (3 and 3: chosen on the val split). attachment: (u, v) where the
+    peduncle meets the fruit (:func:`.pose_peduncle.attachment_point`), used when it lies at least
+    ``min_attach_frac`` semi-minor axes from the centre; it decides first, and ``blend_k`` (0.1, train split)
+    sets how much it steers phi of near-round silhouettes. max_tilt_deg caps |theta| of the closed-form
+    inversion (90: no cap). theta_fit: "grid" (default) or "inversion" (module doc); grid_kw: the grid fit's
+    error scales (:func:`_grid_tilt`; rel_h 0.03, rel_t 0.1, min_s_sd 0.03, t_scale 1.05 chosen on the train
+    split).
     """
     m = np.asarray(mask, bool)
     k = 2 * erode_px + 1
@@ -118,6 +137,12 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
         e = w_sil * e_h + (1.0 - w_sil) * att
         if np.linalg.norm(e) > 1e-9:
             axis, tan_t = _tilted_axis(e / np.linalg.norm(e), sig, g, rot, choice == "prolate", tan_max)
+    if theta_fit == "grid":  # the tilt that best explains silhouette length, conjugate slope and relief together
+        e_fin = _inplane(axis, rot)
+        th, relief = _grid_tilt(e_fin, sig, g, g_sd, q, mu, choice == "prolate", **(grid_kw or {}))
+        if th is not None:
+            tan_t = math.tan(th)
+            axis = normalise_axis(rot @ np.r_[math.cos(th) * e_fin, math.sin(th)])
     return {"axis": axis, "tan_theta": tan_t, "hypothesis": choice, "decided_by": why, "gradient": g.tolist(),
             "gradient_sd": g_sd, "anisotropy": aniso, "silhouette_weight": w_sil,
             "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x))}
@@ -142,3 +167,40 @@ def _tilted_axis(e: np.ndarray, sig: np.ndarray, g: np.ndarray, rot: np.ndarray,
     tan_t = max(-tan_max, min(tan_max, tan_t))
     theta = math.atan(tan_t)
     return normalise_axis(rot @ np.r_[math.cos(theta) * e, math.sin(theta)]), tan_t
+
+
+def _inplane(axis: np.ndarray, rot: np.ndarray) -> np.ndarray:
+    """Unit in-plane (line-of-sight frame) direction of a 3-D axis."""
+    a = axis @ rot
+    n = math.hypot(a[0], a[1])
+    return np.array([a[0], a[1]]) / n if n > 1e-12 else np.array([0.0, 1.0])
+
+
+def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_sd=0.03, t_scale=1.05, max_ratio=2.0,
+               n_theta=171, n_ratio=41):
+    """Tilt (radians) of a spheroid whose axis projects along ``e``: grid over tilt and a / b, scoring the
+    silhouette half-length h along e, the conjugate slope g @ e and the relief t (the depth between the
+    silhouette's plane and the front surface at its centre), each against its standard error. b is the
+    silhouette's half-width across e. Returns (theta, t) or (None, t)."""
+    e_perp = np.array([-e[1], e[0]])
+    h = 2.0 * math.sqrt(max(float(e @ sig @ e), 1e-12))
+    b = 2.0 * math.sqrt(max(float(e_perp @ sig @ e_perp), 1e-12))
+    x, y = q[:, 0] - mu[0], q[:, 1] - mu[1]
+    xe, ye = x * e[0] + y * e[1], x * e_perp[0] + y * e_perp[1]
+    rr = np.clip(1.0 - (xe / h) ** 2 - (ye / b) ** 2, 0.0, None)
+    a_mat = np.stack([np.ones_like(x), x, y, -np.sqrt(rr)], -1)
+    beta, *_ = np.linalg.lstsq(a_mat, q[:, 2], rcond=None)
+    t = float(beta[3]) * t_scale
+    if not t > 0:
+        return None, t
+    s = float(g @ e)
+    th = np.radians(np.linspace(-85, 85, n_theta))[:, None]
+    ratio = np.linspace(1.0, max_ratio, n_ratio) if prolate else np.linspace(1.0 / max_ratio, 1.0, n_ratio)
+    a = b * ratio[None, :]
+    c, sn = np.cos(th), np.sin(th)
+    hp = np.sqrt(a * a * c * c + b * b * sn * sn)
+    sp = (a * a - b * b) * sn * c / (hp * hp)
+    tp = a * b / hp
+    cost = ((hp - h) / (rel_h * h)) ** 2 + ((sp - s) / max(g_sd, min_s_sd)) ** 2 + ((tp - t) / (rel_t * t)) ** 2
+    i, _ = np.unravel_index(int(np.argmin(cost)), cost.shape)
+    return float(th[i, 0]), t

@@ -26,7 +26,7 @@ from ..estimators.pose import estimate_pose
 from ..estimators.pose_peduncle import MAX_GAP_PX
 from ..instances import decode_mask
 from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
-from .bootstrap import N_RESAMPLES, bootstrap_stats, p90
+from .bootstrap import N_RESAMPLES, bootstrap_stats, p90, wilson
 from .crop import fruit_crop
 from .protocol import Exclusions, PoseProtocol, bin_label, distance_bin, elongation, shape_of
 
@@ -34,6 +34,7 @@ PAPER_MODES = ("metric", "eq7", "eq2-pixels")
 MODES = PAPER_MODES + ("spheroid", "conjugate")
 PRIMARY = "conjugate"
 STATS = {"mae": np.mean, "median": np.median, "p90": p90}
+FLIP_DEG = 45.0  # a phi error above this is a prolate / oblate confusion (the two hypotheses are 90 deg apart)
 
 
 def theta_error(theta_pred: float, theta_label: float, phi_pred: float, phi_label: float) -> tuple[float, bool]:
@@ -45,6 +46,17 @@ def theta_error(theta_pred: float, theta_label: float, phi_pred: float, phi_labe
 
 class PoseEvaluation(EvaluationResult):
     task = "pose"
+
+    def __str__(self) -> str:
+        from .report_table import fmt
+
+        m = self.metrics
+        lines = [super().__str__(), "",
+                 f"prolate/oblate flips: share of the estimated (ok) scored fruits with phi error > {FLIP_DEG:g} deg [95 % Wilson CI]"]
+        for mode, v in m["modes"].items():
+            lines.append(f"  {mode:<11s} {fmt(v.get('flip_share'), v['ci95'].get('flip_share'), 3)}"
+                         f"  ({v.get('n_flips', 0)} of {v['n_ok']})")
+        return "\n".join(lines)
 
     def plot(self, out_dir) -> list[Path]:
         from . import plots
@@ -151,6 +163,8 @@ class PoseEvaluator(Evaluator):
                             f"{m}.theta_flipped": flipped})
                 if r.spheroid:
                     row[f"{m}.hypothesis"] = r.spheroid.get("hypothesis")
+                    if "decided_by" in r.spheroid:  # conjugate: peduncle | gradient | prior
+                        row[f"{m}.decided_by"] = r.spheroid["decided_by"]
                 self.worst[m].offer(max(pe, te), lambda r=r, m=m, phi=phi, theta=theta, pe=pe, te=te: _gallery_item(
                     sample, lab, fm, crop, r, m, phi, theta, pe, te))
             self.rows.append(row)
@@ -166,7 +180,8 @@ class PoseEvaluator(Evaluator):
                           "max_abs_theta_deg": p.max_abs_theta_deg}}
         pm = modes[primary]
         top = {k: pm[k] for k in ("phi_mae_deg", "phi_median_deg", "phi_p90_deg", "theta_mae_deg",
-                                   "theta_median_deg", "theta_p90_deg", "ci95", "n", "n_ok", "failure_rate")}
+                                   "theta_median_deg", "theta_p90_deg", "flip_share", "ci95", "n", "n_ok",
+                                   "failure_rate")}
         metrics = {**self._header(self.n_resamples, self.seed), "protocol": prot, "primary": primary, **top,
                    "modes": modes, "paper": {"source": "hybrid-visual-servo-cherry-tomato.txt",
                                              "note": "the paper reports no pose error figures"}}
@@ -200,6 +215,11 @@ def _mode_metrics(df: pd.DataFrame, m: str, kw) -> dict:
     good = df[ok] if n else df
     block = _errors_block(good, m, kw)
     n_ok = int(ok.sum())
+    flip = (good[f"{m}.phi_err_deg"].to_numpy(float) > FLIP_DEG) if n_ok else np.zeros(0, bool)
+    iv = wilson(flip) if n_ok else None
+    block["flip_share"] = float(flip.mean()) if n_ok else None
+    block["ci95"]["flip_share"] = None if iv is None or iv.lo is None else [iv.lo, iv.hi]
+    block["n_flips"] = int(flip.sum())
     res = {**block, "n": n, "n_ok": n_ok, "failure_rate": (1 - n_ok / n) if n else None,
            "failure_reasons": reason_counts(df.loc[~ok, f"{m}.reason"]) if n else {}}
     if n_ok:
