@@ -237,8 +237,8 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
             from .pose_peduncle import attachment_point
 
             att = attachment_point(comp, peduncle_mask)
-            fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px, attachment=None if att is None else att["uv"],
-                                 **(conjugate_kwargs or {}))
+            fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px,
+                                 attachment=None if att is None else att["uv"], **(conjugate_kwargs or {}))
             why = "too few depth pixels for the fit"
             if fit is not None:
                 fit["attachment"] = att

@@ -176,8 +176,8 @@ def _inplane(axis: np.ndarray, rot: np.ndarray) -> np.ndarray:
     return np.array([a[0], a[1]]) / n if n > 1e-12 else np.array([0.0, 1.0])
 
 
-def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_sd=0.03, t_scale=1.05, max_ratio=2.0,
-               n_theta=171, n_ratio=41):
+def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_sd=0.03, t_scale=1.05,
+               max_ratio=2.0, n_theta=171, n_ratio=41):
     """Tilt (radians) of a spheroid whose axis projects along ``e``: grid over tilt and a / b, scoring the
     silhouette half-length h along e, the conjugate slope g @ e and the relief t (the depth between the
     silhouette's plane and the front surface at its centre), each against its standard error. b is the

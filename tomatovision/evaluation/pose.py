@@ -10,6 +10,10 @@ call (``PoseResult.theta_modes``); "spheroid" (ours) is a second call. Errors:
   (``cos(phi_pred - phi_label) < 0``, a near-horizontal axis whose "lower" end swapped), the two axes point
   opposite ways and the predicted theta is negated before ``|pred - label|`` (``theta_flipped`` in the table).
 
+The conjugate mode also gets the fruit's peduncle (ground truth: its own instances by ``fruit_id``; a model's
+masks: the union of the predicted peduncles, associated by proximity in :mod:`..estimators.pose_peduncle`).
+``flip_share``: the share of estimated fruits whose phi error exceeds 45 deg (a prolate / oblate confusion).
+
 A failed estimate (ok=False or no matched mask) is excluded from the error statistics and counted in
 ``failure_rate``.
 """
@@ -52,7 +56,8 @@ class PoseEvaluation(EvaluationResult):
 
         m = self.metrics
         lines = [super().__str__(), "",
-                 f"prolate/oblate flips: share of the estimated (ok) scored fruits with phi error > {FLIP_DEG:g} deg [95 % Wilson CI]"]
+                 f"prolate/oblate flips: share of the estimated (ok) scored fruits with phi error > {FLIP_DEG:g} deg "
+                 "[95 % Wilson CI]"]
         for mode, v in m["modes"].items():
             lines.append(f"  {mode:<11s} {fmt(v.get('flip_share'), v['ci95'].get('flip_share'), 3)}"
                          f"  ({v.get('n_flips', 0)} of {v['n_ok']})")
@@ -145,8 +150,10 @@ class PoseEvaluator(Evaluator):
             row.update({"phi_label": round(lab.phi_deg, 4), "theta_label": round(lab.theta_deg, 4),
                         "elongation": round(elongation(lab), 4), "fruit_shape": shape_of(lab)})
             # the margin holds the peduncle pixels up to MAX_GAP_PX from the fruit (where it meets the fruit)
-            crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=4 + int(math.ceil(MAX_GAP_PX))) if fm.matched else None
-            ped = self._peduncle_crop(own, fms, lab.fruit_id, crop) if crop is not None and "conjugate" in self.modes else None
+            pad = 4 + int(math.ceil(MAX_GAP_PX))
+            crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=pad) if fm.matched else None
+            want = crop is not None and "conjugate" in self.modes
+            ped = self._peduncle_crop(own, fms, lab.fruit_id, crop) if want else None
             est = self._estimate(crop, crop.cut(fm.mask), ped) if crop is not None else {}
             for m in self.modes:
                 if m not in est:
