@@ -9,13 +9,31 @@ def evaluate() -> None:
     """Score estimators and models against the labels."""
 
 
+def _store_classes(ctx, param, value):
+    """--classes, parsed once and kept on the context for _run (tomatovision.models.predictions)."""
+    if value is not None:
+        from ..models.predictions import parse_classes
+
+        try:
+            ctx.meta["classes"] = parse_classes(value)
+        except ValueError as e:
+            raise click.BadParameter(str(e), param_hint="--classes") from None
+    return value
+
+
 def _common(f):
     """Options every evaluate command shares."""
     opts = [
         click.option("--data", "data", required=True, metavar="DIR|CARD", help="Dataset folder or built card name."),
         click.option("--split", default="test", show_default=True, help="Split to score ('all' for every image)."),
-        click.option("--masks", default="gt", show_default=True, metavar="gt|MODEL",
-                     help="Score with the ground-truth masks or a model's predictions matched by mask IoU >= 0.5."),
+        click.option("--masks", default="gt", show_default=True, metavar="gt|MODEL|FILE.json",
+                     help="Score with the ground-truth masks, a model's predictions or a COCO results file's "
+                          "(detectron2, mmdetection, ultralytics save_json), matched by mask IoU >= 0.5."),
+        click.option("--classes", default=None, expose_value=False, callback=_store_classes,
+                     metavar="FILE_CAT=CLASS,...",
+                     help="For --masks FILE.json: map the file's category ids or names to ours "
+                          "(e.g. 0=fruit,1=peduncle or tomato=fruit,stem=main_stem; '-' drops one). "
+                          "Default: the dataset's own category ids."),
         click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output folder."),
         click.option("--seed", default=0, show_default=True, help="Seed of the bootstrap and the estimators."),
         click.option("--resamples", default=2000, show_default=True, type=click.IntRange(100),
@@ -46,15 +64,23 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
     from ..evaluation import MasksUnavailable, run
     from ..outputs import OutputError, atomic_dir
 
+    from pathlib import Path
+
+    from ..evaluation.runner import is_predictions_file
+
+    classes = click.get_current_context().meta.get("classes")
+    if classes is not None and not is_predictions_file(masks):
+        raise click.UsageError("--classes maps a predictions file's categories: use it with --masks FILE.json")
     try:
         source = resolve(data)
     except DatasetError as e:
         raise click.ClickException(str(e)) from None
+    inputs = (source, Path(masks)) if is_predictions_file(masks) else (source,)
     try:
-        with atomic_dir(out, overwrite, inputs=(source,)) as tmp:  # checked first; renamed into place when whole
+        with atomic_dir(out, overwrite, inputs=inputs) as tmp:  # checked first; renamed into place when whole
             try:
                 (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
-                             progress=progress, score_threshold=score_threshold)
+                             progress=progress, score_threshold=score_threshold, classes=classes)
             except MasksUnavailable as e:
                 raise click.UsageError(str(e)) from None
             except DatasetError as e:

@@ -11,20 +11,37 @@ def _fmt(x) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
-def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
+def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress, overwrite,
+         predictions=None, classes=None) -> None:
+    from pathlib import Path
+
     from ..data.cards import resolve
     from ..metrics.model_eval import evaluate_model
     from ..models import get
     from ..outputs import OutputError, atomic_dir
 
+    if (model is None) == (predictions is None):
+        raise click.UsageError("give either --model NAME or --predictions FILE.json")
+    if classes is not None and predictions is None:
+        raise click.UsageError("--classes maps a predictions file's categories: use it with --predictions")
+    if weights is not None and predictions is not None:
+        raise click.UsageError("--weights is for --model; a predictions file has no weights")
     try:
         source = resolve(data)
     except DatasetError as e:
         raise click.ClickException(str(e)) from None
+    inputs = (source,) if predictions is None else (source, Path(predictions))
     try:
-        with atomic_dir(out, overwrite, inputs=(source,)) as tmp:  # checked first; renamed into place when whole
+        with atomic_dir(out, overwrite, inputs=inputs) as tmp:  # checked first; renamed into place when whole
             try:
-                m = get(model, weights=weights)
+                if predictions is not None:
+                    from ..data import load
+                    from ..models.predictions import PredictionsFile, parse_classes
+
+                    m = PredictionsFile(predictions, load(source, check_images=False).cat_names,
+                                        parse_classes(classes), threshold)
+                else:
+                    m = get(model, weights=weights)
                 r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=not no_progress,
                                    max_images=max_images)
             except (DatasetError, ModelError, ValueError) as e:
@@ -55,7 +72,13 @@ def _options(f):
     for opt in reversed([
         click.option("--data", required=True, help="dataset folder or card name (built)"),
         click.option("--split", default="test", show_default=True, help="split to score ('all': every image)"),
-        click.option("--model", "model", required=True, help="registered model name (tomatovision models list)"),
+        click.option("--model", "model", default=None, help="registered model name (tomatovision models list)"),
+        click.option("--predictions", default=None, type=click.Path(dir_okay=False), metavar="FILE.json",
+                     help="score a COCO results file instead of a model (detectron2, mmdetection, ultralytics "
+                          "save_json; image ids = the dataset's)"),
+        click.option("--classes", default=None, metavar="FILE_CAT=CLASS,...",
+                     help="map the predictions file's category ids or names to ours (e.g. 0=fruit,1=peduncle); "
+                          "default: the dataset's own ids"),
         click.option("--weights", default=None, help="checkpoint path or manifest name (default: shipped)"),
         click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder"),
         click.option("--threshold", default=None, type=click.FloatRange(0, 1),
@@ -70,13 +93,17 @@ def _options(f):
 
 @click.command("segmentation")
 @_options
-def segmentation(data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
-    """Score a model's instance masks (and boxes); the operating point uses mask IoU."""
-    _run("segmentation", data, split, model, weights, out, threshold, max_images, no_progress, overwrite)
+def segmentation(data, split, model, predictions, classes, weights, out, threshold, max_images, no_progress,
+                 overwrite) -> None:
+    """Score a model's (or a predictions file's) instance masks and boxes; the operating point uses mask IoU."""
+    _run("segmentation", data, split, model, weights, out, threshold, max_images, no_progress, overwrite,
+         predictions, classes)
 
 
 @click.command("detection")
 @_options
-def detection(data, split, model, weights, out, threshold, max_images, no_progress, overwrite) -> None:
-    """Score a model's boxes (and masks); the operating point uses box IoU."""
-    _run("detection", data, split, model, weights, out, threshold, max_images, no_progress, overwrite)
+def detection(data, split, model, predictions, classes, weights, out, threshold, max_images, no_progress,
+              overwrite) -> None:
+    """Score a model's (or a predictions file's) boxes and masks; the operating point uses box IoU."""
+    _run("detection", data, split, model, weights, out, threshold, max_images, no_progress, overwrite,
+         predictions, classes)

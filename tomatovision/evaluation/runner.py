@@ -50,11 +50,33 @@ def load_model(name: str):
         raise MasksUnavailable(f"--masks {name!r}: cannot load the model: {type(e).__name__}: {e}") from None
 
 
+def predictions_model(path, ds: Dataset, classes=None, score_threshold: float | None = None):
+    """A COCO results file (``--masks FILE.json``) as a model over ``ds``; its image ids must be the dataset's."""
+    from ..models.predictions import PredictionsFile, parse_classes
+
+    if isinstance(classes, str):
+        classes = parse_classes(classes)
+    m = PredictionsFile(path, ds.cat_names, classes, score_threshold)
+    known = {int(r["id"]) for r in ds.images}
+    unknown = sorted(m.image_ids() - known)
+    if unknown and not (m.image_ids() & known):
+        raise DatasetError(Path(path), "image_id", f"no prediction names an image of this dataset/split "
+                           f"(e.g. {unknown[:5]}; the dataset's ids are {min(known)}..{max(known)})")
+    m.foreign_images = len(unknown)  # other splits' images: not scored
+    return m
+
+
+def is_predictions_file(masks) -> bool:
+    return isinstance(masks, (str, Path)) and str(masks).lower().endswith(".json")
+
+
 def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
-        progress: bool = False, score_threshold: float | None = None, workers: int = 1) -> list[EvaluationResult]:
+        progress: bool = False, score_threshold: float | None = None, workers: int = 1,
+        classes=None) -> list[EvaluationResult]:
     """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
 
-    masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, or a model object with
+    masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, a COCO results file
+    (``*.json``; ``classes`` maps its categories: tomatovision.models.predictions), or a model object with
     ``predict(frame) -> Instances``; model predictions are matched to the ground truth (:mod:`.matching`) at
     ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
     workers: processes; the frames are split in order and the evaluators merged, so results equal a serial run.
@@ -71,8 +93,12 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
                            "segmentation|detection)")
     model, source = None, "gt"
     if not (isinstance(masks, str) and masks == "gt"):
-        model = load_model(masks) if isinstance(masks, str) else masks
-        source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
+        if is_predictions_file(masks):
+            model = predictions_model(masks, ds, classes, score_threshold)
+            source = f"predictions:{Path(masks).name}"
+        else:
+            model = load_model(masks) if isinstance(masks, str) else masks
+            source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
         thr = score_threshold if score_threshold is not None else float(getattr(model, "score_threshold", 0.5))
         ctx["score_threshold"] = thr
         describe = getattr(model, "describe", None)

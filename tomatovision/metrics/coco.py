@@ -29,7 +29,7 @@ def results_from_instances(image_id: int, instances: Instances, cat_ids: dict[st
             continue
         rle = inst.rle if isinstance(inst.rle.get("counts"), str) else encode_mask(inst.mask)
         out.append({"image_id": int(image_id), "category_id": int(cat_ids[inst.class_name]),
-                    "bbox": [round(float(b), 2) for b in inst.bbox], "score": round(float(inst.score), 5),
+                    "bbox": [float(b) for b in inst.bbox], "score": float(inst.score),  # exact: replays equal
                     "segmentation": {"size": list(rle["size"]), "counts": rle["counts"]}})
     return out
 
