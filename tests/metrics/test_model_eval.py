@@ -35,7 +35,9 @@ def test_files_and_fields(result, synth_ds):
         assert {"AP", "AP50", "AP75", "per_class", "per_size"} <= disk[t].keys()
         assert {"AP", "AP50"} <= disk[t]["per_class"]["fruit"].keys()
         assert 0.0 <= disk[t]["AP50"] <= 1.0
-    assert (out / "pr_curves.png").read_bytes()[:4] == b"\x89PNG"
+    for png in ("pr_curves.png", "confidence_curves.png", "confusion.png"):
+        assert (out / png).read_bytes()[:4] == b"\x89PNG", png
+    assert disk["files"]["confusion"] == "confusion.png"
     op = m["operating_point"]["all"]
     assert op["tp"] + op["fn"] == m["segm"]["n_gt"] and op["tp"] > 0
     assert set(m["fruit_by_ripeness"]) <= {"red", "orange", "green"} and "red" in m["fruit_by_ripeness"]

@@ -65,3 +65,16 @@ def test_confusion_matrix():
     # the duplicate fruit box is a background false positive; the ignore-region box is not counted
     assert c["matrix"] == [[2, 1, 0], [0, 0, 1], [1, 0, 0]]
     assert np.asarray(confusion_matrix([([], [])], ["fruit"])["matrix"]).sum() == 0
+
+
+def test_confidence_curves_and_best_f1():
+    from tomatovision.metrics.precision_recall import confidence_curves
+
+    # 4 ground truths; detections scored 0.9 hit, 0.8 miss, 0.7 hit, 0.6 hit
+    c = {"score": [0.9, 0.8, 0.7, 0.6], "precision": [1.0, 0.5, 2 / 3, 0.75], "recall": [0.25, 0.25, 0.5, 0.75],
+         "n_gt": 4}
+    cc = confidence_curves(c)
+    f1 = [2 * p * r / (p + r) for p, r in zip(c["precision"], c["recall"])]
+    assert cc["f1"] == pytest.approx(f1, abs=1e-6)
+    assert cc["best_f1_threshold"] == 0.6 and cc["best_f1"] == pytest.approx(0.75)
+    assert confidence_curves({"score": [], "precision": [], "recall": [], "n_gt": 0})["best_f1"] is None

@@ -65,7 +65,7 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, no_
                        + ", ".join(f"{v} {_fmt(d['recall'])} (n {d['n_gt']})" for v, d in op[key].items()))
     lat = r["latency_ms"]
     click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']} (n {lat['n']})")
-    click.echo(f"wrote {out}/metrics.json, predictions.json, pr_curves.png")
+    click.echo(f"wrote {out}/metrics.json, predictions.json, pr_curves.png, confidence_curves.png, confusion.png")
 
 
 def _options(f):

@@ -3,6 +3,8 @@ with the unused prediction of any class of highest IoU >= the threshold; unpaire
 predicted ``background``, unpaired predictions as ``background`` ground truth."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .matching import iou_matrix
@@ -41,3 +43,29 @@ def confusion_matrix(pairs, classes: list[str], iou_type: str = "bbox", iou_thr:
             if i not in used_d and not (iou_ign.shape[1] and iou_ign[i].max() >= iou_thr):
                 mat[idx[BACKGROUND], idx[x["class_name"]]] += 1
     return {"labels": labels, "matrix": mat.tolist(), "threshold": threshold, "iou_thr": iou_thr}
+
+
+def plot_confusion(cm: dict, path, title: str = "") -> Path:
+    """The confusion matrix (``confusion_matrix`` output) as a PNG: counts, rows = ground truth, columns = prediction."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    labels, mat = cm["labels"], np.asarray(cm["matrix"], int)
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.1 * len(labels) + 2), 1.0 * len(labels) + 1.8), dpi=100)
+    rows = mat.sum(1, keepdims=True)
+    ax.imshow(np.where(rows > 0, mat / np.maximum(rows, 1), 0.0), cmap="Blues", vmin=0, vmax=1)
+    for i in range(len(labels)):
+        for j in range(len(labels)):
+            ax.text(j, i, str(mat[i, j]), ha="center", va="center", fontsize=8,
+                    color="white" if rows[i, 0] and mat[i, j] / rows[i, 0] > 0.6 else "black")
+    ax.set_xticks(range(len(labels)), labels, rotation=30, ha="right", fontsize=8)
+    ax.set_yticks(range(len(labels)), labels, fontsize=8)
+    ax.set(xlabel="prediction", ylabel="ground truth")
+    ax.set_title(title or "confusion matrix (colour: row share)", fontsize=8, wrap=True)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path

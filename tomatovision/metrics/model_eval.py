@@ -15,14 +15,17 @@ from ..data import DatasetError, load
 from ..data.cards import resolve
 from ..data.provenance import provenance
 from .coco import coco_evaluate, results_from_instances
-from .confusion import confusion_matrix
+from .confusion import confusion_matrix, plot_confusion
 from .matching import Matches, match_image
-from .precision_recall import plot_pr, pr_curve, precision_recall, recall_by_attribute
+from .precision_recall import (confidence_curves, plot_confidence, plot_pr, pr_curve, precision_recall,
+                               recall_by_attribute)
 
 TASKS = {"segmentation": "segm", "detection": "bbox"}  # task -> IoU type of the operating point
 METRICS = "metrics.json"
 PREDICTIONS = "predictions.json"
 PR_PNG = "pr_curves.png"
+CONF_PNG = "confidence_curves.png"  # P / R / F1 against the score threshold
+CONFUSION_PNG = "confusion.png"
 
 
 VISIBILITY_BINS = (0.25, 0.5, 0.75)
@@ -127,6 +130,8 @@ def evaluate_model(model, data, split: str | None = "test", out: str | Path | No
     metrics["operating_point"] = op
     metrics["confusion"] = confusion_matrix(pairs, classes, iou_type, 0.5, threshold)
     curves = {c: pr_curve(matches, c) for c in classes}
+    op["best_f1"] = {c: {k: v for k, v in confidence_curves(curves[c]).items() if k.startswith("best")}
+                     for c in classes}
     metrics["latency_ms"] = {"median": round(1e3 * statistics.median(lat), 2), "mean": round(1e3 * float(np.mean(lat)), 2),
                              "p90": round(1e3 * float(np.percentile(lat, 90)), 2), "n": len(lat),
                              "device": str(getattr(model, "device", "cpu"))}
@@ -136,7 +141,12 @@ def evaluate_model(model, data, split: str | None = "test", out: str | Path | No
         (out / PREDICTIONS).write_text(json.dumps(records))
         plot_pr(curves, out / PR_PNG, f"{model.name} on {Path(str(path)).name}/{split} ({iou_type}, IoU 0.5)",
                 marks={f"operating point (score >= {threshold:g})": (op["all"]["recall"], op["all"]["precision"])})
-        metrics["files"] = {"predictions": PREDICTIONS, "pr_curves": PR_PNG}
+        where = f"{model.name} on {Path(str(path)).name}/{split} ({iou_type}, IoU 0.5)"
+        plot_confidence(curves, out / CONF_PNG, where, threshold)
+        plot_confusion(metrics["confusion"], out / CONFUSION_PNG,
+                       f"{where}\nscore >= {threshold:g}; colour: share of the ground-truth row")
+        metrics["files"] = {"predictions": PREDICTIONS, "pr_curves": PR_PNG, "confidence_curves": CONF_PNG,
+                            "confusion": CONFUSION_PNG}
         metrics["pr_curves"] = curves
         (out / METRICS).write_text(json.dumps(metrics, indent=1))
     else:

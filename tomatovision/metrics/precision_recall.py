@@ -86,3 +86,44 @@ def plot_pr(curves: dict[str, dict], path: str | Path, title: str = "", marks: d
     fig.savefig(path)
     plt.close(fig)
     return path
+
+
+def confidence_curves(curve: dict) -> dict:
+    """Precision, recall and F1 against the score threshold (ultralytics' P / R / F1-confidence curves) from a
+    :func:`pr_curve`: at threshold t every detection scoring >= t is kept. Also the threshold of best F1."""
+    s = np.asarray(curve["score"], float)
+    p = np.asarray(curve["precision"], float)
+    r = np.asarray(curve["recall"], float)
+    f1 = np.where(p + r > 0, 2 * p * r / np.maximum(p + r, 1e-12), 0.0)
+    k = int(np.argmax(f1)) if len(f1) else None
+    return {"score": s.tolist(), "precision": p.tolist(), "recall": r.tolist(), "f1": f1.round(6).tolist(),
+            "best_f1": None if k is None else float(f1[k]), "best_f1_threshold": None if k is None else float(s[k])}
+
+
+def plot_confidence(curves: dict[str, dict], path: str | Path, title: str = "",
+                    threshold: float | None = None) -> Path:
+    """P, R and F1 against the score threshold, one panel each, one line per class (name -> ``pr_curve``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), dpi=100)
+    for name, c in curves.items():
+        cc = confidence_curves(c)
+        for ax, key in zip(axes, ("precision", "recall", "f1")):
+            label = name if key != "f1" or cc["best_f1"] is None else \
+                f"{name}: best {cc['best_f1']:.2f} at {cc['best_f1_threshold']:.2f}"
+            ax.plot(cc["score"], cc[key], label=label)
+    for ax, key in zip(axes, ("precision", "recall", "F1")):
+        if threshold is not None:
+            ax.axvline(threshold, color="k", ls=":", lw=1, label=f"operating threshold {threshold:g}")
+        ax.set(xlabel="score threshold", ylabel=key, xlim=(0, 1.0), ylim=(0, 1.01), title=f"{key}-confidence")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="lower left")
+    fig.suptitle(title, fontsize=9)
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path)
+    plt.close(fig)
+    return path
