@@ -20,7 +20,7 @@ def test_predictions_json_scored_by_pycocotools_gives_the_cli_figures(tmp_path):
     path, _ = build_card("tomato-synth-ci", progress=False)
     out = tmp_path / "det"
     res = CliRunner().invoke(main, ["evaluate", "detection", "--data", str(path), "--model", "faster-rcnn",
-                                    "--max-images", "6", "--out", str(out), "--no-progress"])
+                                    "--limit", "6", "--out", str(out), "--no-progress"])
     assert res.exit_code == 0, res.output
     m = json.loads((out / "metrics.json").read_text())
     ds = load(path).split("test")

@@ -10,7 +10,7 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--controller", type=click.Choice(CONTROLLER_CHOICES), required=True,
               help="Harvesting controller (first paper) or grasp procedure (second paper).")
 @click.option("--trials", type=click.IntRange(min=1), default=60, show_default=True, help="Number of trials.")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the trials (scenes, noise).")
 @click.option("--mode", type=click.Choice(("fast", "render")), default="fast", show_default=True,
               help="fast: project the ground truth through the camera and noise model; render: ray-cast every frame.")
 @click.option("--perception", type=click.Choice(("estimators", "oracle")), default="estimators", show_default=True,
@@ -29,7 +29,8 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--sweep-trials", type=click.IntRange(min=1), default=None, help="Trials per sweep point.")
 @click.option("--keep-path-occluders", is_flag=True,
               help="growth-angle set: keep leaves and fruits that come between camera and target on the way.")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True)
+@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Processes running trials (results equal a serial run).")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")

@@ -89,12 +89,12 @@ def show_cmd(dataset_arg: str, index: int, out: str, split: str | None) -> None:
 _MAP_HELP = "Map a source category to one of ours: NAME=CLASS (CLASS 'none' drops it); repeatable."
 
 
-@dataset.group("import")
+@dataset.group("import", short_help="Import COCO or YOLO-segmentation datasets (RGB only).")
 def import_group() -> None:
     """Import COCO or YOLO-segmentation datasets (RGB only; images are not copied)."""
 
 
-@import_group.command("coco")
+@import_group.command("coco", short_help="Convert a COCO json (such as Laboro Tomato) to a tomatovision dataset.")
 @click.option("--json", "json_path", type=click.Path(dir_okay=False), required=True, help="COCO annotation json.")
 @click.option("--images", "image_dir", type=click.Path(file_okay=False), required=True, help="Image folder.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output dataset folder.")
@@ -103,14 +103,14 @@ def import_group() -> None:
 @click.option("--overwrite", is_flag=True, help="Replace an existing annotations.json in --out.")
 @click.option("--lenient", is_flag=True, help="Skip and report bad images/annotations instead of failing.")
 def import_coco_cmd(json_path, image_dir, out, split, pairs, overwrite, lenient) -> None:
-    """Convert a COCO json (e.g. Laboro Tomato) to a tomatovision dataset."""
+    """Convert a COCO json (such as Laboro Tomato's) to a tomatovision dataset."""
     from ..data.importers import import_coco
 
     click.echo(str(_run_user_step(import_coco, json_path, image_dir, out, category_map=_category_map(pairs),
                                   split=split, overwrite=overwrite, strict=not lenient)))
 
 
-@import_group.command("yolo")
+@import_group.command("yolo", short_help="Convert an ultralytics segmentation dataset to a tomatovision dataset.")
 @click.argument("root", type=click.Path(file_okay=False))
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output dataset folder.")
 @click.option("--map", "pairs", multiple=True, help=_MAP_HELP)

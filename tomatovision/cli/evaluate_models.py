@@ -11,8 +11,8 @@ def _fmt(x) -> str:
     return "-" if x is None else f"{x:.3f}"
 
 
-def _run(task: str, data, split, model, weights, out, threshold, max_images, no_progress, overwrite,
-         predictions=None, classes=None) -> None:
+def _run(task: str, data, split, model, weights, out, threshold, max_images, progress, overwrite,
+         predictions=None, classes=None, plots=True) -> None:
     from pathlib import Path
 
     from ..data.cards import resolve
@@ -42,7 +42,7 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, no_
                                         parse_classes(classes), threshold)
                 else:
                     m = get(model, weights=weights)
-                r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=not no_progress,
+                r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=progress, plots=plots,
                                    max_images=max_images)
             except (DatasetError, ModelError, ValueError) as e:
                 raise click.ClickException(str(e)) from None
@@ -65,45 +65,59 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, no_
                        + ", ".join(f"{v} {_fmt(d['recall'])} (n {d['n_gt']})" for v, d in op[key].items()))
     lat = r["latency_ms"]
     click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']} (n {lat['n']})")
-    click.echo(f"wrote {out}/metrics.json, predictions.json, pr_curves.png, confidence_curves.png, confusion.png")
+    click.echo(f"wrote {', '.join(['metrics.json', *r.get('files', {}).values()])} to {out}")
 
 
 def _options(f):
+    """The options of both commands; names as on the estimator evaluations (the old ones stay, hidden)."""
     for opt in reversed([
-        click.option("--data", required=True, help="dataset folder or card name (built)"),
-        click.option("--split", default="test", show_default=True, help="split to score ('all': every image)"),
-        click.option("--model", "model", default=None, help="registered model name (tomatovision models list)"),
+        click.option("--data", required=True, metavar="DIR|CARD", help="Dataset folder or built card name."),
+        click.option("--split", default="test", show_default=True, help="Split to score ('all' for every image)."),
+        click.option("--model", "model", default=None, help="Registered model name (tomatovision models list)."),
         click.option("--predictions", default=None, type=click.Path(dir_okay=False), metavar="FILE.json",
-                     help="score a COCO results file instead of a model (detectron2, mmdetection, ultralytics "
-                          "save_json; image ids = the dataset's)"),
+                     help="Score a COCO results file instead of a model (detectron2, mmdetection, ultralytics "
+                          "save_json; image ids = the dataset's)."),
         click.option("--classes", default=None, metavar="FILE_CAT=CLASS,...",
-                     help="map the predictions file's category ids or names to ours (e.g. 0=fruit,1=peduncle); "
-                          "default: the dataset's own ids"),
-        click.option("--weights", default=None, help="checkpoint path or manifest name (default: shipped)"),
-        click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder"),
-        click.option("--threshold", default=None, type=click.FloatRange(0, 1),
-                     help="operating score threshold (default: the model's)"),
-        click.option("--max-images", default=None, type=click.IntRange(1), help="score only the first N images"),
-        click.option("--no-progress", is_flag=True, help="no progress bar"),
-        click.option("--overwrite", is_flag=True, help="replace a non-empty --out folder (whole)"),
+                     help="Map the predictions file's category ids or names to ours (e.g. 0=fruit,1=peduncle); "
+                          "default: the dataset's own ids."),
+        click.option("--weights", default=None, help="Checkpoint path or manifest name (default: the shipped one)."),
+        click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder."),
+        click.option("--score-threshold", "threshold", default=None, type=click.FloatRange(0, 1),
+                     help="Operating score threshold (default: the model's; 0.5 for a predictions file)."),
+        click.option("--threshold", "threshold_alias", default=None, type=click.FloatRange(0, 1), hidden=True),
+        click.option("--limit", "max_images", default=None, type=click.IntRange(1),
+                     help="Only the first N images (quick looks)."),
+        click.option("--max-images", "max_images_alias", default=None, type=click.IntRange(1), hidden=True),
+        click.option("--plots/--no-plots", default=True, show_default=True,
+                     help="Write the PNG figures (PR, confidence curves, confusion matrix)."),
+        click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar."),
+        click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole)."),
     ]):
         f = opt(f)
     return f
 
 
+def _merge_aliases(kw: dict) -> dict:
+    """Old option names (hidden aliases for a release): --threshold, --max-images."""
+    for new, old in (("threshold", "threshold_alias"), ("max_images", "max_images_alias")):
+        v = kw.pop(old)
+        if v is not None:
+            if kw[new] is not None and kw[new] != v:
+                raise click.UsageError(f"--{old.replace('_alias', '').replace('_', '-')} is the old name of "
+                                       f"--{'score-threshold' if new == 'threshold' else 'limit'}; give one")
+            kw[new] = v
+    return kw
+
+
 @click.command("segmentation")
 @_options
-def segmentation(data, split, model, predictions, classes, weights, out, threshold, max_images, no_progress,
-                 overwrite) -> None:
+def segmentation(**kw) -> None:
     """Score a model's (or a predictions file's) instance masks and boxes; the operating point uses mask IoU."""
-    _run("segmentation", data, split, model, weights, out, threshold, max_images, no_progress, overwrite,
-         predictions, classes)
+    _run("segmentation", **_merge_aliases(kw))
 
 
 @click.command("detection")
 @_options
-def detection(data, split, model, predictions, classes, weights, out, threshold, max_images, no_progress,
-              overwrite) -> None:
+def detection(**kw) -> None:
     """Score a model's (or a predictions file's) boxes and masks; the operating point uses box IoU."""
-    _run("detection", data, split, model, weights, out, threshold, max_images, no_progress, overwrite,
-         predictions, classes)
+    _run("detection", **_merge_aliases(kw))

@@ -33,8 +33,10 @@ def list_models(as_json: bool) -> None:
 @click.argument("checkpoint", type=click.Path(exists=True, dir_okay=False))
 @click.option("--name", required=True, help="manifest name; the file becomes weights/<name>.pt")
 @click.option("--data", default="tomato-synth-v1", show_default=True, help="dataset with val and test splits")
-@click.option("--task", default="detection", show_default=True, type=click.Choice(["detection", "segmentation"]))
-@click.option("--target-precision", default=0.96, show_default=True, type=click.FloatRange(0, 1))
+@click.option("--task", default="detection", show_default=True, type=click.Choice(["detection", "segmentation"]),
+              help="Which IoU the operating point and the published metrics use (box or mask).")
+@click.option("--target-precision", default=0.96, show_default=True, type=click.FloatRange(0, 1),
+              help="The operating threshold is the lowest score reaching this precision on val.")
 @click.option("--train-data", default=None,
               help="dataset it was trained on (default: the checkpoint's record, else --data)")
 @click.option("--no-default", is_flag=True, help="do not make it the model's default weights")

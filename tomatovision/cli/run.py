@@ -13,7 +13,7 @@ import click
 @click.option("--out", "reports", default="reports", show_default=True, type=click.Path(file_okay=False),
               help="Reports folder; the run goes to OUT/<run-id>/.")
 @click.option("--run-id", default=None, help="Name of the run's folder (default: the start time).")
-@click.option("--progress/--no-progress", default=True, show_default=True)
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Show progress bars.")
 def evaluate_all_cmd(config, workers, reports, run_id, progress) -> None:
     """Every stage on the default benchmark: models, estimators (ground-truth and model masks), control."""
     from ..pipeline import ConfigError, evaluate_all, load_config

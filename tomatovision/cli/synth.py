@@ -6,9 +6,10 @@ import click
 
 @click.command()
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="Output dataset folder.")
-@click.option("--frames", default=100, show_default=True, type=click.IntRange(1))
-@click.option("--seed", default=0, show_default=True, type=int)
-@click.option("--camera", default="d405", show_default=True, type=click.Choice(["d405", "d435", "ideal"]))
+@click.option("--frames", default=100, show_default=True, type=click.IntRange(1), help="Frames to generate.")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed: the same seed, the same data.")
+@click.option("--camera", default="d405", show_default=True, type=click.Choice(["d405", "d435", "ideal"]),
+              help="Camera model: intrinsics, depth step and noise, minimum range (ideal: exact depth).")
 @click.option("--workers", default=None, type=click.IntRange(1), help="Processes (default: CPU count, max 4).")
 @click.option("--noise-scale", default=1.0, show_default=True, type=click.FloatRange(0, 100),
               help="Multiplies the depth RMS (0 = exact depth).")

@@ -37,21 +37,23 @@ def train() -> None:
 
 @train.command("faster-rcnn")
 @click.option("--data", required=True, help="dataset folder or card name (built)")
-@click.option("--epochs", default=30, show_default=True, type=click.IntRange(1))
+@click.option("--epochs", default=30, show_default=True, type=click.IntRange(1), help="passes over the training split")
 @click.option("--imgsz", default=416, show_default=True, type=click.IntRange(64),
               help="short side the network resizes to (torchvision min_size)")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
 @click.option("--arch", default="mobilenet_v3_large_fpn", show_default=True,
-              type=click.Choice(["mobilenet_v3_large_fpn", "resnet50_fpn"]))
+              type=click.Choice(["mobilenet_v3_large_fpn", "resnet50_fpn"]),
+              help="backbone: MobileNetV3 for the CPU, ResNet-50 as in the paper")
 @click.option("--weights", default=None, help="initial checkpoint (e.g. torchvision's COCO file); default: scratch")
-@click.option("--batch", default=4, show_default=True, type=click.IntRange(1))
-@click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(0, min_open=True))
-@click.option("--split", default="train", show_default=True)
+@click.option("--batch", default=4, show_default=True, type=click.IntRange(1), help="images per step")
+@click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(0, min_open=True),
+              help="peak learning rate")
+@click.option("--split", default="train", show_default=True, help="split trained on")
 @click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
 @click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the data order")
 @click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
-@click.option("--no-progress", is_flag=True)
+@click.option("--no-progress", is_flag=True, help="no progress bar")
 def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, device, threads, seed, resume,
                 no_progress):
     """Train the Faster R-CNN fruit detector (from scratch unless --weights)."""
@@ -64,21 +66,22 @@ def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, devic
 
 @train.command("yolo-seg")
 @click.option("--data", required=True, help="dataset folder or card name (built)")
-@click.option("--epochs", default=50, show_default=True, type=click.IntRange(1))
+@click.option("--epochs", default=50, show_default=True, type=click.IntRange(1), help="passes over the training split")
 @click.option("--imgsz", default=416, show_default=True, type=click.IntRange(32), help="ultralytics imgsz")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
-@click.option("--size", default="n", show_default=True, type=click.Choice(["n", "s", "m", "l", "x"]))
-@click.option("--batch", default=8, show_default=True, type=click.IntRange(1))
+@click.option("--size", default="n", show_default=True, type=click.Choice(["n", "s", "m", "l", "x"]),
+              help="YOLOv8-seg model size")
+@click.option("--batch", default=8, show_default=True, type=click.IntRange(1), help="images per step")
 @click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
 @click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
-@click.option("--seed", default=0, show_default=True)
+@click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the data order")
 @click.option("--val-data", default=None, help="dataset whose val split is validated on (default: --data)")
 @click.option("--weights", default=None, type=click.Path(dir_okay=False),
               help="ultralytics checkpoint to start from (default: scratch)")
 @click.option("--warmup-epochs", default=3.0, show_default=True, type=click.FloatRange(0),
               help="learning-rate warm-up (ultralytics' default 3)")
 @click.option("--resume", is_flag=True, help="go on from <out>/run/weights/last.pt")
-@click.option("--no-progress", is_flag=True)
+@click.option("--no-progress", is_flag=True, help="no progress bar")
 def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_data, weights, warmup_epochs,
              resume, no_progress):
     """Train YOLOv8-seg (fruit / peduncle / main_stem) from scratch or --weights, offline (needs 'make yolo')."""

@@ -67,7 +67,7 @@ def _short(m: dict) -> dict:
 
 def evaluate_model(model, data, split: str | None = "test", out: str | Path | None = None,
                    task: str = "segmentation", threshold: float | None = None, progress: bool = True,
-                   max_images: int | None = None) -> dict:
+                   max_images: int | None = None, plots: bool = True) -> dict:
     """Run ``model.predict`` on every image of ``split`` of ``data`` (DIR|CARD) and score it (see module doc)."""
     from tqdm import tqdm
 
@@ -139,14 +139,15 @@ def evaluate_model(model, data, split: str | None = "test", out: str | Path | No
         out = Path(out)
         out.mkdir(parents=True, exist_ok=True)
         (out / PREDICTIONS).write_text(json.dumps(records))
-        plot_pr(curves, out / PR_PNG, f"{model.name} on {Path(str(path)).name}/{split} ({iou_type}, IoU 0.5)",
-                marks={f"operating point (score >= {threshold:g})": (op["all"]["recall"], op["all"]["precision"])})
-        where = f"{model.name} on {Path(str(path)).name}/{split} ({iou_type}, IoU 0.5)"
-        plot_confidence(curves, out / CONF_PNG, where, threshold)
-        plot_confusion(metrics["confusion"], out / CONFUSION_PNG,
-                       f"{where}\nscore >= {threshold:g}; colour: share of the ground-truth row")
-        metrics["files"] = {"predictions": PREDICTIONS, "pr_curves": PR_PNG, "confidence_curves": CONF_PNG,
-                            "confusion": CONFUSION_PNG}
+        metrics["files"] = {"predictions": PREDICTIONS}
+        if plots:
+            where = f"{model.name} on {Path(str(path)).name}/{split} ({iou_type}, IoU 0.5)"
+            plot_pr(curves, out / PR_PNG, where,
+                    marks={f"operating point (score >= {threshold:g})": (op["all"]["recall"], op["all"]["precision"])})
+            plot_confidence(curves, out / CONF_PNG, where, threshold)
+            plot_confusion(metrics["confusion"], out / CONFUSION_PNG,
+                           f"{where}\nscore >= {threshold:g}; colour: share of the ground-truth row")
+            metrics["files"].update({"pr_curves": PR_PNG, "confidence_curves": CONF_PNG, "confusion": CONFUSION_PNG})
         metrics["pr_curves"] = curves
         (out / METRICS).write_text(json.dumps(metrics, indent=1))
     else:
