@@ -89,9 +89,10 @@ def show_cmd(dataset_arg: str, index: int, out: str, split: str | None) -> None:
 _MAP_HELP = "Map a source category to one of ours: NAME=CLASS (CLASS 'none' drops it); repeatable."
 
 
-@dataset.group("import", short_help="Import COCO or YOLO-segmentation datasets (RGB only).")
+@dataset.group("import", short_help="Import COCO or YOLO-segmentation datasets, or RGB-D recordings (bags).")
 def import_group() -> None:
-    """Import COCO or YOLO-segmentation datasets (RGB only; images are not copied)."""
+    """Import COCO or YOLO-segmentation datasets (RGB only; images are not copied), or RGB-D recordings
+    (ROS 1 / RealSense .bag, ROS 2 bag folders) as unlabelled datasets."""
 
 
 @import_group.command("coco", short_help="Convert a COCO json (such as Laboro Tomato) to a tomatovision dataset.")
@@ -122,6 +123,50 @@ def import_yolo_cmd(root, out, pairs, overwrite, lenient) -> None:
 
     click.echo(str(_run_user_step(import_yolo_seg, root, out, category_map=_category_map(pairs),
                                   overwrite=overwrite, strict=not lenient)))
+
+
+@import_group.command("bag", no_args_is_help=True,
+                      short_help="Colour, aligned depth and camera_info of a ROS 1/2 bag as an unlabelled dataset.")
+@click.argument("bag", metavar="FILE|DIR", type=click.Path())
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output dataset folder.")
+@click.option("--color-topic", default=None,
+              help="Colour Image/CompressedImage topic (default: the one named *color*).")
+@click.option("--depth-topic", default=None,
+              help="Depth Image topic aligned to colour (default: the one named *aligned_depth_to_color*).")
+@click.option("--info-topic", default=None, help="CameraInfo of the colour stream (default: beside the colour topic).")
+@click.option("--stride", type=click.IntRange(min=1), default=1, show_default=True,
+              help="Keep every N-th colour/depth pair.")
+@click.option("--start", type=click.FloatRange(min=0), default=None, help="Seconds from the bag's start.")
+@click.option("--end", type=click.FloatRange(min=0), default=None, help="Seconds from the bag's start (exclusive).")
+@click.option("--max-frames", type=click.IntRange(min=1), default=None, help="Write at most N frames.")
+@click.option("--max-skew-ms", type=click.FloatRange(min=0, min_open=True), default=20.0, show_default=True,
+              help="Largest colour/depth stamp difference of a pair; colour frames without one are skipped.")
+@click.option("--depth-scale", type=click.FloatRange(min=0, max=1, min_open=True), default=None,
+              help="Metres per depth unit: for 16-bit depth its unit (default: the RealSense Depth Units option, "
+                   "else 0.001), for 32FC1 the stored unit (default 0.0001).")
+@click.option("--camera", default=None,
+              help="intrinsics.model, e.g. d405 or d435 (depth-noise model; default: the RealSense device name, "
+                   "else pinhole).")
+@click.option("--split", default=None, help="Split name stored on every image (e.g. test).")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty --out whole.")
+@click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
+def import_bag_cmd(bag, out, color_topic, depth_topic, info_topic, stride, start, end, max_frames, max_skew_ms,
+                   depth_scale, camera, split, overwrite, progress) -> None:
+    """Import the colour frames of a ROS 1 .bag (RealSense recordings too) or a ROS 2 bag folder with the depth
+    frame nearest in time (aligned to colour) and the colour camera_info intrinsics: RGB PNGs, uint16 depth PNGs
+    with depth_scale, no labels. Needs the rosbags package."""
+    from ..data.bag import RosbagsMissing, import_bag
+
+    if start is not None and end is not None and end <= start:
+        raise click.BadParameter(f"--end {end:g} must be after --start {start:g}", param_hint="--end")
+    try:
+        report = _run_user_step(import_bag, bag, out, color_topic=color_topic, depth_topic=depth_topic,
+                                info_topic=info_topic, stride=stride, start=start, end=end, max_frames=max_frames,
+                                split=split, depth_scale=depth_scale, max_skew_ms=max_skew_ms, camera=camera,
+                                overwrite=overwrite, progress=progress)
+    except RosbagsMissing as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(str(report))
 
 
 @dataset.group("export")
