@@ -259,6 +259,8 @@ def test_bad_inputs(tmp_path):
         import_bag(small, tmp_path / "ds")
     r = run_cli(tmp_path / "nope.bag", "--out", tmp_path / "ds")
     assert r.exit_code == 1 and "nope.bag" in r.output
+    r = run_cli(bag, "--out", tmp_path / "ds", "--start", "2", "--end", "1")
+    assert r.exit_code == 2 and "--end" in r.output
     assert not (tmp_path / "ds").exists() and not list(tmp_path.glob(".ds.*"))
 
 

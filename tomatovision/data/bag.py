@@ -17,10 +17,13 @@ bytes), the second deserialises only the messages of the selected pairs.
 """
 from __future__ import annotations
 
+import os
 import re
 import struct
 import sys
 import time
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,7 +32,6 @@ import numpy as np
 
 from ..camera import CAMERA_MODELS, CameraIntrinsics
 from ..frame import RGBDFrame
-from ..instances import Instances
 from .errors import DatasetError
 
 IMAGE = "sensor_msgs/msg/Image"
@@ -219,7 +221,7 @@ def _match_info(color: str, depth: str, infos: list[str]) -> str | None:
 
 
 def _intrinsics(bag, topic: str, msg, depth_scale: float, model: str) -> CameraIntrinsics:
-    k = list(getattr(msg, "K", None) if hasattr(msg, "K") else msg.k)
+    k = list(msg.K if hasattr(msg, "K") else msg.k)  # ROS 1 K, ROS 2 k: row-major 3x3
     if len(k) != 9 or not any(k):
         raise DatasetError(bag, f"{topic}.K", "camera matrix is all zeros (camera not calibrated)")
     try:
@@ -475,13 +477,20 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
         frame = RGBDFrame(rgb, depth_m, intr, k + 1)
         rel_s = (int(c_bt[ci]) - t0) / 1e9
         extra = {"stamp_ns": int(c_st[ci]), "depth_stamp_ns": int(d_st[di]), "time_s": round(rel_s, 6)}
-        writer.add(frame, Instances(image_size=(h, w)), [], o["split"], image_id=k + 1, extra=extra)
+        # DatasetWriter.add without instances, its PNG encoding (most of the time; OpenCV and NumPy release the
+        # GIL) on worker threads, at most 2 per worker in flight
+        rec = writer.images[writer.record_image(frame, k + 1, o["split"], extra)]
+        while len(inflight) >= 2 * workers:
+            inflight.popleft().result()
+            bar.update(1)
+        inflight.append(pool.submit(writer.write_pngs, frame, rec))
         written.add(k)
         times.append(rel_s)
         report.size = (w, h)
-        bar.update(1)
 
     bar = tqdm(total=len(pairs), desc="import bag", unit="frame", disable=not o["progress"], file=sys.stderr)
+    workers = max(1, min(4, os.cpu_count() or 1))
+    pool, inflight = ThreadPoolExecutor(workers), deque()
     try:
         for conn, t, raw in reader.messages(connections=conns[color] + conns[depth], start=t_lo, stop=t_hi):
             ks = need.pop((conn.topic, t, _stamp(raw, is2)), None)
@@ -506,7 +515,11 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
                 (rgbs if conn.topic == color else depths)[k] = arr
                 if k in rgbs and k in depths:
                     write(k)
+        while inflight:
+            inflight.popleft().result()
+            bar.update(1)
     finally:
+        pool.shutdown(wait=True, cancel_futures=True)
         bar.close()
     for what, v in undecodable.items():
         if v:
