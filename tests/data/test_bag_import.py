@@ -46,9 +46,11 @@ def depth_units(k: int, w: int = W, h: int = H) -> np.ndarray:
 def write_bag(path: Path, topics: dict = WRAPPER, ros2: bool = False, n: int = 6, fps: float = 10.0,
               color_enc: str = "rgb8", depth_enc: str = "16UC1", drop_depth=(), depth_skew_ms: float = 3.0,
               info: bool = True, depth_size=(W, H), depth_units_option: float | None = None,
-              device_name: str | None = None, compressed_color: bool = False, w: int = W, h: int = H) -> Path:
+              device_name: str | None = None, compressed_color: bool = False, w: int = W, h: int = H,
+              corrupt=(), storage: str = "sqlite3", lz4: bool = False) -> Path:
     """A bag with n colour frames at fps, depth frames depth_skew_ms later (none for the frames in drop_depth),
-    camera_info per frame; bag time = stamp + 5 ms (receive latency)."""
+    camera_info per frame; bag time = stamp + 5 ms (receive latency). Compressed colour frames in corrupt are
+    cut short (undecodable); storage: ROS 2 sqlite3 or mcap; lz4: ROS 1 chunks compressed (as RealSense does)."""
     store = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
     T = store.types
     Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
@@ -79,7 +81,7 @@ def write_bag(path: Path, topics: dict = WRAPPER, ros2: bool = False, n: int = 6
         if compressed_color:
             ok, jpg = cv2.imencode(".png", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR))
             cm = T["sensor_msgs/msg/CompressedImage"](header=header(sc, k, "color"), format="rgb8; png compressed bgr8",
-                                                      data=jpg.reshape(-1))
+                                                      data=jpg.reshape(-1)[: 40 if k in corrupt else None])
             msgs.append((sc + 5_000_000, topics["color"], "sensor_msgs/msg/CompressedImage", cm))
         else:
             arr = {"rgb8": rgb, "bgr8": rgb[..., ::-1], "rgba8": np.dstack([rgb, np.full((h, w), 255, np.uint8)]),
@@ -105,11 +107,14 @@ def write_bag(path: Path, topics: dict = WRAPPER, ros2: bool = False, n: int = 6
                      T["diagnostic_msgs/msg/KeyValue"](key="Name", value=device_name)))
     msgs.sort(key=lambda m: m[0])
     if ros2:
-        from rosbags.rosbag2 import Writer
-        writer, ser = Writer(path, version=9), store.serialize_cdr
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        writer = Writer(path, version=9, storage_plugin=StoragePlugin[storage.upper()])
+        ser = store.serialize_cdr
     else:
         from rosbags.rosbag1 import Writer
         writer, ser = Writer(path), store.serialize_ros1
+        if lz4:
+            writer.set_compression(Writer.CompressionFormat.LZ4)
     with writer:
         conns = {}
         for t, topic, typ, msg in msgs:
@@ -190,6 +195,21 @@ def test_compressed_colour_and_float_depth(tmp_path):
     np.testing.assert_allclose(s.frame.depth, depth_units(2) * 1e-3, atol=6e-5)
 
 
+def test_undecodable_frame_is_counted_lz4_bag(tmp_path):
+    bag = write_bag(tmp_path / "rec.bag", n=4, compressed_color=True, corrupt={1}, lz4=True)
+    rep = import_bag(bag, tmp_path / "ds")
+    assert rep.frames == 3 and rep.skipped == {"undecodable colour image": 1}
+    ds = load(tmp_path / "ds")
+    assert [r["id"] for r in ds.images] == [1, 3, 4] and ds.doc["info"]["source"]["skipped"] == rep.skipped
+    assert np.array_equal(ds[1].frame.rgb, color_pixels(2))
+
+
+def test_time_range_without_frames(tmp_path):
+    bag = write_bag(tmp_path / "rec.bag", n=3)
+    with pytest.raises(DatasetError, match=r"--start/--end: no colour frame from 5 s to the end; the bag lasts"):
+        import_bag(bag, tmp_path / "ds", start=5)
+
+
 def test_skew_tolerance(tmp_path):
     bag = write_bag(tmp_path / "rec.bag", n=4, depth_skew_ms=30.0)
     with pytest.raises(DatasetError, match="no colour frame has a depth frame within 20 ms"):
@@ -212,6 +232,10 @@ def test_ros2_bag(tmp_path):
     assert ds.doc["info"]["source"]["type"] == "rosbag2"
     db3 = next(bag.glob("*.db3"))  # the storage file itself names its bag folder
     assert import_bag(db3, tmp_path / "ds2").frames == 5
+    mcap = write_bag(tmp_path / "rec_mcap", ros2=True, n=3, storage="mcap")
+    assert next(mcap.glob("*.mcap"))
+    assert import_bag(mcap, tmp_path / "ds3").frames == 3
+    assert np.array_equal(load(tmp_path / "ds3")[2].frame.rgb, color_pixels(2))
 
 
 # --- (c), (d), (e) and other errors -------------------------------------------------------------------------------

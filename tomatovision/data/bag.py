@@ -220,13 +220,14 @@ def _match_info(color: str, depth: str, infos: list[str]) -> str | None:
     return None
 
 
-def _intrinsics(bag, topic: str, msg, depth_scale: float, model: str) -> CameraIntrinsics:
+def _intrinsics(bag, topic: str, msg, depth_scale: float, model: str, size: tuple[int, int]) -> CameraIntrinsics:
+    """From a CameraInfo; ``size`` (the colour image's) stands in for a width/height of 0 (not filled in)."""
     k = list(msg.K if hasattr(msg, "K") else msg.k)  # ROS 1 K, ROS 2 k: row-major 3x3
     if len(k) != 9 or not any(k):
         raise DatasetError(bag, f"{topic}.K", "camera matrix is all zeros (camera not calibrated)")
+    w, h = (int(msg.width), int(msg.height)) if msg.width and msg.height else size
     try:
-        return CameraIntrinsics(float(k[0]), float(k[4]), float(k[2]), float(k[5]), int(msg.width),
-                                int(msg.height), float(depth_scale), model)
+        return CameraIntrinsics(float(k[0]), float(k[4]), float(k[2]), float(k[5]), w, h, float(depth_scale), model)
     except ValueError as e:
         raise DatasetError(bag, f"{topic}.K", str(e)) from None
 
@@ -346,13 +347,14 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
     conns = {t: [c for c in reader.connections if c.topic == t] for t in (color, depth, info)}
     ctype, dtype_ = topics[color].msgtype, topics[depth].msgtype
 
-    # pass 1: bag times and header stamps of the colour and depth messages (no deserialisation)
+    # pass 1: bag times and header stamps of the colour and depth messages (not deserialised), the camera_infos
     seen: dict[str, list[tuple[int, int]]] = {color: [], depth: []}
-    for conn, t, raw in reader.messages(connections=conns[color] + conns[depth]):
-        seen[conn.topic].append((t, _stamp(raw, is2)))
     infos, extra_topics = [], {}
-    for conn, t, raw in reader.messages(connections=conns[info]):
-        infos.append((t, reader.deserialize(raw, conn.msgtype)))
+    for conn, t, raw in reader.messages(connections=conns[color] + conns[depth] + conns[info]):
+        if conn.topic == info:
+            infos.append((t, reader.deserialize(raw, conn.msgtype)))
+        else:
+            seen[conn.topic].append((t, _stamp(raw, is2)))
     if not infos:
         raise DatasetError(bag, info, "the camera_info topic has no message")
     for name, ti in topics.items():
@@ -383,6 +385,10 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
     if o["start"] is not None or o["end"] is not None:
         skipped["outside --start/--end"] = int((~keep).sum())
     idx = np.flatnonzero(keep)
+    if idx.size == 0:
+        raise DatasetError(bag, "--start/--end", f"no colour frame from {o['start'] or 0:g} s to "
+                           f"{'the end' if o['end'] is None else format(o['end'], 'g') + ' s'}; the bag lasts "
+                           f"{duration_s:.3f} s")
     idx = idx[np.argsort(ct[idx], kind="stable")]
     dorder = np.argsort(dt, kind="stable")
     ds = dt[dorder]
@@ -452,10 +458,10 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
             raise DatasetError(bag, depth, "depth messages change between 16-bit units and 32-bit metres")
         return state["scale"]
 
-    def intrinsics_at(t: int) -> CameraIntrinsics:
+    def intrinsics_at(t: int, size: tuple[int, int]) -> CameraIntrinsics:
         i = max(int(np.searchsorted(info_t, t, side="right")) - 1, 0)
         if i not in intr_cache:
-            intr_cache[i] = _intrinsics(bag, info, infos[i][1], state["scale"], model)
+            intr_cache[i] = _intrinsics(bag, info, infos[i][1], state["scale"], model, size)
         return intr_cache[i]
 
     def write(k: int) -> None:
@@ -465,7 +471,7 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
         if d.shape != (h, w):
             raise DatasetError(bag, depth, f"depth is {d.shape[1]}x{d.shape[0]} but the colour images ({color}) "
                                f"are {w}x{h}: the depth must be aligned to colour (same size)")
-        intr = intrinsics_at(int(c_bt[ci]))
+        intr = intrinsics_at(int(c_bt[ci]), (w, h))
         if (intr.width, intr.height) != (w, h):
             raise DatasetError(bag, f"{info}.width/height", f"camera_info is {intr.width}x{intr.height} but the "
                                f"colour images ({color}) are {w}x{h}")
