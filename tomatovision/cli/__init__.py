@@ -28,6 +28,7 @@ def main(ctx: click.Context, allow_outside: bool) -> None:
 
 def _register() -> None:
     from . import control, dataset, dataset_build, evaluate, evaluate_models, models, run, synth, train
+    from . import review
 
     main.add_command(synth.synth)
     dataset.dataset.add_command(dataset_build.build)
@@ -41,6 +42,7 @@ def _register() -> None:
     main.add_command(models.models)
     main.add_command(train.train)
     main.add_command(run.regress_cmd)
+    main.add_command(review.review)
 
 
 _register()

@@ -1,0 +1,353 @@
+"""The review web app (FastAPI): browse a dataset's frames, see predictions against the ground truth, label fruits.
+
+``create_app(dataset_path, predictions=None)`` builds it; ``serve(app, port=8765)`` runs it with uvicorn on
+127.0.0.1 (any other host is refused: the page writes annotations.json and has no log-in). Every request must
+name 127.0.0.1 or localhost as its Host (a web page elsewhere cannot reach the server through DNS rebinding);
+writes must be JSON from the page's own origin (a form on another site cannot post to it). See docs/review.md.
+"""
+from __future__ import annotations
+
+import socket
+import threading
+from collections import OrderedDict
+from pathlib import Path
+from typing import Literal, Optional
+
+from fastapi import Body, FastAPI, HTTPException, Query, Request
+from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.staticfiles import StaticFiles
+from pydantic import BaseModel, ConfigDict
+
+from ..data import load
+from ..labels import APPROACH_LABELS, CATEGORIES
+from . import frames as fr
+from .store import FIELDS, HUMAN_KEY, RIPENESS, LabelStore, NothingToUndo, NotFound, StaleFile
+
+STATIC = Path(__file__).with_name("static")
+LOCAL_HOSTS = ("127.0.0.1", "localhost")
+DEFAULT_PORT = 8765
+ERROR_FILTERS = ("any", "misses", "false_positives")
+
+
+class HostRefused(ValueError):
+    """A host other than 127.0.0.1 / localhost was asked for."""
+
+
+class LabelIn(BaseModel):
+    """Fields to set (a field left out is kept; null clears it) and the version of the file the page saw."""
+
+    model_config = ConfigDict(extra="forbid")
+    approach: Optional[Literal[APPROACH_LABELS]] = None  # type: ignore[valid-type]
+    category: Optional[Literal[CATEGORIES]] = None  # type: ignore[valid-type]
+    ripeness: Optional[Literal[RIPENESS]] = None  # type: ignore[valid-type]
+    version: Optional[str] = None
+
+
+class UndoIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    version: Optional[str] = None
+
+
+class Review:
+    """The state behind the app: the validated dataset, the label store, prediction matches, a small cache."""
+
+    def __init__(self, dataset_path, predictions=None, classes=None, score_threshold=None, labeller=None):
+        from ..models.predictions import PredictionsFile, parse_classes
+
+        self.dataset_path = dataset_path
+        self.ds = load(dataset_path)
+        cats = self.ds.cat_names
+        self.fruit_cats = {k for k, v in cats.items() if v == "fruit"}
+        self.store = LabelStore(self.ds.annotations_path, self.fruit_cats, labeller)  # the raw file: writes go there
+        self.by_image = {r["id"]: r for r in self.ds.images}
+        self.order = [r["id"] for r in self.ds.images]
+        self.index = {i: k for k, i in enumerate(self.order)}
+        self.ann_by_id = {a["id"]: a for lst in self.ds.anns.values() for a in lst}
+        self.predictions = None
+        self.matches: dict[int, fr.FrameMatch] = {}
+        if predictions is not None:
+            cmap = parse_classes(classes) if isinstance(classes, str) else classes
+            self.predictions = PredictionsFile(predictions, cats, cmap, score_threshold)
+            thr = self.predictions.score_threshold
+            for rec in self.ds.images:
+                self.matches[rec["id"]] = fr.match_frame(rec, self.anns(rec["id"]), cats, self.predictions,
+                                                         self.ds.intrinsics(rec), thr)
+        self._cache: OrderedDict = OrderedDict()
+        self._cache_lock = threading.Lock()
+
+    def anns(self, image_id: int) -> list[dict]:
+        return self.ds.anns.get(image_id, [])
+
+    def fruits(self, image_id: int) -> list[dict]:
+        fruits = [a for a in self.anns(image_id) if a["category_id"] in self.fruit_cats]
+        return sorted(fruits, key=lambda a: (a["bbox"][0] + a["bbox"][2] / 2, a["bbox"][1], a["id"]))
+
+    def sample(self, image_id: int):
+        with self._cache_lock:
+            if image_id in self._cache:
+                self._cache.move_to_end(image_id)
+                return self._cache[image_id]
+        s = self.ds.sample(self.by_image[image_id])
+        with self._cache_lock:
+            self._cache[image_id] = s
+            while len(self._cache) > 6:
+                self._cache.popitem(last=False)
+        return s
+
+    def rec(self, image_id: int) -> dict:
+        if image_id not in self.by_image:
+            raise HTTPException(404, f"no image with id {image_id}")
+        return self.by_image[image_id]
+
+    # --- json views ---------------------------------------------------------------------------------------
+    @staticmethod
+    def ripeness_of(a: dict) -> str | None:
+        return (a.get("attributes") or {}).get("ripeness") or (a.get("fruit_3d") or {}).get("ripeness")
+
+    def frame_summary(self, image_id: int) -> dict:
+        rec = self.by_image[image_id]
+        fruits = self.fruits(image_id)
+        labels = [self.store.label(a["id"]) for a in fruits]
+        m = self.matches.get(image_id)
+        rip = {self.ripeness_of(a) for a in fruits} | {(h or {}).get("ripeness") for h in labels}
+        return {"image_id": image_id, "index": self.index[image_id], "file_name": rec["file_name"],
+                "split": rec.get("split"), "n_fruits": len(fruits),
+                "n_labelled": sum(1 for h in labels if h and all(h.get(k) for k in FIELDS)),
+                "classes": sorted({self.ds.cat_names[a["category_id"]] for a in self.anns(image_id)}),
+                "ripeness": sorted(r for r in rip if r),
+                "misses": None if m is None else len(m.missed),
+                "false_positives": None if m is None else len(m.false_positives)}
+
+    def frame_detail(self, image_id: int) -> dict:
+        rec = self.rec(image_id)
+        m = self.matches.get(image_id)
+        out = []
+        for a in self.fruits(image_id):
+            geo = a.get("fruit_3d")
+            match = None
+            if m is not None:
+                if a["id"] in m.matched:
+                    _, iou, score = m.matched[a["id"]]
+                    match = {"status": "matched", "iou": round(iou, 3), "score": round(score, 3)}
+                elif a["id"] in m.missed:
+                    match = {"status": "missed"}
+            out.append({
+                "ann_id": a["id"], "fruit_id": a.get("fruit_id"), "bbox": [float(b) for b in a["bbox"]],
+                "area": a.get("area"), "ripeness": self.ripeness_of(a),
+                "geometry": None if geo is None else {
+                    "approach": geo.get("approach"), "category": geo.get("category"),
+                    "visible_fraction": geo.get("visible_fraction"), "distance_m": geo.get("distance_m"),
+                    "fruit_type": geo.get("fruit_type")},
+                "human": self.store.label(a["id"]), "match": match})
+        fps = []
+        if m is not None:
+            fps = [{"class": m.predictions[i].class_name, "score": round(float(m.predictions[i].score), 3),
+                    "bbox": [round(float(b), 1) for b in m.predictions[i].bbox]} for i in m.false_positives]
+        return {**self.frame_summary(image_id), "width": rec["width"], "height": rec["height"],
+                "has_depth": "depth_file" in rec, "fruits": out, "false_positives_list": fps,
+                "missed_other": [] if m is None else [  # missed instances of other classes than fruit
+                    {"ann_id": g, "class": self.ds.cat_names[self.ann_by_id[g]["category_id"]],
+                     "bbox": [float(b) for b in self.ann_by_id[g]["bbox"]]}
+                    for g in m.missed if self.ann_by_id[g]["category_id"] not in self.fruit_cats],
+                "version": self.store.sha256}
+
+    def info(self) -> dict:
+        splits = sorted({str(r.get("split")) for r in self.ds.images if r.get("split") is not None})
+        rip = sorted({r for i in self.order for a in self.fruits(i) if (r := self.ripeness_of(a))})
+        p = self.predictions
+        return {"dataset": str(self.ds.root), "name": self.ds.doc.get("info", {}).get("card") or self.ds.root.name,
+                "n_images": len(self.order), "splits": splits,
+                "classes": sorted(set(self.ds.cat_names.values())), "ripeness": sorted(set(rip) | set(RIPENESS)),
+                "fields": {k: list(v) for k, v in FIELDS.items()},
+                "predictions": None if p is None else {"file": str(p.path), "classes": list(p.classes),
+                                                       "score_threshold": p.score_threshold},
+                "labeller": self.store.labeller, "writable": self.store.writable,
+                "annotations": str(self.store.path), "backup": str(self.store.backup_path),
+                "version": self.store.sha256, "undo_depth": len(self.store.undo_stack)}
+
+
+def _hostname(header: str) -> str:
+    """The host of a Host header (``127.0.0.1:8765`` -> ``127.0.0.1``, ``[::1]:80`` -> ``[::1]``)."""
+    if header.startswith("["):
+        return header.split("]", 1)[0] + "]"
+    return header.rsplit(":", 1)[0]
+
+
+def create_app(dataset_path, predictions=None, classes=None, score_threshold=None, labeller=None,
+               allowed_hosts=LOCAL_HOSTS) -> FastAPI:
+    """The review app of a dataset folder (or built card), optionally with a COCO results file to review.
+
+    classes: the predictions file's category map (``"1=fruit,2=peduncle"`` or a dict, as ``--classes``);
+    score_threshold: the operating threshold (default 0.5); labeller: the name stored with each human label
+    (default: the login name)."""
+    rv = Review(dataset_path, predictions, classes, score_threshold, labeller)
+    app = FastAPI(title="tomatovision review", docs_url=None, redoc_url=None, openapi_url=None)
+    app.state.review = rv
+    allowed = set(allowed_hosts)
+
+    @app.middleware("http")
+    async def local_only(request: Request, call_next):
+        host = _hostname(request.headers.get("host") or "")
+        if host not in allowed:
+            return JSONResponse({"detail": f"host {host!r} refused: the review server answers 127.0.0.1 and "
+                                           "localhost only"}, status_code=403)
+        if request.method not in ("GET", "HEAD"):
+            origin = request.headers.get("origin")
+            if origin is not None and _hostname(origin.split("://", 1)[-1]) not in allowed:
+                return JSONResponse({"detail": f"origin {origin!r} refused"}, status_code=403)
+            if not (request.headers.get("content-type") or "").startswith("application/json"):
+                return JSONResponse({"detail": "writes must be application/json"}, status_code=415)
+        return await call_next(request)
+
+    @app.get("/", include_in_schema=False)
+    def index():
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    @app.get("/api/info")
+    def info():
+        return rv.info()
+
+    @app.get("/api/frames")
+    def frames(split: Optional[str] = None, cls: Optional[str] = Query(None, alias="class"),
+               ripeness: Optional[str] = None, error: Optional[Literal[ERROR_FILTERS]] = None,  # type: ignore
+               unlabelled: bool = False):
+        if error is not None and rv.predictions is None:
+            raise HTTPException(422, "the error filter needs predictions (tomatovision review DATA --predictions "
+                                     "FILE.json)")
+        out = []
+        for i in rv.order:
+            s = rv.frame_summary(i)
+            if split and s["split"] != split:
+                continue
+            if cls and cls not in s["classes"]:
+                continue
+            if ripeness and ripeness not in s["ripeness"]:
+                continue
+            if error == "misses" and not s["misses"]:
+                continue
+            if error == "false_positives" and not s["false_positives"]:
+                continue
+            if error == "any" and not (s["misses"] or s["false_positives"]):
+                continue
+            if unlabelled and s["n_labelled"] >= s["n_fruits"]:
+                continue
+            out.append(s)
+        return {"frames": out, "total": len(rv.order)}
+
+    @app.get("/api/frames/{image_id}")
+    def frame(image_id: int):
+        return rv.frame_detail(image_id)
+
+    @app.get("/api/frames/{image_id}/image.png")
+    def image(image_id: int, layer: Literal[fr.LAYERS] = "gt"):  # type: ignore[valid-type]
+        rv.rec(image_id)
+        s = rv.sample(image_id)
+        if layer == "plain":
+            img = s.frame.rgb
+        elif layer == "pred":
+            if rv.predictions is None:
+                raise HTTPException(422, "no predictions loaded (--predictions FILE.json)")
+            img = fr.render_predictions(s, rv.anns(image_id), rv.ds.cat_names, rv.matches[image_id])
+        else:
+            img = fr.render_gt(s)
+        return Response(fr._png(img), media_type="image/png", headers={"Cache-Control": "no-cache"})
+
+    @app.get("/api/frames/{image_id}/depth.png")
+    def depth(image_id: int):
+        rv.rec(image_id)
+        return Response(fr._png(fr.render_depth(rv.sample(image_id))), media_type="image/png",
+                        headers={"Cache-Control": "no-cache"})
+
+    @app.get("/api/frames/{image_id}/at")
+    def at(image_id: int, x: float, y: float):
+        """The fruit under pixel (x, y): the smallest mask holding it, else the smallest box."""
+        from ..instances import decode_mask
+
+        rec = rv.rec(image_id)
+        u, v = int(x), int(y)
+        hit = None
+        if 0 <= u < rec["width"] and 0 <= v < rec["height"]:
+            fruits = sorted(rv.fruits(image_id), key=lambda a: a.get("area") or 0)
+            for a in fruits:
+                bx, by, bw, bh = a["bbox"]
+                if bx <= u < bx + bw and by <= v < by + bh and decode_mask(a["_rle"])[v, u]:
+                    hit = a["id"]
+                    break
+            if hit is None:
+                boxes = [a for a in fruits if a["bbox"][0] <= x <= a["bbox"][0] + a["bbox"][2]
+                         and a["bbox"][1] <= y <= a["bbox"][1] + a["bbox"][3]]
+                hit = min(boxes, key=lambda a: a["bbox"][2] * a["bbox"][3])["id"] if boxes else None
+        return {"ann_id": hit}
+
+    @app.put("/api/frames/{image_id}/fruits/{ann_id}/label")
+    def put_label(image_id: int, ann_id: int, body: LabelIn = Body(...)):
+        rv.rec(image_id)
+        values = {k: getattr(body, k) for k in FIELDS if k in body.model_fields_set}
+        if not values:
+            raise HTTPException(422, f"give at least one of {sorted(FIELDS)}")
+        if not rv.store.writable:
+            raise HTTPException(403, f"{rv.store.path} is not writable: labelling is off")
+        try:
+            lab = rv.store.set_label(image_id, ann_id, values, body.version)
+        except NotFound as e:
+            raise HTTPException(404, e.args[0]) from None
+        except StaleFile as e:
+            raise HTTPException(409, str(e)) from None
+        return {"image_id": image_id, "ann_id": ann_id, "human_label": lab, "version": rv.store.sha256,
+                "undo_depth": len(rv.store.undo_stack), "backup": str(rv.store.backup_path)}
+
+    @app.post("/api/undo")
+    def undo(body: UndoIn = Body(UndoIn())):
+        try:
+            ch = rv.store.undo(body.version)
+        except NothingToUndo as e:
+            raise HTTPException(400, str(e)) from None
+        except StaleFile as e:
+            raise HTTPException(409, str(e)) from None
+        return {"image_id": ch.image_id, "ann_id": ch.ann_id, "human_label": ch.before, "version": rv.store.sha256,
+                "undo_depth": len(rv.store.undo_stack)}
+
+    @app.post("/api/reload")
+    def reload():
+        """Read annotations.json again (after a refused write): the page then shows what is on disk."""
+        rv.store.reload()
+        return rv.info()
+
+    return app
+
+
+def check_host(host: str) -> str:
+    """The address to bind: 127.0.0.1 for '127.0.0.1' or 'localhost'; HostRefused for anything else."""
+    if host not in LOCAL_HOSTS:
+        raise HostRefused(f"refusing to serve on {host!r}: the review page writes annotations.json and has no "
+                          "log-in, so it binds 127.0.0.1 only (from another machine use an SSH tunnel: "
+                          f"ssh -L {DEFAULT_PORT}:127.0.0.1:{DEFAULT_PORT} HOST)")
+    return "127.0.0.1"
+
+
+def check_port_free(port: int, host: str = "127.0.0.1") -> None:
+    """OSError naming the port when it cannot be bound (in use)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host, port))
+        except OSError as e:
+            raise OSError(f"cannot listen on {host}:{port} ({e.strerror}); choose another --port") from None
+
+
+def make_server(app: FastAPI, port: int = DEFAULT_PORT, host: str = "127.0.0.1", log_level: str = "warning"):
+    """A uvicorn Server for the app on 127.0.0.1:port (not started); HostRefused for any other host."""
+    import uvicorn
+
+    bind = check_host(host)
+    config = uvicorn.Config(app, host=bind, port=port, log_level=log_level, access_log=False, lifespan="off")
+    return uvicorn.Server(config)
+
+
+def serve(app: FastAPI, port: int = DEFAULT_PORT, host: str = "127.0.0.1", log_level: str = "warning") -> None:
+    """Run the app until interrupted, on 127.0.0.1 only."""
+    make_server(app, port, host, log_level).run()
+
+
+__all__ = ["HUMAN_KEY", "HostRefused", "LOCAL_HOSTS", "check_host", "create_app", "make_server", "serve"]
