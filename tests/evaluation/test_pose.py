@@ -107,3 +107,15 @@ def test_ground_truth_peduncles_reach_the_conjugate_estimator(tmp_path_factory):
     # the attachment decides prolate vs oblate wherever a peduncle is seen near the fruit
     assert (with_ped.per_fruit["conjugate.decided_by"] == "peduncle").mean() > 0.5
     assert not (without.per_fruit["conjugate.decided_by"] == "peduncle").any()
+
+
+def test_union_peduncles_simulate_a_model(tmp_path_factory):
+    from tomatovision.evaluation.pose import PoseEvaluator
+
+    path = small_dataset(tmp_path_factory, frames=6, seed=2)
+    res = evaluate_pose(path, split=None, theta_modes=("conjugate",), n_resamples=100, peduncle_source="union")
+    own = evaluate_pose(path, split=None, theta_modes=("conjugate",), n_resamples=100)
+    assert len(res.per_fruit) == len(own.per_fruit) > 0
+    assert res.metrics["modes"]["conjugate"]["n_ok"] == own.metrics["modes"]["conjugate"]["n_ok"]
+    with pytest.raises(ValueError, match="peduncle_source"):
+        PoseEvaluator(peduncle_source="nearest")

@@ -157,7 +157,7 @@ def _sample_depth(depth_ok: np.ndarray, depth: np.ndarray, p: np.ndarray, c: np.
 def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
                   theta_mode: str = "metric", inset_px: float = 3, endpoints: str = "refined", window_px: int = 2,
                   erode_px: int = 1, max_points: int = 1500, peduncle_mask: np.ndarray | None = None,
-                  conjugate_kwargs: dict | None = None) -> PoseResult:
+                  other_fruits_mask: np.ndarray | None = None, conjugate_kwargs: dict | None = None) -> PoseResult:
     """phi and theta of one fruit by eqs. (1), (2), (7) of hybrid-visual-servo-cherry-tomato.txt (see module doc).
 
     fruit_mask: bool (H, W); depth: float metres (H, W), 0 = invalid; theta_mode: "metric" | "eq7" |
@@ -236,9 +236,11 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
             from .pose_conjugate import conjugate_axis
             from .pose_peduncle import attachment_point
 
-            att = attachment_point(comp, peduncle_mask)
+            att = attachment_point(comp, peduncle_mask, other_fruits=other_fruits_mask, depth=dep,
+                                   intrinsics=intrinsics)
             fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px,
-                                 attachment=None if att is None else att["uv"], **(conjugate_kwargs or {}))
+                                 attachment=None if att is None else att["uv"],
+                                 attachment_xyz=None if att is None else att["xyz"], **(conjugate_kwargs or {}))
             why = "too few depth pixels for the fit"
             if fit is not None:
                 fit["attachment"] = att

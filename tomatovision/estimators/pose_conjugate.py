@@ -54,7 +54,7 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
                    prior: str = "hanging", min_sigmas: float = 3.0, decide_sigmas: float = 3.0,
                    attachment: tuple[float, float] | None = None, min_attach_frac: float = 0.3,
                    blend_k: float = 0.1, max_tilt_deg: float = 90.0, theta_fit: str = "grid",
-                   grid_kw: dict | None = None) -> dict | None:
+                   grid_kw: dict | None = None, attachment_xyz=None) -> dict | None:
     """The 3-D growth axis (camera frame) and the fit's facts; None when there is too little depth.
 
     prior: what decides prolate vs oblate when the depth gradient cannot: "hanging" (the hypothesis whose axis
@@ -137,15 +137,20 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
         e = w_sil * e_h + (1.0 - w_sil) * att
         if np.linalg.norm(e) > 1e-9:
             axis, tan_t = _tilted_axis(e / np.linalg.norm(e), sig, g, rot, choice == "prolate", tan_max)
+    center, att_info = None, None
     if theta_fit == "grid":  # the tilt that best explains silhouette length, conjugate slope and relief together
         e_fin = _inplane(axis, rot)
-        th, relief = _grid_tilt(e_fin, sig, g, g_sd, q, mu, choice == "prolate", **(grid_kw or {}))
+        att3 = None if attachment_xyz is None else (np.asarray(attachment_xyz, float) - c0) @ rot
+        th, relief, z0, att_info = _grid_tilt(e_fin, sig, g, g_sd, q, mu, choice == "prolate", att=att3,
+                                              **(grid_kw or {}))
         if th is not None:
             tan_t = math.tan(th)
             axis = normalise_axis(rot @ np.r_[math.cos(th) * e_fin, math.sin(th)])
+            center = c0 + rot @ np.r_[mu, z0]
     return {"axis": axis, "tan_theta": tan_t, "hypothesis": choice, "decided_by": why, "gradient": g.tolist(),
             "gradient_sd": g_sd, "anisotropy": aniso, "silhouette_weight": w_sil,
-            "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x))}
+            "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x)),
+            "center": None if center is None else [float(t) for t in center], "attachment_prior": att_info}
 
 
 def _tilted_axis(e: np.ndarray, sig: np.ndarray, g: np.ndarray, rot: np.ndarray, prolate: bool,
@@ -177,7 +182,8 @@ def _inplane(axis: np.ndarray, rot: np.ndarray) -> np.ndarray:
 
 
 def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_sd=0.03, t_scale=1.05,
-               max_ratio=2.0, n_theta=171, n_ratio=41):
+               max_ratio=2.0, n_theta=171, n_ratio=41, att=None, att_sd_deg=7.0, att_loss="l2",
+               att_min=0.5, att_max=3.0):
     """Tilt (radians) of a spheroid whose axis projects along ``e``: grid over tilt and a / b, scoring the
     silhouette half-length h along e, the conjugate slope g @ e and the relief t (the depth between the
     silhouette's plane and the front surface at its centre), each against its standard error. b is the
@@ -192,7 +198,7 @@ def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_
     beta, *_ = np.linalg.lstsq(a_mat, q[:, 2], rcond=None)
     t = float(beta[3]) * t_scale
     if not t > 0:
-        return None, t
+        return None, t, float(beta[0]), None
     s = float(g @ e)
     th = np.radians(np.linspace(-85, 85, n_theta))[:, None]
     ratio = np.linspace(1.0, max_ratio, n_ratio) if prolate else np.linspace(1.0 / max_ratio, 1.0, n_ratio)
@@ -202,5 +208,17 @@ def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_
     sp = (a * a - b * b) * sn * c / (hp * hp)
     tp = a * b / hp
     cost = ((hp - h) / (rel_h * h)) ** 2 + ((sp - s) / max(g_sd, min_s_sd)) ** 2 + ((tp - t) / (rel_t * t)) ** 2
+    info = None
+    if att is not None and att_sd_deg > 0:  # the line from the centre to the peduncle's attachment: the axis
+        d = np.asarray(att, float) - np.r_[mu, beta[0]]
+        nd = float(np.linalg.norm(d))
+        info = {"distance_m": nd, "used": False}
+        if att_min * b <= nd <= att_max * max(h, b):
+            d = d / nd
+            cos_a = np.abs(c * float(d[:2] @ e) + sn * float(d[2]))
+            x2 = (np.degrees(np.arccos(np.clip(cos_a, 0.0, 1.0))) / att_sd_deg) ** 2
+            cost = cost + (x2 if att_loss == "l2" else np.log1p(x2) * 2.0)
+            dd = d if d[:2] @ e >= 0 else -d
+            info.update(used=True, tilt_deg=float(np.degrees(math.atan2(dd[2], float(dd[:2] @ e)))))
     i, _ = np.unravel_index(int(np.argmin(cost)), cost.shape)
-    return float(th[i, 0]), t
+    return float(th[i, 0]), t, float(beta[0]), info

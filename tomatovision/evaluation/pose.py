@@ -11,7 +11,9 @@ call (``PoseResult.theta_modes``); "spheroid" (ours) is a second call. Errors:
   opposite ways and the predicted theta is negated before ``|pred - label|`` (``theta_flipped`` in the table).
 
 The conjugate mode also gets the fruit's peduncle (ground truth: its own instances by ``fruit_id``; a model's
-masks: the union of the predicted peduncles, associated by proximity in :mod:`..estimators.pose_peduncle`).
+masks: the union of the predicted peduncles and the other fruits' masks, associated in
+:mod:`..estimators.pose_peduncle`; ``peduncle_source="union"`` gives ground-truth masks the union of the
+ground-truth peduncles, which simulates a model's).
 ``flip_share``: the share of estimated fruits whose phi error exceeds 45 deg (a prolate / oblate confusion).
 
 A failed estimate (ok=False or no matched mask) is excluded from the error statistics and counted in
@@ -38,6 +40,7 @@ PAPER_MODES = ("metric", "eq7", "eq2-pixels")
 MODES = PAPER_MODES + ("spheroid", "conjugate")
 PRIMARY = "conjugate"
 STATS = {"mae": np.mean, "median": np.median, "p90": p90}
+PEDUNCLE_SOURCES = ("auto", "union")  # auto: own instances with gt masks, the union with a model's; union: always
 FLIP_DEG = 45.0  # a phi error above this is a prolate / oblate confusion (the two hypotheses are 90 deg apart)
 
 
@@ -75,7 +78,8 @@ class PoseEvaluator(Evaluator):
     task = "pose"
 
     def __init__(self, theta_modes=MODES, *, protocol: PoseProtocol | None = None, estimator_kwargs=None,
-                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12, use_peduncle: bool = True):
+                 n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12, use_peduncle: bool = True,
+                 peduncle_source: str = "auto"):
         bad = [m for m in theta_modes if m not in MODES]
         if bad or not theta_modes:
             raise ValueError(f"theta modes must be among {MODES}, got {tuple(theta_modes)}")
@@ -83,6 +87,9 @@ class PoseEvaluator(Evaluator):
         self.protocol = protocol or PoseProtocol()
         self.estimator_kwargs = dict(estimator_kwargs or {})
         self.use_peduncle = bool(use_peduncle)  # conjugate mode: the peduncle's attachment (module doc)
+        if peduncle_source not in PEDUNCLE_SOURCES:
+            raise ValueError(f"peduncle_source must be one of {PEDUNCLE_SOURCES}, got {peduncle_source!r}")
+        self.peduncle_source = peduncle_source
         self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
         super().__init__()
 
@@ -92,7 +99,7 @@ class PoseEvaluator(Evaluator):
         self.exclusions = Exclusions()
         self.worst = {m: WorstK(self.gallery_k) for m in self.modes}
 
-    def _estimate(self, crop, mask_c, peduncle_c=None) -> dict:
+    def _estimate(self, crop, mask_c, peduncle_c=None, others_c=None) -> dict:
         """mode -> (phi, theta, PoseResult): one call for all paper modes, one per 3-D axis mode."""
         out = {}
         kw = dict(self.estimator_kwargs)
@@ -110,7 +117,8 @@ class PoseEvaluator(Evaluator):
                     out[m] = (rm.phi_deg, rm.theta_deg, rm)
         for m in self.modes:  # the 3-D axis modes (ours): one call each
             if m not in PAPER_MODES:
-                extra = {"peduncle_mask": peduncle_c} if m == "conjugate" and self.use_peduncle else {}
+                extra = ({"peduncle_mask": peduncle_c, "other_fruits_mask": others_c}
+                         if m == "conjugate" and self.use_peduncle else {})
                 r = estimate_pose(mask_c, crop.depth, crop.intrinsics, theta_mode=m, **kw, **extra)
                 out[m] = (r.phi_deg, r.theta_deg, r)
         return out
@@ -118,7 +126,7 @@ class PoseEvaluator(Evaluator):
     def _peduncles(self, sample, fms):
         """fruit_id -> its peduncle mask (ground truth: its own instances, by ``fruit_id``), or None -> the union of
         the predicted peduncles (a model's carry no fruit id: the estimator associates them by proximity)."""
-        if fms.source != "gt":
+        if fms.source != "gt" or self.peduncle_source == "union":
             return None
         own: dict[int, list] = {}
         for inst in sample.instances.of_class("peduncle"):
@@ -154,7 +162,14 @@ class PoseEvaluator(Evaluator):
             crop = fruit_crop(sample.frame, fm.bbox, grow=0.0, pad=pad) if fm.matched else None
             want = crop is not None and "conjugate" in self.modes
             ped = self._peduncle_crop(own, fms, lab.fruit_id, crop) if want else None
-            est = self._estimate(crop, crop.cut(fm.mask), ped) if crop is not None else {}
+            others = None
+            if want and own is None and self.use_peduncle:  # the union: association needs the other fruits
+                others = np.zeros(crop.cut(fm.mask).shape, bool)
+                for lab2 in sample.fruits:
+                    fm2 = fms.fruit(lab2.fruit_id) if lab2.fruit_id != lab.fruit_id else None
+                    if fm2 is not None and fm2.matched:
+                        others |= crop.cut(fm2.mask)
+            est = self._estimate(crop, crop.cut(fm.mask), ped, others) if crop is not None else {}
             for m in self.modes:
                 if m not in est:
                     row.update({f"{m}.ok": False, f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
