@@ -13,13 +13,13 @@ from tomatovision.models.base import Model
 
 
 def test_registry():
-    assert available() == ["cr-threshold", "faster-rcnn", "yolo-seg"]
+    assert available() == ["cr-threshold", "faster-rcnn", "mask-rcnn", "yolo-seg"]
     for n in available():
         assert issubclass(model_class(n), Model) and model_class(n).name == n
     assert info("yolo-seg")["classes"] == ["fruit", "peduncle", "main_stem"]
     assert info("faster-rcnn")["classes"] == ["fruit"]
-    with pytest.raises(ModelError, match="unknown model 'mask-rcnn'; available"):
-        get("mask-rcnn")
+    with pytest.raises(ModelError, match="unknown model 'detr'; available"):
+        get("detr")
 
 
 def test_models_list_cli():

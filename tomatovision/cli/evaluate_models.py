@@ -22,8 +22,9 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
 
     if (model is None) == (predictions is None):
         raise click.UsageError("give either --model NAME or --predictions FILE.json")
-    if classes is not None and predictions is None:
-        raise click.UsageError("--classes maps a predictions file's categories: use it with --predictions")
+    if classes is not None and model is not None and model not in ("yolo-seg", "mask-rcnn"):
+        raise click.UsageError(f"--classes maps a predictions file's or a yolo-seg / mask-rcnn checkpoint's "
+                               f"classes; {model} has one class")
     if weights is not None and predictions is not None:
         raise click.UsageError("--weights is for --model; a predictions file has no weights")
     try:
@@ -41,7 +42,7 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
                     m = PredictionsFile(predictions, load(source, check_images=False).cat_names,
                                         parse_classes(classes), threshold)
                 else:
-                    m = get(model, weights=weights)
+                    m = get(model, weights=weights, **({"classes": classes} if classes else {}))
                 r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=progress, plots=plots,
                                    max_images=max_images)
             except (DatasetError, ModelError, ValueError) as e:
@@ -77,9 +78,10 @@ def _options(f):
         click.option("--predictions", default=None, type=click.Path(dir_okay=False), metavar="FILE.json",
                      help="Score a COCO results file instead of a model (detectron2, mmdetection, ultralytics "
                           "save_json; image ids = the dataset's)."),
-        click.option("--classes", default=None, metavar="FILE_CAT=CLASS,...",
-                     help="Map the predictions file's category ids or names to ours (e.g. 0=fruit,1=peduncle); "
-                          "default: the dataset's own ids."),
+        click.option("--classes", default=None, metavar="THEIRS=OURS,...",
+                     help="Map a predictions file's category ids or names (e.g. 0=fruit,1=peduncle), or a "
+                          "yolo-seg / mask-rcnn checkpoint's class names or label ids (tomato=fruit,stem=main_stem) "
+                          "to ours; '-' drops one. Default: the dataset's ids / the checkpoint's own names."),
         click.option("--weights", default=None, help="Checkpoint path or manifest name (default: the shipped one)."),
         click.option("--out", required=True, type=click.Path(file_okay=False), help="Output folder."),
         click.option("--score-threshold", "threshold", default=None, type=click.FloatRange(0, 1),

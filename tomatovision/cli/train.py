@@ -1,4 +1,4 @@
-"""``tomatovision train yolo-seg|faster-rcnn --data DIR|CARD --epochs E --imgsz S --out DIR [--resume]``."""
+"""``tomatovision train yolo-seg|faster-rcnn|mask-rcnn --data DIR|CARD --epochs E --imgsz S --out DIR [--resume]``."""
 from __future__ import annotations
 
 import shlex
@@ -35,33 +35,57 @@ def train() -> None:
     """Train a model (CPU by default, the GPU where present; resumable with --resume)."""
 
 
-@train.command("faster-rcnn")
-@click.option("--data", required=True, help="dataset folder or card name (built)")
-@click.option("--epochs", default=30, show_default=True, type=click.IntRange(1), help="passes over the training split")
-@click.option("--imgsz", default=416, show_default=True, type=click.IntRange(64),
-              help="short side the network resizes to (torchvision min_size)")
-@click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
-@click.option("--arch", default="mobilenet_v3_large_fpn", show_default=True,
-              type=click.Choice(["mobilenet_v3_large_fpn", "resnet50_fpn"]),
-              help="backbone: MobileNetV3 for the CPU, ResNet-50 as in the paper")
-@click.option("--weights", default=None, help="initial checkpoint (e.g. torchvision's COCO file); default: scratch")
-@click.option("--batch", default=4, show_default=True, type=click.IntRange(1), help="images per step")
-@click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(0, min_open=True),
-              help="peak learning rate")
-@click.option("--split", default="train", show_default=True, help="split trained on")
-@click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
-@click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
-@click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the data order")
-@click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
-@click.option("--no-progress", is_flag=True, help="no progress bar")
-def faster_rcnn(data, epochs, imgsz, out, arch, weights, batch, lr, split, device, threads, seed, resume,
-                no_progress):
-    """Train the Faster R-CNN fruit detector (from scratch unless --weights)."""
+def _detector_options(archs: list[str], arch_help: str):
+    """The options of the torchvision detectors' training commands (faster-rcnn, mask-rcnn)."""
+    opts = [
+        click.option("--data", required=True, help="dataset folder or card name (built)"),
+        click.option("--epochs", default=30, show_default=True, type=click.IntRange(1),
+                     help="passes over the training split"),
+        click.option("--imgsz", default=416, show_default=True, type=click.IntRange(64),
+                     help="short side the network resizes to (torchvision min_size)"),
+        click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder"),
+        click.option("--arch", default="mobilenet_v3_large_fpn", show_default=True, type=click.Choice(archs),
+                     help=arch_help),
+        click.option("--weights", default=None,
+                     help="initial checkpoint (e.g. torchvision's COCO file); default: scratch"),
+        click.option("--batch", default=4, show_default=True, type=click.IntRange(1), help="images per step"),
+        click.option("--lr", default=1e-3, show_default=True, type=click.FloatRange(0, min_open=True),
+                     help="peak learning rate"),
+        click.option("--split", default="train", show_default=True, help="split trained on"),
+        click.option("--device", default=None, help="cpu | cuda (default: cuda where present)"),
+        click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads"),
+        click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the data order"),
+        click.option("--resume", is_flag=True, help="go on from <out>/last.pt"),
+        click.option("--no-progress", is_flag=True, help="no progress bar"),
+    ]
+
+    def deco(f):
+        for o in reversed(opts):
+            f = o(f)
+        return f
+    return deco
+
+
+def _train_detector(kind: str, no_progress: bool, **kw) -> None:
     from ..training.faster_rcnn import train as run
 
-    _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, lr=lr, arch=arch, weights=weights,
-         device=device, resume=resume, seed=seed, threads=threads, split=split, progress=not no_progress,
-         command=_command())
+    _run(run, **kw, progress=not no_progress, command=_command(), kind=kind)
+
+
+@train.command("faster-rcnn")
+@_detector_options(["mobilenet_v3_large_fpn", "resnet50_fpn"],
+                   "backbone: MobileNetV3 for the CPU, ResNet-50 as in the paper")
+def faster_rcnn(**kw):
+    """Train the Faster R-CNN fruit detector (from scratch unless --weights)."""
+    _train_detector("faster-rcnn", **kw)
+
+
+@train.command("mask-rcnn")
+@_detector_options(["mobilenet_v3_large_fpn", "resnet50_fpn", "resnet50_fpn_v2"],
+                   "backbone: MobileNetV3 for the CPU, torchvision's maskrcnn_resnet50_fpn(_v2)")
+def mask_rcnn(**kw):
+    """Train torchvision Mask R-CNN on fruit / peduncle / main-stem masks (from scratch unless --weights)."""
+    _train_detector("mask-rcnn", **kw)
 
 
 @train.command("yolo-seg")

@@ -1,7 +1,7 @@
 """Model zoo: ``get(name, weights=None, **kw) -> Model`` with ``Model.predict(frame) -> Instances``.
 
 Registered: ``cr-threshold`` (colour threshold, no weights), ``yolo-seg`` (ultralytics YOLOv8-seg, optional
-extra), ``faster-rcnn`` (torchvision). ``available()`` lists the names, ``info(name)`` says each one's
+extra), ``faster-rcnn`` and ``mask-rcnn`` (torchvision). ``available()`` lists the names, ``info(name)`` says each one's
 classes, weights and status.
 """
 from __future__ import annotations
@@ -17,6 +17,7 @@ from .weights import WeightsError
 _REGISTRY: dict[str, tuple[str, str, tuple[str, ...], bool]] = {
     "cr-threshold": ("tomatovision.models.cr_threshold", "CrThreshold", ("fruit",), False),
     "faster-rcnn": ("tomatovision.models.faster_rcnn", "FasterRCNN", ("fruit",), True),
+    "mask-rcnn": ("tomatovision.models.mask_rcnn", "MaskRCNN", ("fruit", "peduncle", "main_stem"), True),
     "yolo-seg": ("tomatovision.models.yolo_seg", "YoloSeg", ("fruit", "peduncle", "main_stem"), True),
 }
 

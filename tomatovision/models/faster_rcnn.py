@@ -17,7 +17,8 @@ import numpy as np
 from ..frame import RGBDFrame
 from ..instances import Instance, Instances
 from . import weights as W
-from .base import Model, ModelError, as_rgb
+from .base import ModelError
+from .torchvision_model import TorchvisionModel
 
 CLASSES = ("fruit",)
 ARCHITECTURES = {"mobilenet_v3_large_fpn": "fasterrcnn_mobilenet_v3_large_fpn",
@@ -130,13 +131,14 @@ def _dim(sd: dict, key: str, path: Path) -> int:
     return int(sd[key].shape[0])
 
 
-class FasterRCNN(Model):
+class FasterRCNN(TorchvisionModel):
     """Faster R-CNN fruit detector; ``predict`` returns ``fruit`` instances with box-shaped masks.
 
     ``weights``: None (the manifest's default), a manifest name or a checkpoint path; ``untrained=True``
     builds a randomly initialised ``arch`` network instead (the start of training from scratch)."""
 
     name = "faster-rcnn"
+    family = "Faster R-CNN"
     classes = CLASSES
 
     def __init__(self, weights: str | Path | None = None, arch: str | None = None, device: str | None = None,
@@ -144,14 +146,9 @@ class FasterRCNN(Model):
                  untrained: bool = False, **config):
         import torch
 
-        self.device = torch.device(device or ("cuda" if torch.cuda.is_available() else "cpu"))
-        self.score_min = score_min
-        self.head_replaced = False
-        path, entry = (None, None) if untrained else W.resolve(self.name, weights)
+        path, entry = self._start(weights, device, score_min, untrained,
+                                  "'make weights' or 'tomatovision train faster-rcnn ...'")
         meta: dict = {}
-        if path is None and not untrained:
-            raise W.WeightsError(f"no shipped faster-rcnn weights in {W.manifest_path()}: train them "
-                                 f"('make weights' or 'tomatovision train faster-rcnn ...') or pass weights=PATH")
         if path is None:  # randomly initialised network (training from scratch starts here)
             self.arch = arch_name(arch or "mobilenet_v3_large_fpn")
             torch.manual_seed(seed)
@@ -183,31 +180,12 @@ class FasterRCNN(Model):
             else:
                 raise W.WeightsError(f"{path}: box predictor has {n_cls} classes; expected {len(CLASSES) + 1} "
                                      f"(background + {list(CLASSES)}) or COCO's {COCO_NUM_CLASSES}")
-        self.meta = meta
-        self.weights_path = None if path is None else str(path)
-        self.weights_sha256 = None if path is None else W.sha256(path)
-        self.weights_entry = None if entry is None else entry["name"]
-        # the manifest's operating threshold, else the checkpoint's, else 0.5 (with a warning)
-        self.score_threshold, self.threshold_source = W.operating_threshold(path, entry, meta, score_threshold)
-        self.net.to(self.device).eval()
-
-    def _load(self, path: Path, sd: dict) -> None:
-        try:
-            self.net.load_state_dict(sd, strict=True)
-        except RuntimeError as e:
-            raise W.WeightsError(f"{path}: state dict does not fit a {self.arch} Faster R-CNN: "
-                                 f"{str(e).splitlines()[0]}") from None
+        self._finish(path, entry, meta, score_threshold)
 
     def predict(self, frame: RGBDFrame | np.ndarray) -> Instances:
         """Fruit boxes scoring >= ``score_min``, best first."""
-        import torch
-
-        rgb = as_rgb(frame)
-        x = torch.from_numpy(np.ascontiguousarray(rgb)).permute(2, 0, 1).float().div_(255).to(self.device)
-        self.net.eval()
-        with torch.inference_mode():
-            out = self.net([x])[0]
-        return detections_to_instances(out["boxes"].cpu().numpy(), out["scores"].cpu().numpy(), rgb.shape[:2])
+        out, size = self._forward(frame)
+        return detections_to_instances(out["boxes"].cpu().numpy(), out["scores"].cpu().numpy(), size)
 
 
 def detections_to_instances(boxes_xyxy: np.ndarray, scores: np.ndarray, size: tuple[int, int]) -> Instances:

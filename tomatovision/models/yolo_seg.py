@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from ..frame import RGBDFrame
+from ..instances import CLASSES as ALL_CLASSES
 from ..instances import Instance, Instances
 from . import weights as W
-from .base import Model, ModelError, as_rgb
+from .base import Model, ModelError, as_rgb, map_classes
 
 CLASSES = ("fruit", "peduncle", "main_stem")
 SIZES = ("n", "s", "m", "l", "x")
@@ -107,7 +108,7 @@ class YoloSeg(Model):
 
     def __init__(self, weights: str | Path | None = None, size: str = "n", imgsz: int | None = None,
                  device: str | None = None, score_threshold: float | None = None, score_min: float = 0.05,
-                 untrained: bool = False):
+                 untrained: bool = False, classes=None):
         require_ultralytics()
         from ultralytics import YOLO
 
@@ -119,6 +120,7 @@ class YoloSeg(Model):
         if path is None and not untrained:
             raise W.WeightsError(f"no shipped yolo-seg weights in {W.manifest_path()}: train them "
                                  f"('tomatovision train yolo-seg ...') or pass weights=PATH")
+        self.labels = dict(enumerate(CLASSES))
         if path is None:
             self.yolo, self.size = new_yolo(size), size
             self.imgsz = imgsz or 416
@@ -128,10 +130,15 @@ class YoloSeg(Model):
                 self.yolo = YOLO(str(path), task="segment")
             except Exception as e:  # ultralytics raises many kinds for a bad file
                 raise W.WeightsError(f"{path}: cannot load the YOLO checkpoint: {type(e).__name__}: {e}") from None
-            names = self.yolo.names
-            W.check_classes(path, [names[k] for k in sorted(names)], CLASSES)
-            if entry is not None:
+            names = {int(k): str(v) for k, v in self.yolo.names.items()}
+            if classes is None and entry is not None:
+                W.check_classes(path, [names[k] for k in sorted(names)], CLASSES)
                 W.check_classes(path, entry["classes"], CLASSES)
+            try:  # any ultralytics segmentation checkpoint: its names must be ours, or be mapped by classes=
+                self.labels = map_classes(names, classes, str(path))
+            except ModelError as e:
+                raise W.WeightsError(str(e)) from None
+            self.classes = tuple(c for c in ALL_CLASSES if c in set(self.labels.values()))
             args = getattr(self.yolo.model, "args", {}) or {}
             self.size = size
             self.imgsz = imgsz or (entry or {}).get("input_size") or int(args.get("imgsz", 416))
@@ -156,6 +163,8 @@ class YoloSeg(Model):
             m = masks[k] if masks is not None and masks[k].shape == (h, w) else None
             if m is None or not m.any():
                 continue
-            out.append(Instance.from_mask(CLASSES[cls[k]], m, score=float(conf[k])))
+            name = self.labels.get(int(cls[k]))
+            if name is not None:
+                out.append(Instance.from_mask(name, m, score=float(conf[k])))
         out.items.sort(key=lambda i: -i.score)
         return out

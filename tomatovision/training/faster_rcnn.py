@@ -1,4 +1,5 @@
-"""Train the ``faster-rcnn`` fruit detector from scratch (or from a checkpoint) on a tomatovision dataset.
+"""Train the torchvision detectors, ``faster-rcnn`` (fruit boxes) and ``mask-rcnn`` (fruit / peduncle /
+main-stem masks), from scratch (or from a checkpoint) on a tomatovision dataset.
 
 Resumable: every epoch writes ``<out>/last.pt`` (model, optimiser, schedule, epoch); ``resume=True`` goes on
 from it. The end result is ``<out>/model.pt``, an fp16 tomatovision checkpoint that ``models.get`` loads.
@@ -16,45 +17,59 @@ from ..data import DatasetError, load
 from ..data.cards import resolve
 from ..models import weights as W
 from ..models.faster_rcnn import CLASSES, DEFAULT_CONFIG, FasterRCNN
+from ..models.mask_rcnn import CLASSES as MASK_CLASSES
+from ..models.mask_rcnn import MaskRCNN
+
+KINDS = {"faster-rcnn": (FasterRCNN, CLASSES, False), "mask-rcnn": (MaskRCNN, MASK_CLASSES, True)}
 from . import append_log, resolve_device
 
 LAST = "last.pt"
 FINAL = "model.pt"
 
 
-def load_boxes(data, split: str = "train", max_frames: int | None = None):
-    """(rgb uint8 list, xyxy float32 box arrays, dataset path) of the fruit boxes of one split."""
+def load_boxes(data, split: str = "train", max_frames: int | None = None, classes=CLASSES):
+    """(rgb uint8 list, targets, dataset path) of one split; a target is ``{boxes: xyxy float32 (N, 4),
+    labels: int64 (N,) (1 + index in classes), rles: [RLE]}`` (masks decoded per batch, to keep memory low)."""
     path = resolve(data)
     ds = load(path).split(split)
-    images, boxes = [], []
+    images, targets = [], []
     for k, s in enumerate(ds):
         if max_frames is not None and k >= max_frames:
             break
-        b = [(x, y, x + w, y + h) for x, y, w, h in (i.bbox for i in s.instances.of_class("fruit"))
-             if w >= 1 and h >= 1]
+        keep = [i for i in s.instances if i.class_name in classes and i.bbox[2] >= 1 and i.bbox[3] >= 1]
         images.append(s.frame.rgb)
-        boxes.append(np.asarray(b, np.float32).reshape(-1, 4))
+        targets.append({"boxes": np.asarray([(x, y, x + w, y + h) for x, y, w, h in (i.bbox for i in keep)],
+                                            np.float32).reshape(-1, 4),
+                        "labels": np.asarray([1 + classes.index(i.class_name) for i in keep], np.int64),
+                        "rles": [i.rle for i in keep]})
     if not images:
         raise DatasetError(path, "images[].split", f"split {split!r} has no image")
-    return images, boxes, path
+    return images, targets, path
 
 
-def _batch(images, boxes, idx, rng, device):
+def _batch(images, targets, idx, rng, device, masks: bool = False):
     """Tensors of one batch with a random horizontal flip and brightness / contrast jitter."""
     import torch
+
+    from ..instances import decode_mask
 
     xs, ts = [], []
     for i in idx:
         img = images[i].astype(np.float32) / 255.0
-        b = boxes[i].copy()
-        if rng.random() < 0.5:
+        b = targets[i]["boxes"].copy()
+        flip = rng.random() < 0.5
+        if flip:
             img = img[:, ::-1]
             w = img.shape[1]
             b[:, [0, 2]] = w - b[:, [2, 0]]
         img = np.clip((img - 0.5) * rng.uniform(0.8, 1.2) + 0.5 + rng.uniform(-0.1, 0.1), 0, 1)
         xs.append(torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).to(device))
-        ts.append({"boxes": torch.from_numpy(b).to(device), "labels": torch.ones(len(b), dtype=torch.int64,
-                                                                                 device=device)})
+        t = {"boxes": torch.from_numpy(b).to(device), "labels": torch.from_numpy(targets[i]["labels"]).to(device)}
+        if masks:
+            m = np.stack([decode_mask(r) for r in targets[i]["rles"]]) if targets[i]["rles"] else \
+                np.zeros((0,) + img.shape[:2], bool)
+            t["masks"] = torch.from_numpy(np.ascontiguousarray(m[:, :, ::-1] if flip else m)).to(device)
+        ts.append(t)
     return xs, ts
 
 
@@ -97,8 +112,9 @@ def precise_bn(net, images, n_images: int = 64, batch: int = 4, device: str = "c
 def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: float = 1e-3,
           arch: str = "mobilenet_v3_large_fpn", weights=None, device: str | None = None, resume: bool = False,
           seed: int = 0, threads: int | None = 2, split: str = "train", max_frames: int | None = None,
-          progress: bool = True, command: str = "") -> Path:
-    """Train and return the path of ``<out>/model.pt``; ``imgsz`` is torchvision's ``min_size`` (short side)."""
+          progress: bool = True, command: str = "", kind: str = "faster-rcnn") -> Path:
+    """Train and return the path of ``<out>/model.pt``; ``imgsz`` is torchvision's ``min_size`` (short side);
+    ``kind``: ``faster-rcnn`` (fruit boxes) or ``mask-rcnn`` (fruit / peduncle / main-stem masks)."""
     import torch
     from tqdm import tqdm
 
@@ -107,18 +123,21 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     dev = resolve_device(device)
-    images, boxes, data_path = load_boxes(data, split, max_frames)
-    model = FasterRCNN(weights=weights, arch=None if weights else arch, device=dev, seed=seed,
-                       untrained=weights is None, min_size=imgsz)
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {sorted(KINDS)}, got {kind!r}")
+    model_cls, classes, with_masks = KINDS[kind]
+    images, targets, data_path = load_boxes(data, split, max_frames, classes)
+    model = model_cls(weights=weights, arch=None if weights else arch, device=dev, seed=seed,
+                      untrained=weights is None, min_size=imgsz)
     net = model.net
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
     steps = math.ceil(len(images) / batch)
     total, warmup = epochs * steps, min(200, max(1, epochs * steps // 10))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: lr_factor(it, total, warmup))
-    meta = {"model": "faster-rcnn", "architecture": f"fasterrcnn_{model.arch}", "classes": list(CLASSES),
+    meta = {"model": kind, "architecture": f"{kind.replace('-', '')}_{model.arch}", "classes": list(classes),
             **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz,
-            "box_head_dim": net.roi_heads.box_head.fc7.out_features,
+            **({"box_head_dim": net.roi_heads.box_head.fc7.out_features} if kind == "faster-rcnn" else {}),
             "fpn_channels": net.backbone.out_channels, "dataset": str(data),
             "dataset_path": str(data_path), "split": split, "epochs": epochs, "batch": batch, "lr": lr,
             "seed": seed, "command": command, "init_weights": None if weights is None else str(weights)}
@@ -147,7 +166,7 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
         bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, file=sys.stderr,
                    mininterval=5)
         for k in bar:
-            xs, ts = _batch(images, boxes, order[k * batch:(k + 1) * batch], rng, dev)
+            xs, ts = _batch(images, targets, order[k * batch:(k + 1) * batch], rng, dev, with_masks)
             losses = net(xs, ts)
             loss = sum(losses.values())
             if not torch.isfinite(loss):
