@@ -22,7 +22,7 @@ import warnings  # noqa: E402
 from click.testing import CliRunner  # noqa: E402
 
 with warnings.catch_warnings():  # starlette >= 1.x: "use httpx2"; httpx still works
-    warnings.simplefilter("ignore", DeprecationWarning)
+    warnings.simplefilter("ignore")
     from fastapi.testclient import TestClient  # noqa: E402
 
 from tomatovision.cli import main  # noqa: E402
@@ -184,7 +184,7 @@ def test_label_write_undo_and_backup(ds):
     assert r.json()["human_label"]["approach"] == "left" and r.json()["human_label"]["category"] is None
     assert {a["id"]: a for a in _doc(ds)["annotations"]}[a1][HUMAN_KEY]["category"] is None
     assert c.post("/api/undo", json={}).status_code == 200
-    assert _doc(ds) == json.loads(orig)  # all undone: the original document
+    assert (ds / "annotations.json").read_bytes() == orig  # all undone: the original file, byte for byte
     assert c.post("/api/undo", json={}).status_code == 400  # nothing left
     assert c.get("/api/frames/1").json()["fruits"][0]["human"] is None
 
@@ -223,6 +223,12 @@ def test_concurrent_change_is_refused(ds):
     r = c.put(f"/api/frames/1/fruits/{a1}/label", json={"approach": "left", "version": info["version"]})
     assert r.status_code == 200
     assert _doc(ds)["info"]["note"] == "edited elsewhere"
+    # a file no longer valid on disk: the reload says so and the server keeps what it has
+    good = (ds / "annotations.json").read_bytes()
+    (ds / "annotations.json").write_text("{not json")
+    r = c.post("/api/reload", json={})
+    assert r.status_code == 422 and "no longer valid" in r.json()["detail"]
+    (ds / "annotations.json").write_bytes(good)
     # a second tab that loaded an older version of the file is refused, too
     r = c.put(f"/api/frames/1/fruits/{a1}/label", json={"approach": "front", "version": info["version"]})
     assert r.status_code == 409 and "another page" in r.json()["detail"]

@@ -18,7 +18,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict
 
-from ..data import load
+from ..data import DatasetError, load
 from ..labels import APPROACH_LABELS, CATEGORIES
 from . import frames as fr
 from .store import FIELDS, HUMAN_KEY, RIPENESS, LabelStore, NothingToUndo, NotFound, StaleFile
@@ -55,25 +55,39 @@ class Review:
         from ..models.predictions import PredictionsFile, parse_classes
 
         self.dataset_path = dataset_path
-        self.ds = load(dataset_path)
-        cats = self.ds.cat_names
-        self.fruit_cats = {k for k, v in cats.items() if v == "fruit"}
-        self.store = LabelStore(self.ds.annotations_path, self.fruit_cats, labeller)  # the raw file: writes go there
-        self.by_image = {r["id"]: r for r in self.ds.images}
-        self.order = [r["id"] for r in self.ds.images]
-        self.index = {i: k for k, i in enumerate(self.order)}
-        self.ann_by_id = {a["id"]: a for lst in self.ds.anns.values() for a in lst}
-        self.predictions = None
-        self.matches: dict[int, fr.FrameMatch] = {}
-        if predictions is not None:
-            cmap = parse_classes(classes) if isinstance(classes, str) else classes
-            self.predictions = PredictionsFile(predictions, cats, cmap, score_threshold)
-            thr = self.predictions.score_threshold
-            for rec in self.ds.images:
-                self.matches[rec["id"]] = fr.match_frame(rec, self.anns(rec["id"]), cats, self.predictions,
-                                                         self.ds.intrinsics(rec), thr)
         self._cache: OrderedDict = OrderedDict()
         self._cache_lock = threading.Lock()
+        ds = load(dataset_path)
+        self.fruit_cats = {k for k, v in ds.cat_names.items() if v == "fruit"}
+        self.store = LabelStore(ds.annotations_path, self.fruit_cats, labeller)  # the raw file: writes go there
+        self.predictions = None
+        if predictions is not None:
+            cmap = parse_classes(classes) if isinstance(classes, str) else classes
+            self.predictions = PredictionsFile(predictions, ds.cat_names, cmap, score_threshold)
+        self.set_dataset(ds)
+
+    def set_dataset(self, ds) -> None:
+        """Index a (re)loaded dataset and match the predictions to it."""
+        by_image = {r["id"]: r for r in ds.images}
+        order = [r["id"] for r in ds.images]
+        matches: dict[int, fr.FrameMatch] = {}
+        if self.predictions is not None:
+            for rec in ds.images:
+                matches[rec["id"]] = fr.match_frame(rec, ds.anns.get(rec["id"], []), ds.cat_names, self.predictions,
+                                                    ds.intrinsics(rec), self.predictions.score_threshold)
+        self.ds, self.by_image, self.order, self.matches = ds, by_image, order, matches
+        self.index = {i: k for k, i in enumerate(order)}
+        self.ann_by_id = {a["id"]: a for lst in ds.anns.values() for a in lst}
+        self.fruit_cats = {k for k, v in ds.cat_names.items() if v == "fruit"}
+        self.store.fruit_category_ids = set(self.fruit_cats)
+        with self._cache_lock:
+            self._cache.clear()
+
+    def reload(self) -> None:
+        """Read the dataset and annotations.json again (DatasetError when it is no longer valid; nothing changes)."""
+        ds = load(self.dataset_path)
+        self.store.reload()
+        self.set_dataset(ds)
 
     def anns(self, image_id: int) -> list[dict]:
         return self.ds.anns.get(image_id, [])
@@ -311,8 +325,11 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
 
     @app.post("/api/reload")
     def reload():
-        """Read annotations.json again (after a refused write): the page then shows what is on disk."""
-        rv.store.reload()
+        """Read the dataset again (after a refused write): the page then shows what is on disk."""
+        try:
+            rv.reload()
+        except DatasetError as e:
+            raise HTTPException(422, f"the dataset on disk is no longer valid: {e}") from None
         return rv.info()
 
     return app
