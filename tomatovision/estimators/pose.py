@@ -164,8 +164,10 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     "eq2-pixels" (paper) | "spheroid" (ours: phi and theta of a fitted spheroid's axis) | "conjugate" (ours:
     silhouette moments + depth gradient, :mod:`.pose_conjugate`). peduncle_mask: bool (H, W), the fruit's
     peduncle (its own instance, or the peduncle pixels near it; :mod:`.pose_peduncle` takes the component
-    nearest the fruit): in "conjugate" mode the point where it meets the fruit decides prolate vs oblate and
-    steadies phi of near-round silhouettes.
+    nearest the fruit): in "conjugate" mode the point where it meets the fruit decides prolate vs oblate,
+    steadies phi of near-round silhouettes and, back-projected with its depth, gives the tilt a prior.
+    other_fruits_mask: bool (H, W), the other fruits' masks: a peduncle piece nearer one of them is not this
+    fruit's (needed with a model's union of peduncles).
     ok=False with a reason (never a made-up angle) for an empty mask, a contour of < 5 points, or depth on less
     than MIN_VALID_FRACTION of the mask (or MIN_VALID_PX pixels) inside the camera model's [min_z, max_z]
     (``intrinsics.model`` in ``CAMERA_MODELS``; readings outside it are treated as invalid).

@@ -28,8 +28,12 @@ therefore fits the tilt and the ratio a / b of a spheroid whose axis projects al
 three measurements at once, each over its standard error: the silhouette's half-length h (b is its
 half-width), the conjugate slope and the relief ``t = a b / h`` (the front surface's depth below the
 conjugate plane at the centre, fitted as ``z = z0 + g.x - t sqrt(1 - r^2)`` over the silhouette ellipse).
-``theta_fit="inversion"`` keeps the closed form. All of it is done in the line-of-sight frame, so phi and
-theta are perspective-correct.
+``theta_fit="inversion"`` keeps the closed form. Where the peduncle's attachment is known in 3-D
+(:func:`.pose_peduncle.attachment_point` with depth), the line from the fruit's centre (the conjugate plane at
+the silhouette's centre) to it lies along the growth axis, so the grid fit adds the angle between the model's
+axis and that line over ``att_sd_deg`` (7 deg) as a fourth term: it fixes the tilt's sign and size where the
+three measurements leave it loose (a near-round silhouette). All of it is done in the line-of-sight frame, so
+phi and theta are perspective-correct.
 """
 from __future__ import annotations
 
@@ -65,8 +69,10 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
     ``min_attach_frac`` semi-minor axes from the centre; it decides first, and ``blend_k`` (0.1, train split)
     sets how much it steers phi of near-round silhouettes. max_tilt_deg caps |theta| of the closed-form
     inversion (90: no cap). theta_fit: "grid" (default) or "inversion" (module doc); grid_kw: the grid fit's
-    error scales (:func:`_grid_tilt`; rel_h 0.03, rel_t 0.1, min_s_sd 0.03, t_scale 1.05 chosen on the train
-    split).
+    error scales (:func:`_grid_tilt`; rel_h 0.03, rel_t 0.1, min_s_sd 0.03, t_scale 1.05, att_sd_deg 7 chosen
+    on the train split; att_sd_deg 0 turns the attachment prior off). attachment_xyz: the attachment in 3-D
+    (camera frame, metres), the grid fit's prior; used when its distance from the centre is between
+    ``att_min`` silhouette half-widths and ``att_max`` half-lengths (0.5 and 3).
     """
     m = np.asarray(mask, bool)
     k = 2 * erode_px + 1
@@ -187,7 +193,10 @@ def _grid_tilt(e, sig, g, g_sd, q, mu, prolate, *, rel_h=0.03, rel_t=0.1, min_s_
     """Tilt (radians) of a spheroid whose axis projects along ``e``: grid over tilt and a / b, scoring the
     silhouette half-length h along e, the conjugate slope g @ e and the relief t (the depth between the
     silhouette's plane and the front surface at its centre), each against its standard error. b is the
-    silhouette's half-width across e. Returns (theta, t) or (None, t)."""
+    silhouette's half-width across e. att: the peduncle's 3-D attachment (line-of-sight frame, relative to the
+    frame's origin c0): the angle between the model's axis and the centre-to-attachment line over att_sd_deg is
+    added (att_loss "l2", or "cauchy"). Returns (theta, t, z0, info) or (None, t, z0, None); z0 is the
+    conjugate plane's depth at the silhouette's centre (the fruit's centre), info the prior's facts."""
     e_perp = np.array([-e[1], e[0]])
     h = 2.0 * math.sqrt(max(float(e @ sig @ e), 1e-12))
     b = 2.0 * math.sqrt(max(float(e_perp @ sig @ e_perp), 1e-12))
