@@ -273,7 +273,8 @@ def _headline_compare(df: pd.DataFrame, combos: list[str], p: PositionProtocol, 
         out["methods"][k] = {
             "common": {**{s: iv.value for s, iv in ivs.items()}, "n": int(common.sum()),
                        "ci95": {s: (None if iv.lo is None else [iv.lo, iv.hi]) for s, iv in ivs.items()}},
-            "with_failures": wf, "absurd_share": absurd, "max_error_mm": float(answered.max()) if len(answered) else None}
+            "with_failures": wf, "absurd_share": absurd,
+            "max_error_mm": float(answered.max()) if len(answered) else None}
     rates = [v["with_failures"]["failure_rate"] for v in out["methods"].values()
              if v["with_failures"]["failure_rate"] is not None]
     floor = min(rates) if rates else 0.0

@@ -125,7 +125,8 @@ def format_position(m: dict) -> str:
         c, w = h["common"], h["with_failures"]
         out += ["", f"headline ({h_range(m)}): best {best}: median {fmt(c['median_mm'], c['ci95']['median_mm'], 2)} mm"
                     f" over the {c['n']} fruits every method answered; with failures counted ({w['n']} fruits, "
-                    f"{fmt(w['failure_rate'], None, 3)} failed): median {fmt(w['median_mm'], w['ci95']['median_mm'], 2)}"
+                    f"{fmt(w['failure_rate'], None, 3)} failed): median "
+                    f"{fmt(w['median_mm'], w['ci95']['median_mm'], 2)}"
                     f" mm, within 10 mm {fmt(w['within_10mm'], w['ci95']['within_10mm'], 3)}",
                 f"    over its own answers: median {fmt(h['median_mm'], h['ci95']['median_mm'], 2)} mm "
                 f"({n_label(h['n_ok'])}), noise floor {fmt(h['noise_floor_median_mm'], None, 2)} mm, "

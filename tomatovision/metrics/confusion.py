@@ -46,7 +46,7 @@ def confusion_matrix(pairs, classes: list[str], iou_type: str = "bbox", iou_thr:
 
 
 def plot_confusion(cm: dict, path, title: str = "") -> Path:
-    """The confusion matrix (``confusion_matrix`` output) as a PNG: counts, rows = ground truth, columns = prediction."""
+    """The confusion matrix (``confusion_matrix`` output) as a PNG: counts; rows ground truth, columns prediction."""
     import matplotlib
 
     matplotlib.use("Agg")
