@@ -4,101 +4,308 @@ The ellipse rule of approach-direction-ellipse-yolov8.txt sees only where pedunc
 the stem pixels (peduncle and main-stem classes, as a segmenter gives them) are back-projected with their depth
 and the end-effector sweep that defines the label (tomatovision.sweep) is run on those observed points: a stem in
 front of the fruit within the end-effector's radius blocks the front, one behind it does not, and a truss crossing
-the fruit's face counts as well as a peduncle. What it cannot see (stems hidden behind leaves or fruit, holes in
-the depth) it cannot account for.
+the fruit's face counts as well as a peduncle. What it cannot see (stems hidden behind leaves or fruit) it cannot
+account for.
+
+A stereo camera's depth is noisy (RMS growing with z^2), quantised, and has holes: on thin stems, and wherever
+the scene is nearer than the camera's minimum range (0.28 m for a D435). The estimator therefore
+
+* smooths each stem pixel's depth over its stem neighbours of similar depth (:func:`observe_stems`), and gives a
+  stem pixel without depth the depth of the nearest stem pixel with depth in the same connected piece;
+* uses occlusion order: a stem pixel inside the (convex hull of the) fruit's mask hides the fruit, so it lies
+  *in front of* the fruit's surface there, whatever its measured depth says, and a stem pixel there without any
+  depth gets the surface depth (:func:`classify_approach_sweep`);
+* estimates the fruit centre per pixel from a sphere model, so holes in the fruit's depth (a near fruit's front
+  cap below the minimum range) do not bias it (:func:`fruit_centre`);
+* needs a margin that grows with the camera's depth noise at the fruit's distance before it calls a direction
+  free (:func:`noise_sigma`).
+
+The end-effector radius and the sweep length are the dataset's label protocol (``sweep.protocol_of(info)``):
+the robot's end-effector is the one the labels were made for. Without depth on the fruit the estimator returns
+``unknown`` (ok=False) with the reason: it cannot place the fruit, so it does not guess.
 """
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
 from .. import sweep
-from ..camera import CameraIntrinsics
-from .approach import ApproachResult
+from ..camera import CAMERA_MODELS, CameraIntrinsics
+from .approach import ApproachResult, hull_mask
 
 SQRT_HALF = math.sqrt(0.5)
+GENERIC_NOISE = dict(baseline_m=0.050, subpixel_px=0.08)  # a camera of unknown model: a D435-like stereo pair
 
 
-def stem_points(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics,
-                edge_m: float = 0.02) -> tuple[np.ndarray, np.ndarray]:
-    """Estimated centre-line points (N, 3) of the stems seen in ``stem_mask`` and their tube radii (N,).
+def noise_sigma(z, intrinsics: CameraIntrinsics, noise_scale: float = 1.0):
+    """RMS depth error (m) at depth ``z`` for the camera the intrinsics name (``intrinsics.model``).
+
+    Intel's stereo formula ``z^2 * subpixel / (f * baseline)`` with the named RealSense model's baseline and
+    sub-pixel error (tomatovision.camera.CAMERA_MODELS; "ideal" gives 0); another camera is taken as a
+    D435-like pair (50 mm baseline, 0.08 px) at its own focal length.
+    """
+    m = CAMERA_MODELS.get(intrinsics.model, GENERIC_NOISE)
+    if m.get("baseline_m", 0.0) <= 0.0 or m.get("subpixel_px", 0.0) <= 0.0:
+        return np.zeros_like(np.asarray(z, float))
+    z = np.asarray(z, float)
+    return noise_scale * z * z * m["subpixel_px"] / (intrinsics.fx * m["baseline_m"])
+
+
+@dataclass
+class StemObservation:
+    """The stem pixels of one frame, camera-independent of any crop: rays, depth and tube radius per pixel.
+
+    ``rays`` (N, 2) are ``((u - cx) / fx, (v - cy) / fy)`` (so a crop's intrinsics project them to its pixels);
+    ``z`` (N,) is the (smoothed, hole-filled) depth of the tube's near surface, 0 where nothing gave one;
+    ``half_px`` (N,) the stem mask's local half-width in pixels; ``f`` the focal length (px).
+    """
+
+    rays: np.ndarray
+    z: np.ndarray
+    half_px: np.ndarray
+    f: float
+
+    def __len__(self) -> int:
+        return len(self.z)
+
+
+def _window_values(z: np.ndarray, valid: np.ndarray, v: np.ndarray, u: np.ndarray, win: int) -> np.ndarray:
+    """(N, (2 win + 1)^2) depths of the valid pixels around each (v, u), NaN where invalid."""
+    zp = np.pad(np.where(valid, z, np.nan), win, constant_values=np.nan)
+    offs = np.arange(-win, win + 1)
+    dv, du = np.meshgrid(offs, offs, indexing="ij")
+    return zp[v[:, None] + win + dv.ravel()[None], u[:, None] + win + du.ravel()[None]]
+
+
+def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
+                  edge_m: float = 0.02, smooth_px: int = 3, fill: bool = True,
+                  noise_scale: float = 1.0, fill_px: float = 6.0) -> StemObservation:
+    """The stem pixels of a frame with their depth, cleaned for the sweep (see the module docstring).
 
     Stem pixels next to something nearer by more than ``edge_m`` are dropped: a stereo camera's flying pixels
     there mix the stem's depth with the occluder's and would put phantom stem points in front of the fruit.
-    The local tube radius is the stem mask's half-width (the largest distance-transform value within 2 px, in
-    metres at the pixel's depth); each surface point is pushed back along its ray by that radius, so the points
-    and radii describe the tube as the label's centre lines do.
+    Each remaining depth is replaced by the mean of the stem depths within ``smooth_px`` pixels that agree with
+    it to 3 sigma + 5 mm (sigma from :func:`noise_sigma`), which divides the noise without merging crossing
+    stems. With ``fill``, a stem pixel without depth takes the depth of the nearest stem pixel with depth in
+    its connected stem piece (8-connected).
     """
     m = np.asarray(stem_mask, bool)
     if not m.any():
-        return np.zeros((0, 3)), np.zeros(0)
-    d = np.asarray(depth, np.float32)
+        return StemObservation(np.zeros((0, 2)), np.zeros(0), np.zeros(0), math.sqrt(intrinsics.fx * intrinsics.fy))
+    d = np.nan_to_num(np.asarray(depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    d[d < 0] = 0
     nearest = cv2.erode(np.where(d > 0, d, np.float32(np.inf)), cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3)))
-    keep = m & (d > 0) & (nearest >= d - np.float32(edge_m))
+    valid = m & (d > 0) & (nearest >= d - np.float32(edge_m))
+    z = d.astype(np.float64) * valid
+    if smooth_px > 0 and valid.any():
+        # robust local depth: the median of the stem's valid neighbours; a pixel far from it (a flying pixel
+        # mixed toward a hole or another surface) is dropped, the rest take the mean of the agreeing neighbours
+        vv, uu = np.nonzero(valid)
+        vals = _window_values(z, valid, vv, uu, int(smooth_px))
+        med = np.nanmedian(vals, axis=1)
+        tol = (3.0 * noise_sigma(med, intrinsics, noise_scale) + 0.005)[:, None]
+        agree = np.abs(vals - med[:, None]) <= tol
+        keep = np.abs(z[vv, uu] - med) <= tol[:, 0]
+        zs = np.where(agree, vals, 0.0).sum(1) / np.maximum(agree.sum(1), 1)
+        valid[vv[~keep], uu[~keep]] = False
+        z[vv, uu] = np.where(keep, zs, 0.0)
+    if fill and valid.any() and (m & ~valid).any():
+        # nearest valid stem pixel (L2) of every pixel; kept only where it is in the same stem piece
+        _, lab = cv2.connectedComponents(m.astype(np.uint8), connectivity=8)
+        src = np.where(valid, 0, 1).astype(np.uint8)
+        dist, near = cv2.distanceTransformWithLabels(src, cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL)
+        vv, uu = np.nonzero(valid)
+        idx = np.zeros(int(near.max()) + 1, np.int64)  # label -> flat index of its zero pixel
+        idx[near[vv, uu]] = vv * m.shape[1] + uu
+        hv, hu = np.nonzero(m & ~valid)
+        k = idx[near[hv, hu]]
+        same = (lab.ravel()[k] == lab[hv, hu]) & (dist[hv, hu] <= fill_px)
+        z[hv[same], hu[same]] = z.ravel()[k[same]]
     half = cv2.dilate(cv2.distanceTransform(m.astype(np.uint8), cv2.DIST_L2, 3), np.ones((5, 5), np.uint8))
-    v, u = np.nonzero(keep)
-    z = d[v, u].astype(np.float64)
-    r = np.maximum(half[v, u] - 0.5, 0.5) * z / math.sqrt(intrinsics.fx * intrinsics.fy)
-    p = intrinsics.backproject(np.stack([u, v], -1), z)
+    v, u = np.nonzero(m)
+    rays = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy], -1)
+    return StemObservation(rays, z[v, u], np.maximum(half[v, u] - 0.5, 0.5).astype(np.float64),
+                           math.sqrt(intrinsics.fx * intrinsics.fy))
+
+
+def stem_points(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics,
+                edge_m: float = 0.02, **kw) -> tuple[np.ndarray, np.ndarray]:
+    """Estimated centre-line points (N, 3) of the stems seen in ``stem_mask`` and their tube radii (N,).
+
+    :func:`observe_stems`, then each pixel with depth is back-projected and pushed back along its ray by the
+    local tube radius (the mask's half-width in metres at the pixel's depth), so the points and radii describe
+    the tube as the label's centre lines do. Pixels left without depth are omitted.
+    """
+    obs = observe_stems(stem_mask, depth, intrinsics, edge_m=edge_m, **kw)
+    return _points(obs.rays, obs.z, obs.half_px, obs.f)
+
+
+def _points(rays: np.ndarray, z: np.ndarray, half_px: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray]:
+    ok = z > 0
+    z = z[ok]
+    r = half_px[ok] * z / f
+    p = np.concatenate([rays[ok] * z[:, None], z[:, None]], axis=1)
     p += p / np.linalg.norm(p, axis=1, keepdims=True) * r[:, None]
     return p, r
 
 
-def fruit_centre(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics
-                 ) -> tuple[np.ndarray, float, dict[str, float]] | None:
-    """Centre, radius and extents of the fruit from its mask and depth.
+def silhouette_edge(fruit_mask: np.ndarray, depth: np.ndarray, tol_m: float = 0.01, reach: int = 2
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The outer contour pixels (N, 2) (u, v) of the fruit mask and which of them are its true silhouette.
 
-    Radius from the mask area (its pixel radius scaled at the centre depth); centre depth = median surface depth + r/sqrt(2) (the median depth of a sphere's
-    visible cap lies r/sqrt(2) in front of its centre). Extents (how far the surface reaches toward each sweep):
-    front from the nearest surface depth (2nd percentile), left/right from the mask's width, at least r.
+    A contour pixel is an *occlusion* edge when something within ``reach`` pixels outside the mask is nearer
+    than the fruit by more than ``tol_m`` (a leaf, a stem or another fruit in front cut the fruit's outline
+    there) or the image border is that near; otherwise the outline there is the fruit's own.
     """
     m = np.asarray(fruit_mask, bool)
-    inner = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
-    z = depth[(inner if inner.sum() >= 8 else m) & (depth > 0)]
-    if z.size < 4:
+    cs, _ = cv2.findContours(m.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    if not cs:
+        return np.zeros((0, 2), int), np.zeros(0, bool)
+    pts = np.concatenate([c[:, 0, :] for c in cs])
+    d = np.asarray(depth)
+    fz = d[m & (d > 0)]
+    zref = float(np.median(fz)) if fz.size else 0.0
+    h, w = m.shape
+    good = np.ones(len(pts), bool)
+    for dy in range(-reach, reach + 1):
+        for dx in range(-reach, reach + 1):
+            uu, vv = pts[:, 0] + dx, pts[:, 1] + dy
+            good &= (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
+            uu, vv = np.clip(uu, 0, w - 1), np.clip(vv, 0, h - 1)
+            dz = d[vv, uu]
+            good &= ~(~m[vv, uu] & (dz > 0) & (dz < zref - tol_m))
+    return pts, good
+
+
+def _circle(u: np.ndarray, v: np.ndarray) -> tuple[float, float, float]:
+    """Least-squares (Kasa) circle through the points: centre (u, v) and radius in pixels."""
+    a = np.stack([u, v, np.ones_like(u)], 1)
+    s, *_ = np.linalg.lstsq(a, u * u + v * v, rcond=None)
+    cu, cv_ = s[0] / 2, s[1] / 2
+    return float(cu), float(cv_), math.sqrt(max(float(s[2] + cu * cu + cv_ * cv_), 0.0))
+
+
+def fruit_centre(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *, hull: bool = True,
+                 outline: bool = True) -> tuple[np.ndarray, float, dict[str, float]] | None:
+    """Centre, radius and extents of the fruit from its mask and depth (None: fewer than 4 pixels with depth).
+
+    The fruit's silhouette is the convex hull of its mask's pieces (``hull``; a peduncle or calyx in front cuts
+    holes and notches in the visible mask, and the silhouette of a convex fruit contains the hull of what is
+    seen). Its area gives the pixel radius ``rho_px`` and its centroid the centre's ray. The fruit is modelled as
+    a sphere: a pixel at normalised radius ``s`` from the centroid sees the surface at ``z_c - r sqrt(1 - s^2)``,
+    so each valid inner pixel (``s <= 0.85``) gives an estimate of the centre depth ``z_c`` and their median is
+    taken (missing pixels, e.g. a front cap nearer than the camera's minimum range, do not bias it);
+    ``r = rho_px z_c / f``. Extents (how far the surface reaches toward each sweep) are ``r``.
+    """
+    m = np.asarray(fruit_mask, bool)
+    if not m.any():
         return None
-    v, u = np.nonzero(m)
-    z_med = float(np.median(z))
+    sil = hull_mask(m) if hull else m
+    d = np.asarray(depth)
+    inner = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+    sel = (inner if inner.sum() >= 8 else m) & (d > 0)
+    if sel.sum() < 4:
+        return None
+    vs, us = np.nonzero(sil)
+    cu, cv_ = float(us.mean()), float(vs.mean())
+    rad_px = math.sqrt(sil.sum() / math.pi)
+    if outline:  # an occluded fruit: a circle through its own outline, not the centroid of what is left
+        pts, good = silhouette_edge(m, d)
+        if 0 < good.sum() < len(good) and good.sum() >= max(12, 0.3 * len(good)):
+            ou, ov, orad = _circle(pts[good, 0].astype(float), pts[good, 1].astype(float))
+            if math.hypot(ou - cu, ov - cv_) < 0.5 * rad_px and rad_px <= orad < 1.5 * rad_px:
+                cu, cv_, rad_px = ou, ov, orad
     f = math.sqrt(intrinsics.fx * intrinsics.fy)
-    rad_px = math.sqrt(m.sum() / math.pi)
-    r = rad_px * z_med / max(f - SQRT_HALF * rad_px, 1.0)  # r = rad_px * zc / f with zc = z_med + r / sqrt(2)
-    zc = z_med + SQRT_HALF * r
-    c = intrinsics.backproject(np.array([u.mean(), v.mean()]), zc)
-    half_w = 0.5 * (u.max() - u.min() + 1) * zc / intrinsics.fx
-    extent = {"front": max(r, zc - float(np.percentile(z, 2))), "left": max(r, half_w), "right": max(r, half_w)}
-    return c, r, extent
+    v, u = np.nonzero(sel)
+    z = d[v, u].astype(np.float64)
+    s2 = ((u - cu) ** 2 + (v - cv_) ** 2) / (rad_px * rad_px)
+    use = s2 <= 0.85 ** 2
+    if use.sum() < 4:
+        use = np.ones(len(z), bool)
+    zc = float(np.median(z)) + SQRT_HALF * rad_px * float(np.median(z)) / f  # first guess: cap median
+    for _ in range(2):
+        r = rad_px * zc / f
+        zc = float(np.median(z[use] + r * np.sqrt(np.clip(1.0 - s2[use], 0.0, 1.0))))
+    r = rad_px * zc / f
+    c = intrinsics.backproject(np.array([cu, cv_]), zc)
+    return c, r, {"front": r, "left": r, "right": r}
 
 
 def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None, depth: np.ndarray,
-                            intrinsics: CameraIntrinsics, *, points: np.ndarray | None = None,
+                            intrinsics: CameraIntrinsics, *, points=None,
                             radius: float = sweep.EE_RADIUS_M, length: float = sweep.SWEEP_LENGTH_M,
-                            allow_blocked: bool = False, k: int = 3, margin: float = 0.005) -> ApproachResult:
+                            allow_blocked: bool = False, k: int = 2, margin: float = 0.0,
+                            noise_k: float = 1.0, occlusion: bool = True, noise_scale: float = 1.0,
+                            occ_rho: float = 0.8) -> ApproachResult:
     """Approach direction by the end-effector sweep on observed stem points (see the module docstring).
 
-    stem_mask: bool (H, W) peduncle | main_stem pixels; or pass ``points`` = :func:`stem_points` once per frame.
+    stem_mask: bool (H, W) peduncle | main_stem pixels; or pass ``points`` once per frame: a
+    :class:`StemObservation` (:func:`observe_stems`; full use of occlusion order) or the (points, radii) of
+    :func:`stem_points`. radius, length: the end-effector radius and how far before the fruit the sweep starts
+    (the dataset's label protocol, ``sweep.protocol_of(info)``).
     allow_blocked: return "blocked" when no direction is free (default: the direction with the widest gap, as a
     robot that must pick one of the three would). k: a gap is the k-th smallest lateral distance, so a few stray
-    points do not block a direction. margin: a direction counts as free only with ``margin`` metres to spare
-    (stems partly hidden and the estimated centre make the observed gap slightly optimistic).
+    points do not block a direction. margin + noise_k * sigma_z(fruit depth): a direction counts as free only
+    with that much to spare (stems partly hidden, depth noise and the estimated centre make the observed gap
+    uncertain). occlusion: stem pixels inside the fruit's silhouette are put in front of its surface.
     """
     res = ApproachResult("unknown", False, "", "none", method="sweep-3d", fit="-")
+    fruit_mask = np.asarray(fruit_mask, bool)
     est = fruit_centre(fruit_mask, depth, intrinsics)
     if est is None:
-        res.reason = "fewer than 4 fruit pixels with depth"
+        n = int((fruit_mask & (np.asarray(depth) > 0)).sum())
+        res.reason = f"no depth on the fruit ({n} mask pixels with depth, need 4): cannot place it"
         return res
     c, r, extent = est
     if points is None:
-        points = stem_points(stem_mask, depth, intrinsics) if stem_mask is not None else (np.zeros((0, 3)), 0.0)
-    pts, radii = points
+        points = (observe_stems(stem_mask, depth, intrinsics, noise_scale=noise_scale) if stem_mask is not None
+                  else (np.zeros((0, 3)), np.zeros(0)))
+    n_front = 0
+    if isinstance(points, StemObservation):
+        obs = points
+        z = obs.z.copy()
+        if occlusion and len(obs):
+            pts_uv = np.stack([obs.rays[:, 0] * intrinsics.fx + intrinsics.cx,
+                               obs.rays[:, 1] * intrinsics.fy + intrinsics.cy], -1)
+            ui, vi = np.rint(pts_uv[:, 0]).astype(int), np.rint(pts_uv[:, 1]).astype(int)
+            h, w = fruit_mask.shape
+            inb = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
+            sil = hull_mask(fruit_mask)
+            over = np.zeros(len(z), bool)
+            over[inb] = sil[vi[inb], ui[inb]] & ~fruit_mask[vi[inb], ui[inb]]
+            # only well inside the silhouette: near the rim the surface depth (and which side) is uncertain
+            cu = intrinsics.fx * c[0] / c[2] + intrinsics.cx
+            cv_ = intrinsics.fy * c[1] / c[2] + intrinsics.cy
+            rad_px = r * math.sqrt(intrinsics.fx * intrinsics.fy) / c[2]
+            over &= np.hypot(pts_uv[:, 0] - cu, pts_uv[:, 1] - cv_) <= occ_rho * rad_px
+            if over.any():
+                # the fruit's sphere surface along each ray: the stem's near surface is in front of it
+                ray = np.concatenate([obs.rays[over], np.ones((int(over.sum()), 1))], 1)
+                b = ray @ c
+                a = (ray * ray).sum(1)
+                disc = np.maximum(b * b - a * (c @ c - r * r), 0.0)
+                z_surf = (b - np.sqrt(disc)) / a
+                r_t = obs.half_px[over] * z_surf / obs.f
+                lim = z_surf - 2.0 * r_t
+                zo = z[over]
+                z[over] = np.where((zo <= 0) | (zo > lim), lim, zo)
+                n_front = int(over.sum())
+        pts, radii = _points(obs.rays, z, obs.half_px, obs.f)
+    else:
+        pts, radii = points
     dirs = sweep.approach_directions(c)
     gaps = {n: sweep.gap(pts, c, d, -extent[n], radii, length, k) for n, d in dirs.items()}
     deep = {n: sweep.gap(pts, c, dirs[n], 0.0, radii, length, k) for n in ("left", "right")}
-    res.label = sweep.decide(gaps, deep, radius + margin, allow_blocked)
+    spare = margin + noise_k * float(noise_sigma(c[2], intrinsics, noise_scale))
+    res.label = sweep.decide(gaps, deep, radius + spare, allow_blocked)
     res.ok, res.rule = True, "sweep"
+    res.reason = f"sweep with radius {radius:.3f} m + {spare * 1000:.1f} mm to spare"
     res.truncated = bool(fruit_mask[0].any() or fruit_mask[-1].any() or fruit_mask[:, 0].any()
                          or fruit_mask[:, -1].any())
     res.extra = {"center": [float(x) for x in c], "radius_m": r, "n_points": int(len(pts)),
+                 "n_occluding": n_front,
                  "gaps_m": {k: (round(v, 4) if math.isfinite(v) else None) for k, v in gaps.items()}}
     return res

@@ -8,12 +8,15 @@ matching predicted mask) counts as a wrong answer and in ``failure_rate``.
 """
 from __future__ import annotations
 
+import json
 from collections import Counter
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
 
+from .. import sweep
+from ..data.errors import DatasetError
 from ..estimators.approach import classify_approach
 from ..labels import CATEGORIES
 from . import paper
@@ -28,10 +31,25 @@ SWEEP_OBSTACLES = ("peduncle", "main_stem")  # sweep-3d back-projects every stem
 
 
 def _sweep_api():
-    """(classify_approach_sweep, stem_points), looked up at call time (so a test can swap the estimator)."""
+    """(classify_approach_sweep, observe_stems), looked up at call time (so a test can swap the estimator)."""
     from ..estimators import approach_sweep
 
-    return approach_sweep.classify_approach_sweep, approach_sweep.stem_points
+    return approach_sweep.classify_approach_sweep, approach_sweep.observe_stems
+
+
+def _dataset_doc(context: dict) -> tuple[str, dict | None]:
+    """(annotations file, its ``info`` and ``categories``) of the dataset the runner opened, or (name, None)."""
+    root = context.get("dataset_path")
+    if not root:
+        return "<samples given to process()>", None
+    from ..data.loader import ANNOTATIONS
+
+    path = Path(root) / ANNOTATIONS
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return str(path), None
+    return str(path), {"info": doc.get("info") or {}, "categories": doc.get("categories") or []}
 
 
 def available_methods() -> tuple[str, ...]:
@@ -63,7 +81,8 @@ class ApproachEvaluator(Evaluator):
     task = "approach"
 
     def __init__(self, methods=None, *, protocol: ApproachProtocol | None = None, estimator_kwargs=None,
-                 obstacle_classes=("peduncle",), n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12):
+                 obstacle_classes=("peduncle",), n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12,
+                 label_protocol: dict | None = None, sweep_kwargs=None):
         methods = available_methods() if methods is None else tuple(methods)
         bad = [m for m in methods if m not in available_methods()]
         if bad or not methods:
@@ -71,6 +90,9 @@ class ApproachEvaluator(Evaluator):
         self.methods = tuple(methods)
         self.protocol = protocol or ApproachProtocol()
         self.estimator_kwargs = dict(estimator_kwargs or {})
+        self.sweep_kwargs = dict(sweep_kwargs or {})
+        # the approach label's end-effector radius and sweep length; None: the dataset's info.label_protocol
+        self.label_protocol = None if label_protocol is None else sweep.protocol(**label_protocol)
         self.obstacle_classes = tuple(obstacle_classes)  # the "peduncle" mask given to the rule (paper: peduncle)
         self.n_resamples, self.seed, self.gallery_k = int(n_resamples), int(seed), int(gallery_k)
         super().__init__()
@@ -81,11 +103,38 @@ class ApproachEvaluator(Evaluator):
         self.blocked_rows: list[dict] = []
         self.exclusions = Exclusions()
         self.worst = {m: WorstK(self.gallery_k) for m in self.methods}
+        self.counts = Counter()  # frames with peduncle instances, labelled fruits seen
+        self._doc = None  # (annotations file, {info, categories} | None), read once per process
+
+    def _dataset(self) -> tuple[str, dict | None]:
+        if self._doc is None:
+            self._doc = _dataset_doc(self.context)
+        return self._doc
+
+    def run_protocol(self) -> dict:
+        """The label protocol sweep-3d uses: the one given, else the dataset's (``sweep.protocol_of``)."""
+        if self.label_protocol is not None:
+            return self.label_protocol
+        _, doc = self._dataset()
+        return sweep.protocol_of(doc["info"] if doc else None)
+
+    def _check_classes(self) -> None:
+        """A dataset that declares no peduncle class cannot be scored: the rule's input does not exist."""
+        path, doc = self._dataset()
+        if doc is None:
+            return
+        names = {c.get("name") for c in doc["categories"] if isinstance(c, dict)}
+        missing = [n for n in ("peduncle",) if n not in names]
+        if missing:
+            raise DatasetError(path, "categories", f"evaluate approach needs the class {missing[0]!r} (the "
+                               f"approach rules' input); the dataset's classes are {sorted(n for n in names if n)}")
 
     def _classify(self, frame, crop, fm, ped_full, method, stem_points=None):
         if method == "sweep-3d":  # 3-D: the crop with shifted intrinsics gives the same centre and gaps
             classify, _ = _sweep_api()
-            return classify(crop.cut(fm.mask), None, crop.depth, crop.intrinsics, points=stem_points())
+            prot = self.run_protocol()
+            return classify(crop.cut(fm.mask), None, crop.depth, crop.intrinsics, points=stem_points(),
+                            radius=prot["ee_radius_m"], length=prot["sweep_length_m"], **self.sweep_kwargs)
         kw = dict(depth=crop.depth, intrinsics=crop.intrinsics, method=method, **self.estimator_kwargs)
         r = classify_approach(crop.cut(fm.mask), crop.cut(ped_full), **kw)
         if r.e_out is not None:
@@ -104,11 +153,17 @@ class ApproachEvaluator(Evaluator):
         frame = sample.frame
         cache = {}
 
-        def stem_points():  # back-projected stem pixels, once per frame (sweep-3d)
+        def stem_points():  # the stem pixels with their cleaned depth, once per frame (sweep-3d)
             if "pts" not in cache:
-                cache["pts"] = _sweep_api()[1](fms.class_mask(SWEEP_OBSTACLES), frame.depth, frame.intrinsics)
+                cache["pts"] = _sweep_api()[1](fms.class_mask(SWEEP_OBSTACLES), frame.depth, frame.intrinsics,
+                                               noise_scale=float(self.context.get("noise_scale", 1.0)))
             return cache["pts"]
 
+        if self.n_frames == 1:
+            self._check_classes()
+        self.counts["frames"] += 1
+        self.counts["frames_with_peduncle"] += int(bool(sample.instances.of_class("peduncle")))  # ground truth
+        self.counts["fruits_labelled"] += len(sample.fruits)
         for lab in sample.fruits:
             if not self.exclusions.check(self.protocol.rules(lab)):
                 continue
@@ -137,7 +192,25 @@ class ApproachEvaluator(Evaluator):
                         sample, lab, fm, crop, res, obst, row[f"{m}.pred"]))
             (self.blocked_rows if lab.approach == "blocked" else self.rows).append(row)
 
+    def _check_scored(self) -> None:
+        """Nothing to score is an input error, not "0 of 0 fruits": say which file and what is missing."""
+        path, _ = self._dataset()
+        if self.counts["frames"] and not self.counts["fruits_labelled"]:
+            raise DatasetError(path, "annotations[].fruit_3d", f"none of the {self.counts['frames']} frames has "
+                               "a fruit with a 3D label (fruit_3d with approach and category); evaluate approach "
+                               "scores against those labels")
+        if self.counts["frames"] and not self.counts["frames_with_peduncle"]:
+            raise DatasetError(path, "annotations[].category_id", f"none of the {self.counts['frames']} frames has "
+                               "a ground-truth peduncle instance; the approach rules need the peduncle class")
+        if self.counts["fruits_labelled"] and not self.rows:
+            n_blocked = len(self.blocked_rows)
+            raise DatasetError(path, "annotations[].fruit_3d.approach", f"no fruit has an approach label left / "
+                               f"front / right with visible_fraction >= {self.protocol.min_visible:g} "
+                               f"({self.counts['fruits_labelled']} labelled fruits: {n_blocked} blocked, "
+                               f"{self.exclusions.to_dict().get('n_excluded', 'the rest')} excluded)")
+
     def result(self) -> ApproachEvaluation:
+        self._check_scored()
         df = pd.DataFrame(self.rows)
         blocked = pd.DataFrame(self.blocked_rows)
         kw = dict(n_resamples=self.n_resamples, seed=self.seed)
@@ -146,7 +219,8 @@ class ApproachEvaluator(Evaluator):
         head = self._header(self.n_resamples, self.seed)
         prot = {**self.exclusions.to_dict(), "n_scored": len(df), "n_blocked": len(blocked),
                 "rules": {"min_visible_fraction": self.protocol.min_visible, "labels": list(DIRECTIONS)},
-                "obstacle_classes": list(self.obstacle_classes)}
+                "obstacle_classes": list(self.obstacle_classes),
+                "label_protocol": self.run_protocol() if "sweep-3d" in self.methods else None}
         pm = methods[primary]
         metrics = {**head, "protocol": prot, "primary": primary,
                    "accuracy": pm["accuracy"], "ci95": pm["ci95"], "n": pm["n"], "confusion": pm["confusion"],
