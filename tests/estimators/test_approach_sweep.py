@@ -74,3 +74,35 @@ def test_no_depth_is_a_clear_failure():
     fruit[10:30, 10:30] = True
     res = classify_approach_sweep(fruit, None, np.zeros((50, 50), np.float32), CameraIntrinsics(430, 430, 25, 25, 50, 50))
     assert not res.ok and res.label == "unknown" and "depth" in res.reason
+
+
+def test_a_stem_over_the_fruit_without_depth_is_put_in_front_of_it():
+    # a D435 below its 0.28 m minimum range: the stem crossing the fruit's face has no depth at all
+    sc = scene(-0.002, 0.365)
+    sc.fruits[0].center = np.array([0.0, 0.0, 0.40])
+    fruit, stem, depth = observe(sc, "ideal")
+    assert classify_approach_sweep(fruit, stem, depth, INTR).label != "front"
+    holes = depth.copy()
+    holes[stem] = 0.0
+    res = classify_approach_sweep(fruit, stem, holes, INTR)
+    assert res.ok and res.label != "front" and res.extra["n_occluding"] > 0
+    assert classify_approach_sweep(fruit, stem, holes, INTR, occlusion=False).label == "front"
+
+
+def test_flying_pixels_toward_a_hole_are_dropped():
+    intr = CameraIntrinsics(430, 430, 20, 20, 40, 40)
+    depth = np.zeros((40, 40), np.float32)
+    stem = np.zeros((40, 40), bool)
+    stem[:, 18:22] = True
+    depth[stem] = 0.50
+    depth[10, 18] = 0.36  # mixed toward the hole next to it: a phantom point 14 cm in front
+    pts, _ = stem_points(stem, depth, intr)
+    assert pts[:, 2].min() > 0.49
+
+
+def test_the_margin_grows_with_the_camera_noise():
+    from tomatovision.estimators.approach_sweep import noise_sigma
+
+    d435 = CameraIntrinsics.from_model("d435")
+    assert float(noise_sigma(0.9, d435)) == pytest.approx(0.81 * 0.08 / (383 * 0.05))
+    assert float(noise_sigma(0.9, CameraIntrinsics.from_model("ideal"))) == 0.0

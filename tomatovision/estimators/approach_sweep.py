@@ -10,8 +10,8 @@ account for.
 A stereo camera's depth is noisy (RMS growing with z^2), quantised, and has holes: on thin stems, and wherever
 the scene is nearer than the camera's minimum range (0.28 m for a D435). The estimator therefore
 
-* smooths each stem pixel's depth over its stem neighbours of similar depth (:func:`observe_stems`), and gives a
-  stem pixel without depth the depth of the nearest stem pixel with depth in the same connected piece;
+* smooths each stem pixel's depth over its stem neighbours of similar depth, drops outliers (:func:`observe_stems`),
+  and gives a stem pixel without depth the depth of a nearby stem pixel with depth in the same connected piece;
 * uses occlusion order: a stem pixel inside the (convex hull of the) fruit's mask hides the fruit, so it lies
   *in front of* the fruit's surface there, whatever its measured depth says, and a stem pixel there without any
   depth gets the surface depth (:func:`classify_approach_sweep`);
@@ -87,10 +87,11 @@ def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
 
     Stem pixels next to something nearer by more than ``edge_m`` are dropped: a stereo camera's flying pixels
     there mix the stem's depth with the occluder's and would put phantom stem points in front of the fruit.
-    Each remaining depth is replaced by the mean of the stem depths within ``smooth_px`` pixels that agree with
-    it to 3 sigma + 5 mm (sigma from :func:`noise_sigma`), which divides the noise without merging crossing
-    stems. With ``fill``, a stem pixel without depth takes the depth of the nearest stem pixel with depth in
-    its connected stem piece (8-connected).
+    Within ``smooth_px`` pixels, the median of the stem's valid depths is taken; a pixel farther from it than
+    3 sigma + 5 mm (sigma from :func:`noise_sigma`; a flying pixel mixed toward a hole or another surface) is
+    dropped, the others take the mean of the neighbours that agree with the median, which divides the noise
+    without merging crossing stems. With ``fill``, a stem pixel without depth takes the depth of the nearest
+    stem pixel with depth in its connected stem piece (8-connected), at most ``fill_px`` pixels away.
     """
     m = np.asarray(stem_mask, bool)
     if not m.any():

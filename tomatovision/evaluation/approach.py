@@ -1,4 +1,4 @@
-"""Approach-direction evaluation: the ellipse rule (paper) and ellipse-depth (ours) against the sweep labels.
+"""Approach-direction evaluation: the ellipse rule (paper), ellipse-depth and sweep-3d (ours) against the sweep labels.
 
 Scored: fruits with visible_fraction >= 0.5 labelled left / front / right (:mod:`.protocol`); "blocked" fruits
 are run too and reported apart (what the estimator would do where no direction is free). Accuracy per
