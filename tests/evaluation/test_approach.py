@@ -16,7 +16,8 @@ from . import small_dataset
 def result(tmp_path_factory):
     path = small_dataset(tmp_path_factory)
     out = tmp_path_factory.mktemp("approach")
-    res = evaluate_approach(path, split=None, out=out, n_resamples=500)
+    res = evaluate_approach(path, split=None, out=out, n_resamples=500,
+                            methods=("ellipse", "ellipse-depth", "sweep-3d"))
     return path, out, res
 
 
@@ -110,10 +111,17 @@ def test_a_crop_too_small_for_e_out_falls_back_to_the_full_frame(result, monkeyp
     path, _, res = result
     tight = approach_mod.fruit_crop
     monkeypatch.setattr(approach_mod, "fruit_crop", lambda frame, bbox: tight(frame, bbox, grow=0.0, pad=1))
-    again = approach_mod.ApproachEvaluator(n_resamples=200)
+    again = approach_mod.ApproachEvaluator(res.metrics["methods"].keys(), n_resamples=200)
     ds = load(path)
     for s in ds:
         again.process(s)
     df = again.result().per_fruit
     cols = [c for c in res.per_fruit.columns if c.endswith((".pred", ".rule", ".n_in", ".n_left", ".n_right"))]
     assert (df[cols].to_numpy() == res.per_fruit[cols].to_numpy()).all()
+
+
+def test_default_methods_leave_out_ellipse_depth():
+    from tomatovision.evaluation.approach import DEFAULT_METHODS, available_methods
+
+    assert ApproachEvaluator().methods == DEFAULT_METHODS == ("ellipse", "sweep-3d")
+    assert "ellipse-depth" in available_methods()  # still there by name, for predicted masks

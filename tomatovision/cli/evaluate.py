@@ -99,15 +99,15 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
 @evaluate.command("approach")
 @_common
 @click.option("--methods", default=None,
-              help="Comma-separated approach methods: ellipse (paper), ellipse-depth, sweep-3d (ours) "
-                   "[default: every available one].")
+              help="Comma-separated approach methods: ellipse (paper), sweep-3d (ours), ellipse-depth (ours; "
+                   "equals ellipse on ground-truth masks) [default: ellipse,sweep-3d].")
 def approach_cmd(data, split, masks, out, seed, resamples, limit, score_threshold, plots, progress, overwrite,
                  methods) -> None:
     """Approach-direction accuracy by peduncle category I / II / III, their mean and the confusion matrix."""
-    from ..evaluation.approach import ApproachEvaluator, available_methods
+    from ..evaluation.approach import DEFAULT_METHODS, ApproachEvaluator, available_methods
 
     known = available_methods()
-    chosen = known if methods is None else _split_list(methods, known, "--methods")
+    chosen = DEFAULT_METHODS if methods is None else _split_list(methods, known, "--methods")
     ev = ApproachEvaluator(chosen, seed=seed, n_resamples=resamples)
     _run(ev, data, split, masks, out, limit, score_threshold, plots, progress, overwrite)
 
@@ -139,3 +139,46 @@ def position_cmd(data, split, masks, out, seed, resamples, limit, score_threshol
     ev = PositionEvaluator(_split_list(methods, METHODS, "--methods"), _split_list(regions, REGIONS, "--regions"),
                            seed=seed, n_resamples=resamples)
     _run(ev, data, split, masks, out, limit, score_threshold, plots, progress, overwrite)
+
+
+@evaluate.command("approach-sensitivity")
+@click.option("--data", "data", required=True, metavar="DIR|CARD", help="A generated dataset (folder or card).")
+@click.option("--split", default="val", show_default=True, help="Split to score ('all' for every image).")
+@click.option("--radii", default="20,30,40,50", show_default=True,
+              help="End-effector radii (mm) to relabel with, comma-separated.")
+@click.option("--methods", default="ellipse,sweep-3d", show_default=True, help="Comma-separated approach methods.")
+@click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output folder.")
+@click.option("--resamples", default=1000, show_default=True, type=click.IntRange(100), help="Bootstrap resamples.")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(1), help="Processes.")
+@click.option("--limit", default=None, type=click.IntRange(1), help="Only the first N frames (quick looks).")
+@click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole).")
+def approach_sensitivity_cmd(data, split, radii, methods, out, resamples, workers, limit, overwrite) -> None:
+    """Label mix and approach accuracy when the label's end-effector radius changes (relabelled exactly)."""
+    import json
+
+    from ..data import DatasetError
+    from ..data.cards import resolve
+    from ..evaluation.approach import available_methods
+    from ..evaluation.sensitivity import format_sensitivity, label_protocol_sensitivity
+    from ..outputs import OutputError, atomic_dir
+
+    try:
+        rs = tuple(float(r) / 1000 for r in radii.split(",") if r.strip())
+    except ValueError:
+        raise click.BadParameter(f"{radii!r} is not a list of millimetres", param_hint="--radii") from None
+    chosen = _split_list(methods, available_methods(), "--methods")
+    try:
+        source = resolve(data)
+        with atomic_dir(out, overwrite, inputs=(source,)) as tmp:
+            rows = label_protocol_sensitivity(data, split=None if split == "all" else split, radii=rs,
+                                              methods=chosen, n_resamples=resamples, workers=workers, limit=limit)
+            table = format_sensitivity(rows)
+            (tmp / "sensitivity.json").write_text(json.dumps({"dataset": str(data), "split": split, "rows": rows},
+                                                             indent=1))
+            (tmp / "sensitivity.md").write_text(table + "\n")
+    except (DatasetError, ValueError) as e:
+        raise click.ClickException(str(e)) from None
+    except OutputError as e:
+        raise click.UsageError(str(e)) from None
+    click.echo(table)
+    click.echo(f"\nwrote sensitivity.json, sensitivity.md to {out}")

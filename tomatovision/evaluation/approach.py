@@ -26,6 +26,9 @@ from .crop import fruit_crop
 from .protocol import DIRECTIONS, ApproachProtocol, Exclusions, bin_label, distance_bin
 
 METHODS = ("ellipse", "ellipse-depth", "sweep-3d")
+# run by default: ellipse-depth equals ellipse on ground-truth masks (docs/evaluation.md), so it is asked for by
+# name (--methods ellipse-depth), for predicted masks whose peduncles leak over the fruit
+DEFAULT_METHODS = ("ellipse", "sweep-3d")
 PRIMARY_ORDER = ("sweep-3d", "ellipse-depth", "ellipse")  # the headline: our best method that was run
 SWEEP_OBSTACLES = ("peduncle", "main_stem")  # sweep-3d back-projects every stem pixel
 
@@ -83,7 +86,7 @@ class ApproachEvaluator(Evaluator):
     def __init__(self, methods=None, *, protocol: ApproachProtocol | None = None, estimator_kwargs=None,
                  obstacle_classes=("peduncle",), n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12,
                  label_protocol: dict | None = None, sweep_kwargs=None):
-        methods = available_methods() if methods is None else tuple(methods)
+        methods = DEFAULT_METHODS if methods is None else tuple(methods)
         bad = [m for m in methods if m not in available_methods()]
         if bad or not methods:
             raise ValueError(f"approach methods must be among {available_methods()}, got {methods}")
