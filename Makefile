@@ -49,6 +49,7 @@ test: install chromium
 
 regress: install
 	$(BIN)/tomatovision regress eval/suites/ci.toml
+	$(BIN)/tomatovision regress eval/suites/ci-d435.toml
 
 # optional, AGPL-3.0: ultralytics without its opencv-python (the project keeps opencv-python-headless)
 yolo: install

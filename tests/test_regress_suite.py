@@ -11,20 +11,27 @@ from tomatovision.data.cards import build_card, fingerprint_path
 from tomatovision.data.fingerprint import verify
 from tomatovision.regress import read_suite, run_suite
 
-SUITE = Path(__file__).resolve().parents[1] / "eval" / "suites" / "ci.toml"
+SUITES = Path(__file__).resolve().parents[1] / "eval" / "suites"
+SUITE = SUITES / "ci.toml"
+# the benchmark's CI card, and the second card's (another seed, the D435, 0.25-1.0 m: figures must generalise)
+CI_SUITES = [SUITE, SUITES / "ci-d435.toml"]
 
 
 @pytest.fixture(scope="module", autouse=True)
 def ci_data():
-    card = read_suite(SUITE)["data"]
-    path, _ = build_card(card, progress=False)
-    v = verify(path, fingerprint_path(card))
-    assert v.ok, f"the CI card's dataset does not match its fingerprint:\n{v}"
-    return path
+    paths = []
+    for suite in CI_SUITES:
+        card = read_suite(suite)["data"]
+        path, _ = build_card(card, progress=False)
+        v = verify(path, fingerprint_path(card))
+        assert v.ok, f"the CI card {card}'s dataset does not match its fingerprint:\n{v}"
+        paths.append(path)
+    return paths
 
 
-def test_ci_suite_has_no_regression():
-    checks, _ = run_suite(SUITE)
+@pytest.mark.parametrize("suite", CI_SUITES, ids=lambda p: p.stem)
+def test_ci_suite_has_no_regression(suite):
+    checks, _ = run_suite(suite)
     assert checks and all(c.ok for c in checks), "\n".join(f"{c.metric}: {c.now} vs {c.expected}" for c in checks)
 
 
