@@ -13,12 +13,23 @@ CLASSES = ("fruit", "peduncle", "main_stem", "calyx", "leaf")
 CORE_CLASSES = ("fruit", "peduncle", "main_stem")
 
 
+def coco_rle(rle: dict) -> dict:
+    """The RLE as pycocotools takes it (``counts`` bytes); a copy, the input is not changed."""
+    c = rle["counts"]
+    return {**rle, "counts": c.encode("ascii") if isinstance(c, str) else c}
+
+
+def stored_rle(rle: dict) -> dict:
+    """The RLE as it is stored and compared (``{size, counts}`` with str counts, json-serialisable)."""
+    c = rle["counts"]
+    return {"size": [int(s) for s in rle["size"]], "counts": c.decode("ascii") if isinstance(c, bytes) else c}
+
+
 def encode_mask(mask: np.ndarray) -> dict:
     """Binary (H, W) mask to a COCO RLE dict with a str ``counts`` (json-serialisable)."""
     m = mask.view(np.uint8) if mask.dtype == bool else mask.astype(np.uint8)
     rle = mask_utils.encode(np.asfortranarray(m))
-    rle["counts"] = rle["counts"].decode("ascii")
-    return rle
+    return {**rle, "counts": rle["counts"].decode("ascii")}
 
 
 def rle_string_counts(counts: str | bytes) -> np.ndarray:
@@ -62,10 +73,7 @@ def check_rle(rle: dict, h: int, w: int) -> None:
 
 def decode_mask(rle: dict) -> np.ndarray:
     """COCO RLE dict (str or bytes counts) to a boolean (H, W) mask."""
-    r = dict(rle)
-    if isinstance(r["counts"], str):
-        r["counts"] = r["counts"].encode("ascii")
-    return mask_utils.decode(r).astype(bool)
+    return mask_utils.decode(coco_rle(rle)).astype(bool)
 
 
 def mask_bbox(mask: np.ndarray) -> tuple[float, float, float, float]:
@@ -101,8 +109,7 @@ class Instance:
     @classmethod
     def from_mask(cls, class_name: str, mask: np.ndarray, **kw) -> "Instance":
         rle = encode_mask(mask)
-        r = {**rle, "counts": rle["counts"].encode("ascii")}
-        return cls(class_name, rle, tuple(float(x) for x in mask_utils.toBbox(r)), **kw)
+        return cls(class_name, rle, tuple(float(x) for x in mask_utils.toBbox(coco_rle(rle))), **kw)
 
     @property
     def mask(self) -> np.ndarray:
@@ -110,10 +117,7 @@ class Instance:
 
     @property
     def area(self) -> float:
-        r = dict(self.rle)
-        if isinstance(r["counts"], str):
-            r["counts"] = r["counts"].encode("ascii")
-        return float(mask_utils.area(r))
+        return float(mask_utils.area(coco_rle(self.rle)))
 
 
 @dataclass

@@ -1,5 +1,4 @@
 """evaluate approach on datasets it cannot score errors clearly; sweep-3d uses the dataset's label protocol."""
-import json
 
 import pytest
 from click.testing import CliRunner

@@ -17,7 +17,7 @@ import numpy as np
 from PIL import Image
 from pycocotools import mask as mask_utils
 
-from ..instances import CLASSES, check_rle
+from ..instances import CLASSES, check_rle, coco_rle, stored_rle
 from .errors import DatasetError, Skip
 from .loader import load, read_coco_json
 from .schema import ANNOTATIONS, CATEGORIES, CATEGORY_ID, FORMAT_VERSION
@@ -100,18 +100,17 @@ def segmentation_to_rle(seg, h: int, w: int, file, fld: str) -> dict:
                 check_rle({"counts": counts}, h, w)
             except ValueError as e:
                 raise DatasetError(file, f"{fld}.counts", f"compressed RLE string cannot be decoded: {e}") from None
-            rle = {"size": [h, w], "counts": counts.encode("ascii") if isinstance(counts, str) else counts}
+            rle = coco_rle({"size": [h, w], "counts": counts})
         else:
             raise DatasetError(file, f"{fld}.counts", "must be an RLE string or a list of run lengths")
     else:
         raise DatasetError(file, fld, "missing (polygon list or RLE dict needed)")
-    return {"size": [h, w], "counts": rle["counts"].decode("ascii") if isinstance(rle["counts"], bytes)
-            else rle["counts"]}
+    return stored_rle({"size": [h, w], "counts": rle["counts"]})
 
 
 def rle_record(rle: dict) -> tuple[list[float], float]:
     """(bbox xywh on pixel edges, area) of an RLE with str counts."""
-    r = {**rle, "counts": rle["counts"].encode("ascii")}
+    r = coco_rle(rle)
     return [float(b) for b in mask_utils.toBbox(r)], float(mask_utils.area(r))
 
 

@@ -13,7 +13,7 @@ from PIL import Image
 
 from ..camera import CameraIntrinsics
 from ..frame import RGBDFrame
-from ..instances import CLASSES, Instance, Instances, check_rle
+from ..instances import CLASSES, Instance, Instances, check_rle, coco_rle, stored_rle
 from ..labels import FruitLabel
 from .errors import DatasetError, Skip
 from .sample import Sample
@@ -359,7 +359,7 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
                 check_rle(rle, h, w)
             except ValueError as e:
                 raise DatasetError(ann_path, f"{where}.segmentation.counts", f"malformed RLE string: {e}") from None
-            rle["counts"] = rle["counts"].encode("ascii")
+            rle = coco_rle(rle)
         else:
             raise DatasetError(ann_path, f"{where}.segmentation.counts", "must be an RLE string or list")
     elif isinstance(seg, list) and seg:
@@ -374,11 +374,10 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
         rle = mask_utils.merge(mask_utils.frPyObjects(seg, h, w))
     else:
         raise DatasetError(ann_path, f"{where}.segmentation", "missing (RLE dict or polygon list needed)")
-    if isinstance(rle["counts"], bytes):
-        rle = {**rle, "counts": rle["counts"].decode("ascii")}
+    rle = stored_rle(rle)
     a["_rle"] = rle
     if "area" not in a:  # COCO's area ranges (small / medium / large) read it: the mask's, never the box's
-        a["area"] = int(mask_utils.area({**rle, "counts": rle["counts"].encode("ascii")}))
+        a["area"] = int(mask_utils.area(coco_rle(rle)))
     elif not (_is_num(a["area"]) and math.isfinite(a["area"]) and a["area"] >= 0):
         raise DatasetError(ann_path, f"{where}.area", f"must be a finite number >= 0, got {a['area']!r}")
     if "fruit_3d" in a:

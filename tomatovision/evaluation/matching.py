@@ -12,16 +12,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from ..instances import Instance, Instances, decode_mask
+from ..instances import Instance, Instances, coco_rle, decode_mask
 
 IOU_THRESHOLD = 0.5
 
 
 def _rle(inst: Instance) -> dict:
-    r = dict(inst.rle)
-    if isinstance(r["counts"], str):
-        r["counts"] = r["counts"].encode("ascii")
-    return r
+    return coco_rle(inst.rle)
 
 
 def mask_iou(pred: list[Instance], gt: list[Instance]) -> np.ndarray:

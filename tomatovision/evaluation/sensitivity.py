@@ -74,6 +74,7 @@ def format_sensitivity(rows: list[dict]) -> str:
         for n in names:
             v = r["methods"][n]
             ci = v["ci95"]
-            cells.append("-" if v["mean"] is None else f"{v['mean']:.3f}" + (f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else ""))
+            iv = f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else ""
+            cells.append("-" if v["mean"] is None else f"{v['mean']:.3f}{iv}")
         out.append("| " + " | ".join(cells) + " |")
     return "\n".join(out)

@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from pycocotools import mask as mask_utils
 
+from ..instances import coco_rle
+
 
 @dataclass
 class Matches:
@@ -32,13 +34,7 @@ class Matches:
 def _rles(items: list[dict], iou_type: str):
     if iou_type == "bbox":
         return [list(map(float, it["bbox"])) for it in items]
-    out = []
-    for it in items:
-        r = dict(it["segmentation"])
-        if isinstance(r.get("counts"), str):
-            r["counts"] = r["counts"].encode("ascii")
-        out.append(r)
-    return out
+    return [coco_rle(it["segmentation"]) for it in items]
 
 
 def iou_matrix(dts: list[dict], gts: list[dict], iou_type: str = "bbox", crowd: list[bool] | None = None):

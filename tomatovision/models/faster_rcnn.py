@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from ..frame import RGBDFrame
-from ..instances import Instance, Instances
+from ..instances import Instance, Instances, stored_rle
 from . import weights as W
 from .base import ModelError
 from .torchvision_model import TorchvisionModel
@@ -200,6 +200,6 @@ def detections_to_instances(boxes_xyxy: np.ndarray, scores: np.ndarray, size: tu
     b = np.asarray(boxes_xyxy, np.float64).reshape(-1, 4)
     xywh = np.stack([b[:, 0], b[:, 1], b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], axis=1)
     for box, rle, s in zip(xywh, mask_utils.frPyObjects(xywh, h, w), scores):
-        rle = {"size": list(rle["size"]), "counts": rle["counts"].decode("ascii")}
+        rle = stored_rle(rle)
         out.append(Instance("fruit", rle, tuple(float(x) for x in box), float(s), attributes={"mask_from": "box"}))
     return out

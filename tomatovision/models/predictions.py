@@ -19,7 +19,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from ..data.errors import DatasetError
-from ..instances import CLASSES, Instance, Instances
+from ..instances import CLASSES, Instance, Instances, coco_rle, stored_rle
 from .base import Model
 
 DEFAULT_THRESHOLD = 0.5
@@ -165,7 +165,7 @@ class PredictionsFile(Model):
             if isinstance(counts, list):
                 rle = mask_utils.frPyObjects({"size": [h, w], "counts": counts}, h, w)
             elif isinstance(counts, str):
-                rle = {"size": [h, w], "counts": counts.encode("ascii")}
+                rle = coco_rle({"size": [h, w], "counts": counts})
             else:
                 raise DatasetError(self.path, f"[{i}].segmentation.counts", "must be a string or a list of runs")
             try:
@@ -176,10 +176,8 @@ class PredictionsFile(Model):
                 raise DatasetError(self.path, f"[{i}].segmentation.counts", "runs exceed the image size")
         else:
             rle = mask_utils.merge(mask_utils.frPyObjects(seg, h, w))
-        rle = {"size": [h, w], "counts": rle["counts"].decode("ascii") if isinstance(rle["counts"], bytes)
-               else rle["counts"]}
-        enc = {**rle, "counts": rle["counts"].encode("ascii")}
-        bbox = tuple(float(b) for b in (r["bbox"] if r.get("bbox") is not None else mask_utils.toBbox(enc)))
+        rle = stored_rle(rle)
+        bbox = tuple(float(b) for b in (r["bbox"] if r.get("bbox") is not None else mask_utils.toBbox(coco_rle(rle))))
         return Instance(r["_class"], rle, bbox, float(r["score"]), attributes=attrs)
 
     def describe(self) -> dict:
