@@ -119,3 +119,18 @@ def test_headline_compares_methods_on_the_same_fruits_and_never_picks_an_absurd_
     assert m["c"]["with_failures"]["failure_rate"] == pytest.approx(0.25)
     assert m["c"]["common"]["median_mm"] == pytest.approx(0.3)
     assert m["b"]["max_error_mm"] == 900.0
+
+
+def test_with_failures_median_whose_upper_bound_is_a_failure_prints():
+    import pandas as pd
+
+    from tomatovision.evaluation.position import _headline_compare
+    from tomatovision.evaluation.protocol import PositionProtocol
+    from tomatovision.evaluation.report_table import fmt
+
+    n = 30  # 40 % failures: the median is an answer, its upper bound falls on a failure
+    df = pd.DataFrame({"distance_m": np.full(n, 0.3), "a.ok": np.arange(n) >= 12})
+    df["a.err_mm"] = np.where(df["a.ok"], np.linspace(1, 5, n), np.nan)
+    w = _headline_compare(df, ["a"], PositionProtocol(), dict(n_resamples=200, seed=0))["methods"]["a"]["with_failures"]
+    assert w["median_mm"] is not None and w["ci95"]["median_mm"][1] is None
+    assert fmt(w["median_mm"], w["ci95"]["median_mm"], 1).endswith(", -]")

@@ -7,12 +7,13 @@ from ..labels import CATEGORIES
 
 
 def fmt(value, ci=None, digits: int = 3) -> str:
-    """``value [lo, hi]`` with ``digits`` decimals; "-" for a missing value."""
+    """``value [lo, hi]`` with ``digits`` decimals; "-" for a missing value or bound."""
     if value is None:
         return "-"
     s = f"{value:.{digits}f}"
-    if ci:
-        s += f" [{ci[0]:.{digits}f}, {ci[1]:.{digits}f}]"
+    if ci:  # a bound may be undefined (None): e.g. a with-failures median whose upper bound is a failure
+        lo, hi = ("-" if b is None else f"{b:.{digits}f}" for b in ci)
+        s += f" [{lo}, {hi}]"
     return s
 
 
