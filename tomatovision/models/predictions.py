@@ -151,11 +151,8 @@ class PredictionsFile(Model):
     def _instance(self, i: int, r: dict, h: int, w: int) -> Instance:
         seg = r.get("segmentation")
         attrs = {}
-        if seg is None:
-            x, y, bw, bh = r["bbox"]
-            m = np.zeros((h, w), np.uint8, order="F")
-            m[max(0, math.floor(y)):max(0, math.ceil(y + bh)), max(0, math.floor(x)):max(0, math.ceil(x + bw))] = 1
-            rle = mask_utils.encode(m)
+        if seg is None:  # a box detection: its mask is the box, rasterised as faster-rcnn's own (frPyObjects)
+            rle = mask_utils.frPyObjects(np.asarray([r["bbox"]], np.float64), h, w)[0]
             attrs["mask_from"] = "box"
         elif isinstance(seg, dict):
             if [int(t) for t in seg["size"]] != [h, w]:
