@@ -127,3 +127,22 @@ def test_wrong_size_and_foreign_images_are_refused(data, tmp_path):
     assert res.exit_code == 2 and "--model NAME or --predictions" in res.output
     with pytest.raises(ValueError, match="one of"):
         parse_classes("0=tomato")
+
+
+def test_a_detectron2_style_boxes_file_scores_as_the_detector_itself(data, tmp_path):
+    """0-based contiguous category ids, boxes only (detectron2's coco_instances_results.json of a box head)."""
+    r = CliRunner()
+    a = r.invoke(main, ["evaluate", "detection", "--data", str(data), "--model", "faster-rcnn", "--out",
+                        str(tmp_path / "a"), "--no-progress", "--no-plots"])
+    assert a.exit_code == 0, a.output
+    recs = json.loads((tmp_path / "a" / "predictions.json").read_text())
+    d2 = [{"image_id": x["image_id"], "category_id": 0, "bbox": x["bbox"], "score": x["score"]} for x in recs]
+    (tmp_path / "d2.json").write_text(json.dumps(d2))
+    ma = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = r.invoke(main, ["evaluate", "detection", "--data", str(data), "--predictions", str(tmp_path / "d2.json"),
+                        "--classes", "0=fruit", "--score-threshold", str(ma["operating_point"]["threshold"]),
+                        "--out", str(tmp_path / "b"), "--no-progress", "--no-plots"])
+    assert b.exit_code == 0, b.output
+    mb = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    for k in ("bbox", "segm", "operating_point", "confusion"):
+        assert ma[k] == mb[k], k
