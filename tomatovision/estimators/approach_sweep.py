@@ -257,8 +257,10 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
     fruit_mask = np.asarray(fruit_mask, bool)
     est = fruit_centre(fruit_mask, depth, intrinsics)
     if est is None:
-        n = int((fruit_mask & (np.asarray(depth) > 0)).sum())
-        res.reason = f"no depth on the fruit ({n} mask pixels with depth, need 4): cannot place it"
+        has = fruit_mask & (np.asarray(depth) > 0)
+        inner = cv2.erode(fruit_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+        res.reason = (f"no depth on the fruit ({int((has & inner).sum())} interior mask pixels with depth, "
+                      f"{int(has.sum())} in all; need 4): cannot place it")
         return res
     c, r, extent = est
     if points is None:
