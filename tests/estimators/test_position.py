@@ -183,3 +183,22 @@ def test_ransac_with_a_single_inlier_among_many_points_does_not_crash():
     pts = rng.uniform(-0.05, 0.05, (200000, 3)) + [0, 0, 0.4]  # spheres through 4 of them fit the radius range
     res = ransac_sphere(pts, rng, 1e-12, 60, (0.004, 0.12), "normal")
     assert res is None or len(res) == 3
+
+
+@pytest.mark.parametrize("kind", ["ray", "normal"])
+def test_sphere_jacobian_matches_finite_differences(kind):
+    from scipy.optimize._numdiff import approx_derivative
+
+    from tomatovision.estimators.position import sphere_jacobian, sphere_residuals
+
+    frame, mask = scene((0.01, -0.005, 0.4), noise=NOISE, seed=2)
+    p = region_points(frame.depth, INTR, mask)
+    p = np.r_[p, [[0.08, 0.0, 0.41], [0.0, 0.09, 0.40]]]  # two rays that miss the sphere: the other branch
+    for x in (np.array([0.011, -0.004, 0.428, 0.029]), np.array([0.0, 0.0, 0.43, 0.025])):
+        num = approx_derivative(lambda y: sphere_residuals(p, y[:3], y[3], kind), x, method="3-point")
+        ana = sphere_jacobian(p, x[:3], x[3], kind)
+        d = p / p[:, 2:]
+        qa, qb = (d * d).sum(1), d @ x[:3]
+        smooth = np.abs(qb * qb - qa * (x[:3] @ x[:3] - x[3] ** 2)) > 1e-5  # off the tangent rays' kink
+        assert smooth.sum() > 0.95 * len(p) and (~smooth[-2:]).sum() == 0
+        assert np.allclose(ana[smooth], num[smooth], rtol=1e-3, atol=1e-4), np.abs(ana - num)[smooth].max()

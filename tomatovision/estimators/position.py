@@ -144,6 +144,42 @@ def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") 
     return np.where(disc >= 0, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq)
 
 
+def sphere_jacobian(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -> np.ndarray:
+    """(N, 4) derivatives of :func:`sphere_residuals` with respect to (cx, cy, cz, r), in closed form.
+
+    ``normal``: d/dc = -(p - c) / |p - c|, d/dr = -1. ``ray`` (front intersection t = (qb - sqrt(D)) / qa with
+    qa = d.d, qb = d.c, D = qb^2 - qa (c.c - r^2)): a hit gives d/dc = -d / qa + (qb d - qa c) / (qa sqrt(D)) and
+    d/dr = r / sqrt(D); a miss, residual sqrt(A^2 + B^2) + B with A = z - qb / qa and B = sqrt(-D) / qa, the
+    chain rule through A and B. ``D`` is kept away from 0, where the front intersection has an infinite slope.
+    """
+    c = np.asarray(c, float)
+    if kind == "normal":
+        v = p - c
+        n = np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
+        return np.c_[-v / n, -np.ones(len(p))]
+    z = p[:, 2]
+    d = p / z[:, None]
+    qa = (d * d).sum(1)
+    qb = d @ c
+    disc = qb * qb - qa * float(c @ c - r * r)
+    root = np.sqrt(np.maximum(np.abs(disc), 1e-12))
+    g = qb[:, None] * d - qa[:, None] * c  # d(D)/dc / 2
+    hit = disc >= 0
+    jc = np.where(hit[:, None], -d / qa[:, None] + g / (qa * root)[:, None], 0.0)
+    jr = np.where(hit, r / root, 0.0)
+    if not hit.all():
+        a = z - qb / qa
+        b = root / qa
+        hyp = np.maximum(np.hypot(a, b), 1e-12)
+        da = -d / qa[:, None]
+        db = -g / (qa * root)[:, None]  # B = sqrt(-D) / qa
+        dbr = -r / root
+        miss = ~hit
+        jc[miss] = ((a[:, None] * da + b[:, None] * db) / hyp[:, None] + db)[miss]
+        jr[miss] = (b * dbr / hyp + dbr)[miss]
+    return np.c_[jc, jr]
+
+
 def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: float | None = None,
                   prior_sigma_m: float = 0.003, residual: str = "ray", loss: str = "soft_l1",
                   f_scale_m: float | None = None) -> tuple[np.ndarray, float, float]:
@@ -163,10 +199,19 @@ def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: flo
             res = np.r_[res, sigma * (r - radius_prior) / prior_sigma_m]
         return res
 
+    def jac(x, sigma):  # closed form (sphere_jacobian): no finite differences, 4-5x fewer residual evaluations
+        c, r = (x, radius_prior) if fixed else (x[:3], x[3])
+        j = sphere_jacobian(p, c, r, residual)
+        if fixed:
+            return j[:, :3]
+        if radius_prior is not None:
+            j = np.r_[j, [[0.0, 0.0, 0.0, sigma / prior_sigma_m]]]
+        return j
+
     x = x0
     for _ in range(2):  # second pass with the residual scale of the first
         fs = f_scale_m if f_scale_m is not None else 3.0 * sig
-        sol = least_squares(fun, x, args=(sig,), loss=loss, f_scale=fs, x_scale="jac", method="trf")
+        sol = least_squares(fun, x, jac=jac, args=(sig,), loss=loss, f_scale=fs, x_scale="jac", method="trf")
         x = sol.x
         c, r = (x, radius_prior) if fixed else (x[:3], x[3])
         sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c, r, residual)))), 1e-5)
@@ -231,50 +276,47 @@ def _implausible(frame, sel, region, mask, bbox, pu, pv, z_cons, r_est, apparent
     return ""
 
 
-def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=None, method: str = "bbox-mean",
-                      region: str = "mask", radius_prior: float | None = None, seed: int = 0,
-                      prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
-                      loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
-                      ransac_iters: int = 500, radius_range: tuple[float, float] = TOMATO_RADIUS_M,
-                      max_points: int | None = None) -> PositionResult:
-    """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
+@dataclass
+class _Prepared:
+    """A region's points after outlier removal, consensus and the plausibility checks (method-independent)."""
 
-    region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
-    radius_prior: fruit radius (m) if known; else the box gives one (:func:`box_radius`) for the mean methods.
-    ransac_threshold_m: inlier band of sphere-ransac; default max(1 mm, 2.5 sigma) with sigma from
-        :func:`depth_noise_sigma` of the region.
-    residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
-    max_points: thin a larger region to about that many points by a fixed pixel stride (deterministic;
-        the fits cost grows with the points; default None keeps every point, as the noise floor assumes).
-    Returns ok=False with a reason (centre None), never NaN, for: an empty region; too few valid points; a mask
-    whose pixels mostly lack depth; a box whose depth cluster does not cover the box's centre or is not the
-    mask's surface; depth outside the camera's range; an apparent or fitted radius outside tomato sizes
-    (``radius_range``, default plausibility.TOMATO_RADIUS_M) or a fit disagreeing with the apparent size by
-    more than a factor 2; a fitted centre in front of the surface (tomatovision.estimators.plausibility).
-    """
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-    if region not in REGIONS:
-        raise ValueError(f"region must be one of {REGIONS}, got {region!r}")
-    if residual not in ("ray", "normal"):
-        raise ValueError(f"residual must be 'ray' or 'normal', got {residual!r}")
+    pts: np.ndarray
+    n_all: int
+    truncated: bool
+    r_est: float
+    sigma: float
+    bbox: tuple | None
+    z_med: float  # median depth after outlier removal, before the consensus filter
+
+
+@dataclass
+class _Refusal:
+    reason: str
+    n: int = 0
+    truncated: bool = False
+
+
+def _prepare(frame: RGBDFrame, mask, bbox, region: str, radius_prior, outlier_removal: bool,
+             max_points: int | None) -> _Prepared | _Refusal:
+    """Points of the region and their checks, the part every method shares (so a caller's ``cache`` runs it
+    once per fruit and region)."""
     shape = frame.depth.shape
     if mask is not None:
         mask = np.asarray(mask).astype(bool)
         if mask.shape != shape:
-            return _fail(method, region, f"mask shape {mask.shape} != depth shape {shape}")
+            return _Refusal(f"mask shape {mask.shape} != depth shape {shape}")
     if bbox is None and mask is not None and mask.any():
         bbox = mask_bbox(mask)
     if region == "mask":
         if mask is None:
-            return _fail(method, region, "region 'mask' needs a mask")
+            return _Refusal("region 'mask' needs a mask")
         sel = mask
     else:
         if bbox is None:
-            return _fail(method, region, "region 'box' needs a bbox (or a mask to take it from)")
+            return _Refusal("region 'box' needs a bbox (or a mask to take it from)")
         sel = box_mask(bbox, shape)
     if not sel.any():
-        return _fail(method, region, "empty region")
+        return _Refusal("empty region")
     truncated = bool(sel[0].any() or sel[-1].any() or sel[:, 0].any() or sel[:, -1].any())
     intr = frame.intrinsics
     depth = np.asarray(frame.depth, dtype=np.float64)
@@ -286,18 +328,18 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         step = -(-n_all // max_points)
         pts, pu, pv = pts[::step], pu[::step], pv[::step]
     if n_all < MIN_POINTS:
-        return _fail(method, region, f"{n_all} valid depth points in the region (< {MIN_POINTS})"
+        return _Refusal(f"{n_all} valid depth points in the region (< {MIN_POINTS})"
                      f"{no_depth_hint(intr)}", n_all, truncated)
     if region == "mask":  # refuse a fruit whose pixels mostly lack depth (plausibility.MIN_DEPTH_COVERAGE)
         why = coverage_reason(n_all, int(sel.sum()))
         if why:
-            return _fail(method, region, why, n_all, truncated)
+            return _Refusal(why, n_all, truncated)
 
     if outlier_removal:
         keep_idx = remove_outliers(pts)
         pts, pu, pv = pts[keep_idx], pu[keep_idx], pv[keep_idx]
         if len(pts) < MIN_POINTS:
-            return _fail(method, region, f"{len(pts)} points after outlier removal (< {MIN_POINTS})", n_all,
+            return _Refusal(f"{len(pts)} points after outlier removal (< {MIN_POINTS})", n_all,
                          truncated)
     z_med = float(np.median(pts[:, 2]))
     if radius_prior is not None:
@@ -312,14 +354,56 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     keep = depth_consensus(pts[:, 2], max(0.004, 0.25 * r_est, 4.0 * sigma))
     pts, pu, pv = pts[keep], pu[keep], pv[keep]
     if len(pts) < MIN_POINTS:
-        return _fail(method, region, f"{len(pts)} points after the consensus filter (< {MIN_POINTS})", n_all,
+        return _Refusal(f"{len(pts)} points after the consensus filter (< {MIN_POINTS})", n_all,
                      truncated)
     z_cons = float(np.median(pts[:, 2]))
     if radius_prior is None and bbox is not None:
         r_est, _ = box_radius(bbox, z_cons, intr, shape)
     why = _implausible(frame, sel, region, mask, bbox, pu, pv, z_cons, r_est, radius_prior is None and bbox is not None)
     if why:
-        return _fail(method, region, why, n_all, truncated)
+        return _Refusal(why, n_all, truncated)
+    return _Prepared(pts, n_all, truncated, r_est, sigma, bbox, z_med)
+
+
+def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=None, method: str = "bbox-mean",
+                      region: str = "mask", radius_prior: float | None = None, seed: int = 0,
+                      prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
+                      loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
+                      ransac_iters: int = 500, radius_range: tuple[float, float] = TOMATO_RADIUS_M,
+                      max_points: int | None = None, cache: dict | None = None) -> PositionResult:
+    """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
+
+    region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
+    radius_prior: fruit radius (m) if known; else the box gives one (:func:`box_radius`) for the mean methods.
+    ransac_threshold_m: inlier band of sphere-ransac; default max(1 mm, 2.5 sigma) with sigma from
+        :func:`depth_noise_sigma` of the region.
+    residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
+    max_points: thin a larger region to about that many points by a fixed pixel stride (deterministic;
+        the fits cost grows with the points; default None keeps every point, as the noise floor assumes).
+    cache: a dict the caller keeps per fruit (same frame, mask and box): the method-independent part (points,
+        outlier removal, consensus, checks) then runs once per region, not once per method.
+    Returns ok=False with a reason (centre None), never NaN, for: an empty region; too few valid points; a mask
+    whose pixels mostly lack depth; a box whose depth cluster does not cover the box's centre or is not the
+    mask's surface; depth outside the camera's range; an apparent or fitted radius outside tomato sizes
+    (``radius_range``, default plausibility.TOMATO_RADIUS_M) or a fit disagreeing with the apparent size by
+    more than a factor 2; a fitted centre in front of the surface (tomatovision.estimators.plausibility).
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    if region not in REGIONS:
+        raise ValueError(f"region must be one of {REGIONS}, got {region!r}")
+    if residual not in ("ray", "normal"):
+        raise ValueError(f"residual must be 'ray' or 'normal', got {residual!r}")
+    key = (region, radius_prior, outlier_removal, max_points)
+    prep = cache.get(key) if cache is not None else None
+    if prep is None:
+        prep = _prepare(frame, mask, bbox, region, radius_prior, outlier_removal, max_points)
+        if cache is not None:
+            cache[key] = prep
+    if isinstance(prep, _Refusal):
+        return _fail(method, region, prep.reason, prep.n, prep.truncated)
+    pts, n_all, truncated, r_est, sigma = prep.pts, prep.n_all, prep.truncated, prep.r_est, prep.sigma
+    bbox, z_med = prep.bbox, prep.z_med
 
     extra = {"radius_box_m": r_est, "noise_sigma_m": sigma}
     if method in ("bbox-mean", "cap-mean"):

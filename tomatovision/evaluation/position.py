@@ -111,6 +111,7 @@ class PositionEvaluator(Evaluator):
                         "radius_label_m": lab.radius_m})
             row.update(self._floor(sample, fms, lab, noise, cam))
             crop = fruit_crop(frame, fm.bbox, grow=0.0, pad=2) if fm.matched else None
+            shared: dict = {}  # this fruit's points per region: prepared once, fitted by every method
             for m in self.methods:
                 for reg in self.regions:
                     k = combo(m, reg)
@@ -119,7 +120,7 @@ class PositionEvaluator(Evaluator):
                         self.worst[k].offer(1e9, lambda k=k: _gallery_item(sample, lab, None, None, None, k))
                         continue
                     r = estimate_position(crop.frame, mask=crop.cut(fm.mask), bbox=crop.box(fm.bbox), method=m,
-                                          region=reg, seed=self.seed, **self.estimator_kwargs)
+                                          region=reg, seed=self.seed, cache=shared, **self.estimator_kwargs)
                     row.update({f"{k}.ok": bool(r.ok), f"{k}.reason": r.reason})
                     if not r.ok:
                         self.worst[k].offer(1e9, lambda k=k, r=r: _gallery_item(sample, lab, fm, crop, r, k))
