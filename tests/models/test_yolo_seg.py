@@ -75,3 +75,27 @@ def test_offline_predict_and_train(tiny_dataset, tmp_path):
     assert run_record(tmp_path / "run-ft" / "model.pt")["train_time_s"] > 0
     stage = init_stage(rec["init_weights"])
     assert stage["init_weights"] is None and stage["command"] == "" and stage["dataset"] == str(ds.root)
+
+
+@needs_ultralytics
+def test_a_users_checkpoint_with_its_own_class_names_loads_with_a_class_map(tmp_path):
+    """Any ultralytics segmentation checkpoint: names that are not ours need --classes / classes=."""
+    import torch
+
+    from tomatovision.models import get
+    from tomatovision.models.weights import WeightsError
+
+    from tomatovision.models import weights as W
+
+    shipped = W.weights_dir() / W.default_entry("yolo-seg")["file"]
+    ck = torch.load(shipped, map_location="cpu", weights_only=False)  # an ultralytics checkpoint dict
+    ck["model"].names = {0: "tomato", 1: "stalk", 2: "stem"}  # as another group would have named them
+    path = tmp_path / "theirs.pt"
+    torch.save(ck, path)
+    with pytest.raises(WeightsError, match="are not ours"):
+        get("yolo-seg", weights=path, imgsz=64)
+    mine = get("yolo-seg", weights=path, imgsz=64, classes="tomato=fruit,stem=main_stem,stalk=-")
+    assert mine.labels == {0: "fruit", 2: "main_stem"} and mine.classes == ("fruit", "main_stem")
+    import numpy as np
+
+    assert all(i.class_name in ("fruit", "main_stem") for i in mine.predict(np.zeros((72, 96, 3), np.uint8)))
