@@ -146,3 +146,13 @@ def test_a_detectron2_style_boxes_file_scores_as_the_detector_itself(data, tmp_p
     mb = json.loads((tmp_path / "b" / "metrics.json").read_text())
     for k in ("bbox", "segm", "operating_point", "confusion"):
         assert ma[k] == mb[k], k
+
+
+def test_records_of_other_images_are_counted(data, preds, tmp_path):
+    recs = json.loads(preds.read_text())
+    recs.append({**recs[0], "image_id": 4242})  # an image that is not in the scored dataset
+    path = tmp_path / "extra.json"
+    path.write_text(json.dumps(recs))
+    (res,) = run([ApproachEvaluator(("ellipse",), n_resamples=100)], data, split="test", masks=str(path))
+    assert res.metrics["model"]["images_not_in_split"] == 1
+    assert res.metrics["model"]["records"] == len(recs)

@@ -180,4 +180,5 @@ class PredictionsFile(Model):
     def describe(self) -> dict:
         return {**super().describe(), "name": f"predictions:{self.path.name}", "file": str(self.path),
                 "records": self.n_records, "category_map": {str(k): v for k, v in sorted(self.mapping.items())},
-                "skipped_by_category": self.skipped}
+                "skipped_by_category": self.skipped,
+                "images_not_in_split": getattr(self, "foreign_images", None)}  # predictions of other images
