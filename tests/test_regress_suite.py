@@ -7,9 +7,10 @@ import pytest
 from click.testing import CliRunner
 
 from tomatovision.cli import main
-from tomatovision.data.cards import build_card, fingerprint_path
+from tomatovision.data.cards import fingerprint_path
 from tomatovision.data.fingerprint import verify
 from tomatovision.regress import read_suite, run_suite
+from tomatovision.synth.cards import build_card
 
 SUITES = Path(__file__).resolve().parents[1] / "eval" / "suites"
 SUITE = SUITES / "ci.toml"

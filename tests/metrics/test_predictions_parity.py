@@ -13,7 +13,7 @@ from pycocotools.cocoeval import COCOeval
 
 from tomatovision.cli import main
 from tomatovision.data import load
-from tomatovision.data.cards import build_card
+from tomatovision.synth.cards import build_card
 
 
 def test_predictions_json_scored_by_pycocotools_gives_the_cli_figures(tmp_path):

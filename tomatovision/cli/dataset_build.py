@@ -62,7 +62,8 @@ def _reference(card_or_dir: str, against: str | None) -> tuple[Path, Path | str,
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
 def build(card: str, force: bool, progress: bool) -> None:
     """Build a dataset card into the cache and verify it against the card's fingerprint."""
-    from ..data.cards import build_card, fingerprint_path, read_card
+    from ..data.cards import fingerprint_path, read_card
+    from ..synth.cards import build_card
     from ..data.provenance import verify_cached
 
     import warnings

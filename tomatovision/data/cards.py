@@ -1,5 +1,6 @@
 """Dataset cards (``datasets/*.yaml``): a generator recipe, its seed and splits, and the reference fingerprint
-(``datasets/<name>.fingerprint.json.gz``, tomatovision.data.fingerprint) a build is verified against."""
+(``datasets/<name>.fingerprint.json.gz``, tomatovision.data.fingerprint) a build is verified against. Reading
+only: building a card is tomatovision.synth.cards.build_card (data never imports synth)."""
 from __future__ import annotations
 
 import hashlib
@@ -96,18 +97,3 @@ def card_protocol(card: dict) -> dict:
     except (TypeError, ValueError) as e:
         raise DatasetError(Path(card["_path"]), "labels", str(e)) from None
 
-
-def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[Path, bool]:
-    """Generate a card's dataset into the cache (atomically); returns (path, whether it was built now)."""
-    from ..synth.generator import generate
-
-    card = read_card(name)
-    out = cache_dir() / card["name"]
-    if (out / ANNOTATIONS).is_file() and not force:
-        return out, False
-    gen = card["generator"]
-    generate(out, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
-             z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),
-             progress=progress, info={"card": card["name"]}, overwrite=True,
-             label_protocol=card_protocol(card))
-    return out, True

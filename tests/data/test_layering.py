@@ -1,0 +1,43 @@
+"""Dependencies point one way: the dataset layer (``tomatovision.data``) never imports the generator
+(``tomatovision.synth``), at module level or inside a function."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import tomatovision
+
+PKG = Path(tomatovision.__file__).resolve().parent
+
+
+def _imports(src: str, package: str) -> set[str]:
+    """Absolute names of every module the source imports (relative imports resolved against ``package``)."""
+    out = set()
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - node.level + 1]
+                mod = ".".join(base + ([node.module] if node.module else []))
+            else:
+                mod = node.module or ""
+            out.add(mod)
+            out.update(f"{mod}.{a.name}" for a in node.names)
+    return out
+
+
+def test_data_never_imports_synth():
+    offenders = []
+    for path in sorted((PKG / "data").rglob("*.py")):
+        rel = path.relative_to(PKG.parent).with_suffix("")
+        bad = sorted(m for m in _imports(path.read_text(), ".".join(rel.parts[:-1])) if m == "tomatovision.synth"
+                     or m.startswith("tomatovision.synth."))
+        offenders += [f"{path.relative_to(PKG.parent)}: {m}" for m in bad]
+    assert not offenders, "tomatovision.data imports tomatovision.synth:\n" + "\n".join(offenders)
+
+
+def test_the_import_check_sees_relative_imports():
+    assert "tomatovision.synth.generator" in _imports("from ..synth.generator import generate", "tomatovision.data")
+    assert "tomatovision.synth" in _imports("from .. import synth", "tomatovision.data")
+    assert "tomatovision.synth" in _imports("def f():\n    import tomatovision.synth\n", "tomatovision.data")
