@@ -3,7 +3,6 @@ whether the installed packages match it, and the CPU facts that move floating-po
 from __future__ import annotations
 
 import copy
-import hashlib
 import os
 import platform
 import re
@@ -11,7 +10,8 @@ from functools import lru_cache
 from importlib import metadata
 from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from .paths import REPO, file_sha256
+
 LOCK = REPO / "requirements" / "lock.txt"
 _PIN = re.compile(r"^([A-Za-z0-9][A-Za-z0-9._-]*)==([^\s;]+)")
 
@@ -36,7 +36,7 @@ def lock_record(path: Path = LOCK) -> dict:
     differs = [f"{n} {installed.get(n, 'missing')} (lock {v})" for n, v in sorted(pins.items())
                if installed.get(n) != v]
     return {"lock_file": str(path.relative_to(REPO) if path.is_relative_to(REPO) else path),
-            "lock_sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "matches_lock": not differs,
+            "lock_sha256": file_sha256(path), "matches_lock": not differs,
             "differs": differs}
 
 

@@ -15,9 +15,10 @@ import traceback
 from pathlib import Path
 
 from . import __version__
-from .data.cards import REPO, resolve
+from .data.cards import resolve
 from .data.provenance import provenance
 from .outputs import atomic_dir
+from .paths import REPO
 
 DEFAULT_CONFIG = REPO / "eval" / "configs" / "all.toml"
 STAGE_KEYS = ("models", "estimators", "control")

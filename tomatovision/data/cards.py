@@ -3,17 +3,16 @@
 only: building a card is tomatovision.synth.cards.build_card (data never imports synth)."""
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 from pathlib import Path
 
 import yaml
 
+from ..paths import REPO
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 
-REPO = Path(__file__).resolve().parents[2]
 CARDS_DIR = REPO / "datasets"
 
 
@@ -53,14 +52,6 @@ def read_card(name: str) -> dict:
 
 def built_path(name: str) -> Path:
     return cache_dir() / read_card(name)["name"]
-
-
-def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def resolve(arg: str | Path) -> Path:

@@ -8,7 +8,8 @@ import os
 import sys
 from pathlib import Path
 
-from .cards import cache_dir, card_path, fingerprint_path, sha256
+from ..paths import file_sha256 as sha256
+from .cards import cache_dir, card_path, fingerprint_path
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 

@@ -6,14 +6,14 @@ A manifest entry: ``name``, ``model`` (registry name), ``file`` (relative to ``w
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from pathlib import Path
 
+from ..paths import REPO
+from ..paths import file_sha256 as sha256  # noqa: F401  (W.sha256: the file digest)
 from .base import ModelError
 
-REPO = Path(__file__).resolve().parents[2]
 CHECKPOINT_FORMAT = "tomatovision-checkpoint/1"
 REQUIRED = ("name", "model", "file", "architecture", "classes", "input_size", "dataset", "command", "sha256",
             "metrics")
@@ -30,14 +30,6 @@ def weights_dir() -> Path:
 
 def manifest_path(root: Path | None = None) -> Path:
     return (root or weights_dir()) / "manifest.json"
-
-
-def sha256(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for chunk in iter(lambda: f.read(1 << 20), b""):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 def read_manifest(root: Path | None = None) -> list[dict]:

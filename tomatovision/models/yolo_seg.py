@@ -19,6 +19,7 @@ import numpy as np
 from ..frame import RGBDFrame
 from ..instances import CLASSES as ALL_CLASSES
 from ..instances import Instance, Instances
+from ..paths import REPO
 from . import weights as W
 from .base import Model, ModelError, as_rgb, map_classes
 
@@ -27,7 +28,6 @@ SIZES = ("n", "s", "m", "l", "x")
 INSTALL_HINT = ("yolo-seg needs the optional extra tomatovision[yolo] (ultralytics, AGPL-3.0): run 'make yolo', "
                 "or \".venv/bin/pip install -e '.[yolo]' && .venv/bin/pip install --no-deps ultralytics==8.4.190\" "
                 "(--no-deps keeps opencv-python-headless the only OpenCV)")
-REPO = Path(__file__).resolve().parents[2]
 FONTS = ("Arial.ttf", "Arial.Unicode.ttf")
 
 

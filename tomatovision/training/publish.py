@@ -7,10 +7,11 @@ import json
 import shutil
 from pathlib import Path
 
-from ..data.cards import resolve, sha256 as file_sha256
+from ..data.cards import resolve
 from ..metrics.model_eval import evaluate_model
 from ..models import get, model_class
 from ..models import weights as W
+from ..paths import REPO, file_sha256
 from .yolo_seg import TRAIN_META
 
 
@@ -79,7 +80,7 @@ def init_stage(path: str | None) -> dict | None:
     p = Path(path)
     if not p.is_file():
         return {"file": str(path), "sha256": None, "note": "file no longer present"}
-    stage: dict = {"file": str(path), "sha256": W.sha256(p)}
+    stage: dict = {"file": str(path), "sha256": file_sha256(p)}
     meta = run_record(p)
     if not meta:
         try:
@@ -120,7 +121,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     dst = wdir / f"{name}.pt"
     if src.resolve() != dst.resolve():
         shutil.copyfile(src, dst)
-    eval_dir = Path(eval_dir or W.REPO / ".cache" / "eval" / name)
+    eval_dir = Path(eval_dir or REPO / ".cache" / "eval" / name)
     m = get(model, weights=dst)
     val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress)
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
@@ -143,7 +144,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
                               "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
              "init_weights": init,
-             "command": command, "sha256": W.sha256(dst), "size_bytes": dst.stat().st_size,
+             "command": command, "sha256": file_sha256(dst), "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
              "train_time_s": train_time, "train_time_total_s": total_time(train_time, init),
              "metrics": {"test": summary(test), "val": summary(val)},
