@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
 
@@ -13,6 +14,20 @@ from .base import EvaluationResult, Evaluator
 from .matching import gt_masks, matched_masks
 from .pose import PoseEvaluator
 from .position import PositionEvaluator
+
+
+@dataclass
+class _Job:
+    """One run's work, shipped whole to each worker process: the frames, the evaluators and the mask source."""
+
+    ds: Dataset
+    records: list[dict]
+    evaluators: list[Evaluator]
+    model: object | None  # None: the ground-truth masks
+    source: str
+    score_threshold: float | None  # None with model None
+    clock: dict  # seconds per step, added to as frames are processed
+    progress: bool
 
 
 class MasksUnavailable(ValueError):
@@ -112,7 +127,7 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
             e.noise_scale = ctx.get("noise_scale", e.noise_scale)
     records = ds.images if limit is None else ds.images[: int(limit)]
     clock = {"decode_s": 0.0, "predict_match_s": 0.0, **{f"{e.task}_s": 0.0 for e in evaluators}}
-    job = (ds, records, evaluators, model, source, thr if model is not None else None, clock, progress)
+    job = _Job(ds, records, evaluators, model, source, thr if model is not None else None, clock, progress)
     if workers > 1 and len(records) > 1:
         evaluators, clock = _run_parallel(job, workers)
     else:
@@ -126,23 +141,24 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
     return results
 
 
-def _process(job, start: int, stop: int) -> None:
+def _process(job: _Job, start: int, stop: int) -> None:
     """Feed frames ``start:stop`` to the job's evaluators, adding the time of each step to the job's clock."""
-    ds, records, evaluators, model, source, thr, clock, progress = job
     from tqdm import tqdm
 
-    for rec in tqdm(records[start:stop], desc="evaluate", unit="frame", disable=not progress):
+    ds, model, clock = job.ds, job.model, job.clock
+    for rec in tqdm(job.records[start:stop], desc="evaluate", unit="frame", disable=not job.progress):
         t0 = time.perf_counter()
         sample = ds.sample(rec)
         t1 = time.perf_counter()
         if model is None:
             fms = gt_masks(sample.instances)
         else:
-            fms = matched_masks(sample.instances, model.predict(sample.frame), source=source, score_threshold=thr)
+            fms = matched_masks(sample.instances, model.predict(sample.frame), source=job.source,
+                                score_threshold=job.score_threshold)
         t2 = time.perf_counter()
         clock["decode_s"] += t1 - t0
         clock["predict_match_s"] += t2 - t1
-        for e in evaluators:
+        for e in job.evaluators:
             e.process(sample, fms)
             t3 = time.perf_counter()
             clock[f"{e.task}_s"] += t3 - t2
@@ -152,7 +168,7 @@ def _process(job, start: int, stop: int) -> None:
 _JOB = None  # the job of a worker process (set by _init_worker)
 
 
-def _init_worker(job) -> None:
+def _init_worker(job: _Job) -> None:
     global _JOB
     _JOB = job
 
@@ -160,21 +176,20 @@ def _init_worker(job) -> None:
 def _chunk(bounds: tuple[int, int]):
     from threadpoolctl import threadpool_limits
 
-    ds, records, evaluators, model, source, thr, clock, _ = _JOB
-    for e in evaluators:
+    for e in _JOB.evaluators:
         e.reset()
-    mine = {k: 0.0 for k in clock}
+    mine = replace(_JOB, clock={k: 0.0 for k in _JOB.clock}, progress=False)
     with threadpool_limits(1):
-        _process((ds, records, evaluators, model, source, thr, mine, False), *bounds)
-    return evaluators, mine
+        _process(mine, *bounds)
+    return mine.evaluators, mine.clock
 
 
-def _run_parallel(job, workers: int):
+def _run_parallel(job: _Job, workers: int):
     """Frames split in order into ``workers`` contiguous chunks, one process each; the evaluators' states are
     merged back in frame order, so the result is the serial one (timings add up the processes' work)."""
     from ..parallel import pool
 
-    n = len(job[1])
+    n = len(job.records)
     edges = [round(i * n / workers) for i in range(workers + 1)]
     with pool(workers, _init_worker, (job,)) as p:
         parts = p.map(_chunk, list(zip(edges[:-1], edges[1:])))
@@ -184,7 +199,7 @@ def _run_parallel(job, workers: int):
             e.merge(other)
         for k, v in c.items():
             clock[k] += v
-    for e, orig in zip(merged, job[2]):
+    for e, orig in zip(merged, job.evaluators):
         e.context = orig.context
     return merged, clock
 
