@@ -8,7 +8,7 @@ import pytest
 
 from tomatovision.data import load
 from tomatovision.evaluation import evaluate_position
-from tomatovision.evaluation.position import sphere_circle
+from tomatovision.geometry import sphere_circle
 from tomatovision.camera import CameraIntrinsics
 
 from . import small_dataset

@@ -12,6 +12,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..geometry import sphere_circle  # noqa: E402
 from ..labels import CATEGORIES  # noqa: E402
 from .report_table import MIN_N, n_label  # noqa: E402
 
@@ -266,8 +267,6 @@ def _position_hist(df, m: dict, path: Path) -> Path:
 
 
 def _position_tile(it: dict) -> tuple[np.ndarray | None, str]:
-    from .position import sphere_circle
-
     if "err_mm" in it:
         c = np.asarray(it["label_center"], float)
         los = 1000.0 * float(np.subtract(it["center"], c) @ c) / float(np.linalg.norm(c))

@@ -10,7 +10,6 @@ matched mask) is left out of the error statistics and counted in ``failure_rate`
 """
 from __future__ import annotations
 
-import math
 from collections import Counter
 from pathlib import Path
 
@@ -303,12 +302,3 @@ def _best(compare: dict) -> str | None:
     cand = [(v["common"]["median_mm"], k) for k, v in compare["methods"].items() if v["eligible"]]
     return min(cand)[1] if cand else None
 
-
-def sphere_circle(center, radius: float, intrinsics) -> tuple[tuple[float, float], float] | None:
-    """Image circle (centre px, radius px) approximating a sphere's outline (exact on the optical axis)."""
-    c = np.asarray(center, float)
-    d2 = float(c @ c) - radius * radius
-    if c[2] <= 0 or d2 <= 0:
-        return None
-    u, v = intrinsics.project(c)
-    return (float(u), float(v)), float(0.5 * (intrinsics.fx + intrinsics.fy) * radius / math.sqrt(d2))
