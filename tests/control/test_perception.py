@@ -8,7 +8,8 @@ import pytest
 
 from tomatovision.camera import CameraIntrinsics
 from tomatovision.control.perception import fast_measurement, frame_measurement
-from tomatovision.control.projection import outline, quadric_matrix, ray_depth
+from tomatovision.control.projection import outline, ray_depth
+from tomatovision.geometry import quadric_matrix
 from tomatovision.conventions import axis_from_phi_theta
 from tomatovision.frame import RGBDFrame
 from tomatovision.synth.noise import DepthNoiseModel

@@ -1,5 +1,6 @@
-"""Dependencies point one way: the dataset layer (``tomatovision.data``) never imports the generator
-(``tomatovision.synth``), at module level or inside a function."""
+"""Dependencies point one way, at module level or inside a function: the dataset layer (``tomatovision.data``)
+never imports the generator (``tomatovision.synth``), the estimators never import the control simulation, and
+``tomatovision.geometry`` imports nothing of tomatovision."""
 from __future__ import annotations
 
 import ast
@@ -27,14 +28,25 @@ def _imports(src: str, package: str) -> set[str]:
     return out
 
 
-def test_data_never_imports_synth():
-    offenders = []
-    for path in sorted((PKG / "data").rglob("*.py")):
+def _offenders(files, forbidden: str) -> list[str]:
+    out = []
+    for path in files:
         rel = path.relative_to(PKG.parent).with_suffix("")
-        bad = sorted(m for m in _imports(path.read_text(), ".".join(rel.parts[:-1])) if m == "tomatovision.synth"
-                     or m.startswith("tomatovision.synth."))
-        offenders += [f"{path.relative_to(PKG.parent)}: {m}" for m in bad]
+        bad = sorted(m for m in _imports(path.read_text(), ".".join(rel.parts[:-1]))
+                     if m == forbidden or m.startswith(forbidden + "."))
+        out += [f"{path.relative_to(PKG.parent)}: {m}" for m in bad]
+    return out
+
+
+def test_data_never_imports_synth():
+    offenders = _offenders(sorted((PKG / "data").rglob("*.py")), "tomatovision.synth")
     assert not offenders, "tomatovision.data imports tomatovision.synth:\n" + "\n".join(offenders)
+
+
+def test_estimators_never_import_control_and_geometry_imports_nothing_of_the_package():
+    offenders = _offenders(sorted((PKG / "estimators").rglob("*.py")), "tomatovision.control")
+    offenders += _offenders([PKG / "geometry.py"], "tomatovision")
+    assert not offenders, "imports against the layering:\n" + "\n".join(offenders)
 
 
 def test_the_import_check_sees_relative_imports():

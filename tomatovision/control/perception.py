@@ -24,8 +24,9 @@ import numpy as np
 
 from ..camera import CameraIntrinsics
 from ..conventions import phi_theta_from_axis, wrap_axial_deg
+from ..geometry import quadric_matrix
 from ..synth.noise import DepthNoiseModel
-from .projection import outline, quadric_matrix, ray_depth, sunflower, unit_circle
+from .projection import outline, ray_depth, sunflower, unit_circle
 
 MIN_AREA_PX = 12.0  # smaller silhouettes are not detected (the generator's annotation threshold)
 FAST_METHODS = ("bbox-mean", "cap-mean")

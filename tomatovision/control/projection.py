@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..camera import CameraIntrinsics
+from ..geometry import nearer_root
 
 GOLDEN = math.pi * (3.0 - math.sqrt(5.0))
 
@@ -48,11 +49,6 @@ def _kinv(intr: CameraIntrinsics) -> np.ndarray:
     if intr not in _KINV:
         _KINV[intr] = np.linalg.inv(intr.K)
     return _KINV[intr]
-
-
-def quadric_matrix(rotation: np.ndarray, semi_axes) -> np.ndarray:
-    """M of an ellipsoid with body axes ``rotation`` (columns) and ``semi_axes``."""
-    return rotation @ np.diag(1.0 / np.square(np.asarray(semi_axes, float))) @ rotation.T
 
 
 @dataclass
@@ -117,6 +113,5 @@ def ray_depth(uv: np.ndarray, center: np.ndarray, M: np.ndarray, intr: CameraInt
     a = (dM * d).sum(1)
     b = dM @ center
     cc = float(center @ M @ center - 1.0)
-    disc = b * b - a * cc
-    with np.errstate(invalid="ignore"):
-        return np.where(disc >= 0, (b - np.sqrt(np.maximum(disc, 0.0))) / a, np.nan)
+    t, met = nearer_root(a, b, cc)
+    return np.where(met, t, np.nan)

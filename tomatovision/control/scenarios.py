@@ -26,11 +26,12 @@ import numpy as np
 
 from ..camera import CameraIntrinsics
 from ..conventions import axis_from_phi_theta
+from ..geometry import quadric_matrix
 from ..synth import meshes
 from ..synth.scene import Fruit, Scene, sample_scene
 from .arm import home_camera_pose
 from .pbvs import rot_x, rot_z, transl
-from .projection import outline, quadric_matrix
+from .projection import outline
 from .sim import World
 
 SETS = ("growth-angle", "grasp")

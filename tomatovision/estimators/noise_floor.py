@@ -21,6 +21,7 @@ import numpy as np
 
 from ..camera import CameraIntrinsics
 from ..conventions import normalise_axis
+from ..geometry import nearer_root, quadric_matrix
 from ..labels import FruitLabel
 from ..synth.noise import DepthNoiseModel
 
@@ -71,8 +72,7 @@ def transverse_basis(axis) -> np.ndarray:
 
 def ellipsoid_quadric(semi_axes, axis) -> np.ndarray:
     """M with (p - c)^T M (p - c) = 1 on the ellipsoid (semi_axes[0] along ``axis``)."""
-    rot = transverse_basis(axis)
-    return rot @ np.diag(1.0 / np.square(np.asarray(semi_axes, float))) @ rot.T
+    return quadric_matrix(transverse_basis(axis), semi_axes)
 
 
 def ray_ellipsoid(center, semi_axes, axis, intrinsics: CameraIntrinsics) -> SurfaceHits:
@@ -83,9 +83,8 @@ def ray_ellipsoid(center, semi_axes, axis, intrinsics: CameraIntrinsics) -> Surf
     a = np.einsum("hwi,ij,hwj->hw", d, m, d)
     b = d @ (m @ c)
     cc = float(c @ m @ c - 1.0)
-    disc = b * b - a * cc
-    hit = disc >= 0
-    t = np.where(hit, (b - np.sqrt(np.where(hit, disc, 0.0))) / a, 0.0)
+    t, hit = nearer_root(a, b, cc)
+    t = np.where(hit, t, 0.0)
     hit &= t > 0
     z = np.where(hit, t, 0.0)
     n = ((z[..., None] * d) - c) @ m  # M symmetric
