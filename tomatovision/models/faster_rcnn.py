@@ -154,12 +154,7 @@ class FasterRCNN(TorchvisionModel):
             torch.manual_seed(seed)
             self.net = build(self.arch, score_min=score_min, **config)
         else:
-            W.verify(path, entry)
-            sd, meta = read_checkpoint(path)
-            found = infer_architecture(sd)
-            if arch is not None and arch_name(arch) != found:
-                raise W.WeightsError(f"{path}: holds a {found} network, not the requested {arch_name(arch)}")
-            self.arch = found
+            sd, meta = self._read(path, entry, arch, read_checkpoint, infer_architecture, arch_name)
             n_cls = _dim(sd, "roi_heads.box_predictor.cls_score.weight", path)
             if "classes" in meta:
                 W.check_classes(path, meta["classes"], CLASSES)

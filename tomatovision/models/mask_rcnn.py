@@ -100,15 +100,10 @@ class MaskRCNN(TorchvisionModel):
             torch.manual_seed(seed)
             self.net = build(self.arch, num_classes=len(CLASSES) + 1, score_min=score_min, **config)
         else:
-            W.verify(path, entry)
-            sd, meta = read_checkpoint(path)
-            found = infer_architecture(sd)
-            if arch is not None and arch_name(arch) != found:
-                raise W.WeightsError(f"{path}: holds a {found} network, not the requested {arch_name(arch)}")
-            self.arch = found
+            sd, meta = self._read(path, entry, arch, read_checkpoint, infer_architecture, arch_name)
             n_cls = int(sd["roi_heads.box_predictor.cls_score.weight"].shape[0])
             cfg = {**{k: meta[k] for k in DEFAULT_CONFIG if k in meta}, **config}
-            if found == "mobilenet_v3_large_fpn":
+            if self.arch == "mobilenet_v3_large_fpn":
                 cfg["fpn_channels"] = int(sd["backbone.fpn.inner_blocks.0.0.weight"].shape[0])
             if n_cls == COCO_NUM_CLASSES and not meta and classes is None:  # torchvision's COCO file: fine-tune
                 self.net = build(self.arch, num_classes=COCO_NUM_CLASSES, score_min=score_min, **cfg)

@@ -30,6 +30,17 @@ class TorchvisionModel(Model):
                                  f"({hint}) or pass weights=PATH")
         return path, entry
 
+    def _read(self, path: Path, entry: dict | None, arch: str | None, read, infer, arch_name) -> tuple[dict, dict]:
+        """(state dict, meta) of a verified checkpoint; sets ``self.arch`` to the architecture its keys show
+        (``infer``) and refuses one other than the requested ``arch``."""
+        W.verify(path, entry)
+        sd, meta = read(path)
+        found = infer(sd)
+        if arch is not None and arch_name(arch) != found:
+            raise W.WeightsError(f"{path}: holds a {found} network, not the requested {arch_name(arch)}")
+        self.arch = found
+        return sd, meta
+
     def _load(self, path: Path, sd: dict) -> None:
         try:
             self.net.load_state_dict(sd, strict=True)
