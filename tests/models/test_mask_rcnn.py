@@ -79,3 +79,20 @@ def test_map_classes():
                       ("tomato", "NAME=CLASS"), ("tomato=-", "keeps no class")):
         with pytest.raises(ModelError, match=msg):
             map_classes(names, spec)
+
+
+@pytest.mark.filterwarnings("ignore:.*matches no manifest entry")
+def test_estimator_cli_takes_a_models_checkpoint(trained, data, tmp_path):
+    from click.testing import CliRunner
+
+    from tomatovision.cli import main
+
+    r = CliRunner()
+    res = r.invoke(main, ["evaluate", "approach", "--data", str(data), "--split", "all", "--masks", "mask-rcnn",
+                          "--weights", str(trained), "--score-threshold", "0.05", "--out", str(tmp_path / "a"),
+                          "--no-plots", "--no-progress"])
+    assert res.exit_code == 0, res.output
+    assert "masks mask-rcnn" in res.output
+    bad = r.invoke(main, ["evaluate", "approach", "--data", str(data), "--weights", str(trained),
+                          "--out", str(tmp_path / "b")])
+    assert bad.exit_code == 2 and "--weights is for --masks MODEL" in bad.output

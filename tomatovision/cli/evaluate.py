@@ -21,6 +21,12 @@ def _store_classes(ctx, param, value):
     return value
 
 
+def _store_weights(ctx, param, value):
+    if value is not None:
+        ctx.meta["weights"] = value
+    return value
+
+
 def _common(f):
     """Options every evaluate command shares."""
     opts = [
@@ -34,6 +40,9 @@ def _common(f):
                      help="For --masks FILE.json: map the file's category ids or names to ours "
                           "(e.g. 0=fruit,1=peduncle or tomato=fruit,stem=main_stem; '-' drops one). "
                           "Default: the dataset's own category ids."),
+        click.option("--weights", default=None, expose_value=False, callback=_store_weights, metavar="PATH|NAME",
+                     help="For --masks MODEL: a checkpoint path or manifest name (default: the shipped one); "
+                          "--classes then maps a yolo-seg / mask-rcnn checkpoint's classes."),
         click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output folder."),
         click.option("--seed", default=0, show_default=True, help="Seed of the bootstrap and the estimators."),
         click.option("--resamples", default=2000, show_default=True, type=click.IntRange(100),
@@ -68,9 +77,14 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
 
     from ..evaluation.runner import is_predictions_file
 
-    classes = click.get_current_context().meta.get("classes")
-    if classes is not None and not is_predictions_file(masks):
-        raise click.UsageError("--classes maps a predictions file's categories: use it with --masks FILE.json")
+    meta = click.get_current_context().meta
+    classes, weights = meta.get("classes"), meta.get("weights")
+    if weights is not None and (masks == "gt" or is_predictions_file(masks)):
+        raise click.UsageError("--weights is for --masks MODEL (a model's checkpoint)")
+    if classes is not None and not is_predictions_file(masks) and (weights is None or masks not in (
+            "yolo-seg", "mask-rcnn")):
+        raise click.UsageError("--classes maps a predictions file's categories (--masks FILE.json) or a yolo-seg / "
+                               "mask-rcnn checkpoint's classes (--masks MODEL --weights PATH)")
     try:
         source = resolve(data)
     except DatasetError as e:
@@ -80,7 +94,8 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
         with atomic_dir(out, overwrite, inputs=inputs) as tmp:  # checked first; renamed into place when whole
             try:
                 (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
-                             progress=progress, score_threshold=score_threshold, classes=classes)
+                             progress=progress, score_threshold=score_threshold, classes=classes,
+                             weights=weights)
             except MasksUnavailable as e:
                 raise click.UsageError(str(e)) from None
             except DatasetError as e:

@@ -49,8 +49,9 @@ def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
     return sub, ctx
 
 
-def load_model(name: str):
-    """``tomatovision.models.get(name)``, imported lazily; MasksUnavailable with the reason otherwise."""
+def load_model(name: str, weights=None, classes=None):
+    """``tomatovision.models.get(name, weights, classes=...)``, imported lazily; MasksUnavailable with the reason
+    otherwise. ``weights``: a checkpoint path or manifest name; ``classes``: a yolo-seg / mask-rcnn class map."""
     try:
         from .. import models
     except ImportError as e:
@@ -60,7 +61,7 @@ def load_model(name: str):
     if get is None:
         raise MasksUnavailable(f"--masks {name!r}: tomatovision.models has no get(name) yet; use --masks gt")
     try:
-        return get(name)
+        return get(name, weights=weights, **({"classes": classes} if classes else {}))
     except Exception as e:  # unknown name, missing weights, optional dependency: all user-facing
         raise MasksUnavailable(f"--masks {name!r}: cannot load the model: {type(e).__name__}: {e}") from None
 
@@ -87,11 +88,12 @@ def is_predictions_file(masks) -> bool:
 
 def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
         progress: bool = False, score_threshold: float | None = None, workers: int = 1,
-        classes=None) -> list[EvaluationResult]:
+        classes=None, weights=None) -> list[EvaluationResult]:
     """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
 
     masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, a COCO results file
-    (``*.json``; ``classes`` maps its categories: tomatovision.models.predictions), or a model object with
+    (``*.json``; ``classes`` maps its categories: tomatovision.models.predictions), a model name with
+    ``weights`` (a checkpoint path; ``classes`` maps a yolo-seg / mask-rcnn checkpoint's), or a model object with
     ``predict(frame) -> Instances``; model predictions are matched to the ground truth (:mod:`.matching`) at
     ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
     workers: processes; the frames are split in order and the evaluators merged, so results equal a serial run.
@@ -112,7 +114,7 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
             model = predictions_model(masks, ds, classes, score_threshold)
             source = f"predictions:{Path(masks).name}"
         else:
-            model = load_model(masks) if isinstance(masks, str) else masks
+            model = load_model(masks, weights, classes) if isinstance(masks, str) else masks
             source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
         thr = score_threshold if score_threshold is not None else float(getattr(model, "score_threshold", 0.5))
         ctx["score_threshold"] = thr
