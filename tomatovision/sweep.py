@@ -29,7 +29,9 @@ def protocol(ee_radius_m: float = EE_RADIUS_M, sweep_length_m: float = SWEEP_LEN
 def protocol_of(info: dict | None) -> dict:
     """The label protocol a dataset records (``info.label_protocol``); datasets without one used the defaults."""
     rec = (info or {}).get("label_protocol") or {}
-    return protocol(float(rec.get("ee_radius_m", EE_RADIUS_M)), float(rec.get("sweep_length_m", SWEEP_LENGTH_M)))
+    if not isinstance(rec, dict):
+        raise ValueError(f"label protocol must be a mapping {{ee_radius_m, sweep_length_m}}, got {rec!r}")
+    return protocol(rec.get("ee_radius_m", EE_RADIUS_M), rec.get("sweep_length_m", SWEEP_LENGTH_M))
 
 
 def approach_directions(center) -> dict[str, np.ndarray]:

@@ -72,3 +72,11 @@ def test_the_dataset_label_protocol_reaches_sweep_3d(tiny_dataset, monkeypatch):
     ev = ApproachEvaluator(["sweep-3d"], label_protocol={"ee_radius_m": 0.05})
     assert ev.run_protocol() == {"ee_radius_m": 0.05, "sweep_length_m": 0.25}
     assert ApproachEvaluator(["sweep-3d"]).run_protocol() == {"ee_radius_m": 0.04, "sweep_length_m": 0.25}
+
+
+@pytest.mark.parametrize("bad", [{"ee_radius_m": "wide"}, {"ee_radius_m": 0.5}, [0.04, 0.25]])
+def test_a_bad_label_protocol_is_an_error_naming_the_field(tiny_dataset, tmp_path, bad):
+    root = _edit(tiny_dataset(), lambda d: d["info"].update(label_protocol=bad))
+    r = CliRunner().invoke(main, ["evaluate", "approach", "--data", str(root), "--split", "all", "--out",
+                                  str(tmp_path / "out"), "--no-plots", "--no-progress"])
+    assert r.exit_code == 1 and "info.label_protocol" in r.output and "annotations.json" in r.output, r.output

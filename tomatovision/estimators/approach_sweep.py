@@ -34,6 +34,7 @@ import numpy as np
 
 from .. import sweep
 from ..camera import CAMERA_MODELS, CameraIntrinsics
+from ..synth.noise import DepthNoiseModel
 from .approach import ApproachResult, hull_mask
 
 SQRT_HALF = math.sqrt(0.5)
@@ -48,10 +49,9 @@ def noise_sigma(z, intrinsics: CameraIntrinsics, noise_scale: float = 1.0):
     D435-like pair (50 mm baseline, 0.08 px) at its own focal length.
     """
     m = CAMERA_MODELS.get(intrinsics.model, GENERIC_NOISE)
-    if m.get("baseline_m", 0.0) <= 0.0 or m.get("subpixel_px", 0.0) <= 0.0:
-        return np.zeros_like(np.asarray(z, float))
-    z = np.asarray(z, float)
-    return noise_scale * z * z * m["subpixel_px"] / (intrinsics.fx * m["baseline_m"])
+    model = DepthNoiseModel(str(intrinsics.model), intrinsics.fx, m.get("baseline_m", 0.0),
+                            m.get("subpixel_px", 0.0) * noise_scale, 0.0, math.inf)  # the generator's formula
+    return model.sigma_z(z)
 
 
 @dataclass

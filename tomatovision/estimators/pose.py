@@ -37,19 +37,14 @@ import cv2
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..camera import CAMERA_MODELS, CameraIntrinsics
+from ..camera import CameraIntrinsics
 from ..conventions import normalise_axis, phi_theta_from_axis, wrap_axial_deg
+from .plausibility import camera_range
 
 THETA_MODES = ("metric", "eq7", "eq2-pixels", "spheroid", "conjugate")
 ENDPOINTS = ("refined", "paper")
 MIN_VALID_FRACTION = 0.5  # refuse a fruit whose mask has in-range depth on less than this share of its pixels
 MIN_VALID_PX = 20  # ... or on fewer pixels than this
-
-
-def depth_range(intrinsics: CameraIntrinsics) -> tuple[float, float] | None:
-    """(min_z, max_z) metres of the frame's camera model (``intrinsics.model`` in ``CAMERA_MODELS``), else None."""
-    m = CAMERA_MODELS.get(getattr(intrinsics, "model", None) or "")
-    return None if m is None else (float(m["min_z"]), float(m["max_z"]))
 
 
 def depth_refusal(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
@@ -58,7 +53,7 @@ def depth_refusal(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrins
     depth outside the camera model's range [min_z, max_z] (a reading there is not a measurement)."""
     n = int(mask.sum())
     has = mask & (depth > 0)
-    rng = depth_range(intrinsics)
+    rng = camera_range(intrinsics)
     ok = has if rng is None else has & (depth >= rng[0]) & (depth <= rng[1])
     n_ok = int(ok.sum())
     if n_ok >= max(min_valid_px, min_valid_fraction * n):
@@ -181,7 +176,7 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     if mask.ndim != 2 or dep.shape != mask.shape:
         return _fail(f"mask {mask.shape} and depth {dep.shape} must be the same 2-D shape", theta_mode)
     dep = np.where(np.isfinite(dep) & (dep > 0), dep, 0.0)
-    rng = depth_range(intrinsics)
+    rng = camera_range(intrinsics)
     contour, why = largest_contour(mask)
     if contour is None:
         return _fail(why, theta_mode)

@@ -8,7 +8,6 @@ matching predicted mask) counts as a wrong answer and in ``failure_rate``.
 """
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 
@@ -17,6 +16,7 @@ import pandas as pd
 
 from .. import sweep
 from ..data.errors import DatasetError
+from ..data.schema import ANNOTATIONS
 from ..estimators.approach import classify_approach
 from ..labels import CATEGORIES
 from . import paper
@@ -38,21 +38,6 @@ def _sweep_api():
     from ..estimators import approach_sweep
 
     return approach_sweep.classify_approach_sweep, approach_sweep.observe_stems
-
-
-def _dataset_doc(context: dict) -> tuple[str, dict | None]:
-    """(annotations file, its ``info`` and ``categories``) of the dataset the runner opened, or (name, None)."""
-    root = context.get("dataset_path")
-    if not root:
-        return "<samples given to process()>", None
-    from ..data.loader import ANNOTATIONS
-
-    path = Path(root) / ANNOTATIONS
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return str(path), None
-    return str(path), {"info": doc.get("info") or {}, "categories": doc.get("categories") or []}
 
 
 def available_methods() -> tuple[str, ...]:
@@ -107,30 +92,24 @@ class ApproachEvaluator(Evaluator):
         self.exclusions = Exclusions()
         self.worst = {m: WorstK(self.gallery_k) for m in self.methods}
         self.counts = Counter()  # frames with peduncle instances, labelled fruits seen
-        self._doc = None  # (annotations file, {info, categories} | None), read once per process
-
-    def _dataset(self) -> tuple[str, dict | None]:
-        if self._doc is None:
-            self._doc = _dataset_doc(self.context)
-        return self._doc
 
     def run_protocol(self) -> dict:
-        """The label protocol sweep-3d uses: the one given, else the dataset's (``sweep.protocol_of``)."""
+        """The label protocol sweep-3d uses: the one given, else the dataset's (the runner's context:
+        ``sweep.protocol_of(info)``), else the defaults (samples given to process() directly)."""
         if self.label_protocol is not None:
             return self.label_protocol
-        _, doc = self._dataset()
-        return sweep.protocol_of(doc["info"] if doc else None)
+        return self.context.get("label_protocol") or sweep.protocol()
 
     def _check_classes(self) -> None:
         """A dataset that declares no peduncle class cannot be scored: the rule's input does not exist."""
-        path, doc = self._dataset()
-        if doc is None:
-            return
-        names = {c.get("name") for c in doc["categories"] if isinstance(c, dict)}
-        missing = [n for n in ("peduncle",) if n not in names]
-        if missing:
-            raise DatasetError(path, "categories", f"evaluate approach needs the class {missing[0]!r} (the "
-                               f"approach rules' input); the dataset's classes are {sorted(n for n in names if n)}")
+        names = self.context.get("dataset_classes")
+        if names is not None and "peduncle" not in names:
+            raise DatasetError(self._annotations(), "categories", "evaluate approach needs the class 'peduncle' "
+                               f"(the approach rules' input); the dataset's classes are {sorted(names)}")
+
+    def _annotations(self):
+        root = self.context.get("dataset_path")
+        return Path(root) / ANNOTATIONS if root else Path("<samples given to process()>")
 
     def _classify(self, frame, crop, fm, ped_full, method, stem_points=None):
         if method == "sweep-3d":  # 3-D: the crop with shifted intrinsics gives the same centre and gaps
@@ -197,7 +176,7 @@ class ApproachEvaluator(Evaluator):
 
     def _check_scored(self) -> None:
         """Nothing to score is an input error, not "0 of 0 fruits": say which file and what is missing."""
-        path, _ = self._dataset()
+        path = self._annotations()
         if self.counts["frames"] and not self.counts["fruits_labelled"]:
             raise DatasetError(path, "annotations[].fruit_3d", f"none of the {self.counts['frames']} frames has "
                                "a fruit with a 3D label (fruit_3d with approach and category); evaluate approach "

@@ -6,6 +6,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
 
+from .. import sweep
 from ..data import Dataset, DatasetError, load
 from ..data.cards import resolve
 from ..data.provenance import provenance
@@ -43,9 +44,14 @@ def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
         ds, name = load(path, check_images=False), str(data)  # bad files still raise DatasetError on read
     sub = ds.split(split)
     info = ds.doc.get("info", {})
+    try:
+        label_protocol = sweep.protocol_of(info)
+    except ValueError as e:
+        raise DatasetError(ds.annotations_path, "info.label_protocol", str(e)) from None
     ctx = {"dataset": info.get("card") or name, "dataset_path": str(ds.root), "split": split or "all",
            "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0)),
-           "provenance": provenance(ds.root, name)}
+           "dataset_classes": sorted(set(ds.cat_names.values())),
+           "label_protocol": label_protocol, "provenance": provenance(ds.root, name)}
     return sub, ctx
 
 

@@ -19,6 +19,7 @@ import numpy as np
 from pycocotools import mask as mask_utils
 
 from ..data.errors import DatasetError
+from ..data.importers import segmentation_to_rle
 from ..instances import CLASSES, Instance, Instances, coco_rle, stored_rle
 from .base import Model
 
@@ -154,25 +155,8 @@ class PredictionsFile(Model):
         if seg is None:  # a box detection: its mask is the box, rasterised as faster-rcnn's own (frPyObjects)
             rle = mask_utils.frPyObjects(np.asarray([r["bbox"]], np.float64), h, w)[0]
             attrs["mask_from"] = "box"
-        elif isinstance(seg, dict):
-            if [int(t) for t in seg["size"]] != [h, w]:
-                raise DatasetError(self.path, f"[{i}].segmentation.size",
-                                   f"{seg['size']} is not the image's size [{h}, {w}] (image {r['image_id']})")
-            counts = seg["counts"]
-            if isinstance(counts, list):
-                rle = mask_utils.frPyObjects({"size": [h, w], "counts": counts}, h, w)
-            elif isinstance(counts, str):
-                rle = coco_rle({"size": [h, w], "counts": counts})
-            else:
-                raise DatasetError(self.path, f"[{i}].segmentation.counts", "must be a string or a list of runs")
-            try:
-                area = int(mask_utils.area(rle))
-            except Exception as e:  # corrupt compressed counts
-                raise DatasetError(self.path, f"[{i}].segmentation.counts", f"not a valid RLE: {e}") from None
-            if area > h * w:
-                raise DatasetError(self.path, f"[{i}].segmentation.counts", "runs exceed the image size")
-        else:
-            rle = mask_utils.merge(mask_utils.frPyObjects(seg, h, w))
+        else:  # RLE (string or list counts) or polygons, checked as the importers check them
+            rle = segmentation_to_rle(seg, h, w, self.path, f"[{i}].segmentation")
         rle = stored_rle(rle)
         bbox = tuple(float(b) for b in (r["bbox"] if r.get("bbox") is not None else mask_utils.toBbox(coco_rle(rle))))
         return Instance(r["_class"], rle, bbox, float(r["score"]), attributes=attrs)
