@@ -8,7 +8,7 @@ from tomatovision.estimators.noise_floor import noise_floor
 from tomatovision.estimators.pose import estimate_pose
 from tomatovision.estimators.position import estimate_position
 from tomatovision.evaluation.crop import crop_window, fruit_crop
-from tomatovision.evaluation.matching import gt_masks
+from tomatovision.matching import gt_masks
 from tomatovision.synth.noise import DepthNoiseModel
 
 from . import small_dataset
@@ -62,7 +62,7 @@ def test_approach_pose_position_and_noise_floor_are_unchanged_by_the_crop(fruits
 
 def test_sweep_3d_is_unchanged_by_the_crop(fruits):
     from tomatovision.evaluation.approach import SWEEP_OBSTACLES, _sweep_api
-    from tomatovision.evaluation.matching import gt_masks as masks_of
+    from tomatovision.matching import gt_masks as masks_of
 
     classify, stem_points = _sweep_api()
     for s, lab, fm, _ in fruits:

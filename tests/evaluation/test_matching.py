@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from tomatovision.evaluation import ApproachEvaluator, PositionEvaluator, greedy_match, mask_iou, matched_masks, run
-from tomatovision.evaluation.matching import gt_masks
+from tomatovision.matching import gt_masks
 from tomatovision.instances import Instance, Instances
 
 from . import small_dataset

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from tomatovision.metrics.confusion import confusion_matrix
-from tomatovision.metrics.matching import Matches, match_image
+from tomatovision.matching import Matches, match_image
 from tomatovision.metrics.precision_recall import (plot_pr, pr_curve, precision_recall, recall_by_attribute,
                                                    threshold_for_precision)
 

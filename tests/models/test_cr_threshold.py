@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tomatovision.instances import encode_mask
-from tomatovision.metrics.matching import iou_matrix
+from tomatovision.matching import iou_matrix
 from tomatovision.models import get
 
 RED, GREEN, BG = (200, 30, 30), (90, 160, 40), (60, 110, 50)

@@ -9,7 +9,7 @@ several of them from one pass over the frames.
 from .approach import ApproachEvaluation, ApproachEvaluator
 from .base import EvaluationResult, Evaluator
 from .bootstrap import Interval, bootstrap_ci, bootstrap_stats, mean_of_groups_ci
-from .matching import FrameMasks, greedy_match, gt_masks, mask_iou, matched_masks
+from ..matching import FrameMasks, greedy_match, gt_masks, mask_iou, matched_masks
 from .pose import PoseEvaluation, PoseEvaluator
 from .position import PositionEvaluation, PositionEvaluator
 from .runner import MasksUnavailable, evaluate_approach, evaluate_pose, evaluate_position, open_dataset, run

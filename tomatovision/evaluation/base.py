@@ -11,7 +11,6 @@ import heapq
 import json
 import math
 import re
-from abc import ABC, abstractmethod
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -20,10 +19,13 @@ from typing import Any, Callable
 import numpy as np
 import pandas as pd
 
+from .. import engine
+from ..data import DatasetError
 from ..data.sample import Sample
+from ..engine import Result, flatten, jsonable  # noqa: F401  (re-exported: older imports)
 from ..instances import Instances
 from ..labels import FruitLabel
-from .matching import FrameMasks, FruitMask, gt_masks, matched_masks
+from ..matching import FrameMasks, FruitMask, gt_masks, matched_masks
 
 
 def frame_masks(sample: Sample, predictions) -> FrameMasks:
@@ -96,49 +98,16 @@ def reason_counts(reasons) -> dict[str, int]:
     return dict(sorted(out.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
-def jsonable(x):
-    """Plain JSON types (numpy scalars, tuples); non-finite floats become None (metrics never hold NaN)."""
-    if isinstance(x, dict):
-        return {str(k): jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [jsonable(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return jsonable(x.tolist())
-    if isinstance(x, (np.bool_, bool)):
-        return bool(x)
-    if isinstance(x, (np.integer, int)):
-        return int(x)
-    if isinstance(x, (np.floating, float)):
-        return float(x) if math.isfinite(float(x)) else None
-    return x if x is None or isinstance(x, str) else str(x)  # paths and the like
-
-
-def flatten(d: dict, prefix: str = "") -> dict[str, float]:
-    """Scalar leaves of a nested dict as {"a/b/c": value} (lists and strings are left out)."""
-    out = {}
-    for k, v in d.items():
-        name = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(flatten(v, name + "/"))
-        elif isinstance(v, (bool, np.bool_)):
-            continue
-        elif isinstance(v, (int, float, np.integer, np.floating)):
-            out[name] = float(v)
-    return out
-
-
-class EvaluationResult(ABC):
-    """Per-fruit table (``per_fruit``, one row per scored fruit), nested ``metrics``, plots and a text table."""
-
-    task = ""
+class EvaluationResult(Result):
+    """An estimator task's result: per-fruit table (``per_fruit``, one row per scored fruit), nested
+    ``metrics``, plots and a text table."""
 
     def __init__(self, per_fruit: pd.DataFrame, metrics: dict, gallery: dict[str, list] | None = None,
                  extra_tables: dict[str, pd.DataFrame] | None = None):
+        super().__init__(metrics)
         self.per_fruit = per_fruit
-        self.metrics = jsonable(metrics)
         self.gallery = gallery or {}
         self.extra_tables = extra_tables or {}
-        self.timing: dict = {}  # wall-clock seconds per stage (set by the runner; written to timing.json)
 
     def __str__(self) -> str:
         from . import report_table
@@ -148,43 +117,41 @@ class EvaluationResult(ABC):
     def __repr__(self) -> str:
         return f"<{type(self).__name__} {self.task}: {len(self.per_fruit)} fruits>"
 
-    def flat(self) -> dict[str, dict[str, float]]:
-        """detectron2-style ``{task: {metric: value}}`` of the scalar metrics."""
-        return {self.task: flatten(self.metrics)}
-
-    @abstractmethod
-    def plot(self, out_dir: str | Path) -> list[Path]:
-        """Write this task's PNG figures to ``out_dir``; returns their paths."""
-
     def save(self, out_dir: str | Path, plots: bool = True) -> dict[str, Path]:
-        """Write metrics.json, per_fruit.csv (and any extra tables) and, unless ``plots`` is False, the PNGs."""
+        """metrics.json, report.txt, timing.json and the PNGs (Result.save), plus per_fruit.csv and any extra
+        tables."""
         out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        paths = {"metrics": out / "metrics.json", "per_fruit": out / "per_fruit.csv"}
-        paths["metrics"].write_text(json.dumps(self.metrics, indent=2, allow_nan=False) + "\n")
+        paths = super().save(out, plots)
+        paths["per_fruit"] = out / "per_fruit.csv"
         self.per_fruit.to_csv(paths["per_fruit"], index=False)
         for name, table in self.extra_tables.items():
             paths[name] = out / f"{name}.csv"
             table.to_csv(paths[name], index=False)
-        (out / "report.txt").write_text(str(self) + "\n")
-        paths["report"] = out / "report.txt"
-        if self.timing:
-            paths["timing"] = out / "timing.json"
-            paths["timing"].write_text(json.dumps(jsonable(self.timing), indent=2) + "\n")
-        if plots:
-            for p in self.plot(out):
-                paths[p.stem] = p
         return paths
 
 
-class Evaluator(ABC):
-    """reset() / process(sample, predictions) / evaluate() -> {task: {metric: value}} (detectron2's shape)."""
+class Evaluator(engine.Evaluator):
+    """An estimator evaluator: ``process(sample, predictions)`` scores the fruits of one frame (``predictions``:
+    None for the ground-truth masks, a model's ``Instances``, or prepared :class:`~.matching.FrameMasks`)."""
 
-    task = ""
+    counters = ("n_frames", "n_predictions", "n_unmatched_predictions")
+    needs_depth = False  # pose / position: every image must have a depth file
+    needs_3d = True  # the fruits carry 3-D labels (annotations[].fruit_3d)
 
-    def __init__(self) -> None:
-        self.context: dict = {}  # dataset, split, masks: set by the runner, copied into metrics.json
-        self.reset()
+    def bind(self, ds, model=None, score_threshold: float | None = None) -> None:
+        """Called by the runner before the first frame: check that ``ds`` can be scored (``model``: the mask
+        source, None for the ground truth)."""
+        self.check(ds)
+
+    def check(self, ds) -> None:
+        """Raise DatasetError (naming the file and field) when ``ds`` cannot be scored by this evaluator."""
+        if self.needs_depth and not ds.has_depth:
+            raise DatasetError(ds.annotations_path, "images[].depth_file", "pose and position need depth images; "
+                               "some images of this dataset have none")
+        if self.needs_3d and not any("fruit_3d" in a for r in ds.images for a in ds.anns.get(r["id"], [])):
+            raise DatasetError(ds.annotations_path, "annotations[].fruit_3d", "no fruit in this split has a 3D "
+                               "label; the estimator evaluations score against them (RGB-only datasets: evaluate "
+                               "segmentation|detection)")
 
     def _begin_frame(self, sample: Sample, predictions) -> FrameMasks:
         """Common per-frame bookkeeping: the scoring masks and the matching counts."""
@@ -196,26 +163,9 @@ class Evaluator(ABC):
         return fms
 
     def merge(self, other: "Evaluator") -> None:
-        """Fold in the state of an evaluator of the same kind that processed the *following* frames, so a
-        parallel run (frames split in order across processes) gives exactly the serial result."""
-        if type(other) is not type(self):
-            raise TypeError(f"cannot merge {type(other).__name__} into {type(self).__name__}")
-        self.n_frames += other.n_frames
-        self.n_predictions += other.n_predictions
-        self.n_unmatched_predictions += other.n_unmatched_predictions
-        self.source = other.source if other.n_frames else self.source
-        for name, value in vars(other).items():
-            mine = getattr(self, name, None)
-            if isinstance(value, list) and isinstance(mine, list):
-                mine.extend(value)
-            elif isinstance(value, Counter) and isinstance(mine, Counter):
-                mine.update(value)
-            elif hasattr(value, "merge") and type(value) is type(mine):
-                mine.merge(value)
-            elif isinstance(value, dict) and isinstance(mine, dict) and value and all(
-                    isinstance(v, WorstK) for v in value.values()):
-                for k, w in value.items():
-                    mine[k].merge(w)
+        source = other.source if other.n_frames else self.source
+        super().merge(other)
+        self.source = source
 
     def _reset_common(self) -> None:
         self.n_frames = 0
@@ -232,18 +182,3 @@ class Evaluator(ABC):
             head["matching"] = {"iou_threshold": 0.5, "predicted_fruits": self.n_predictions,
                                 "unmatched_predictions": self.n_unmatched_predictions}
         return head
-
-    @abstractmethod
-    def reset(self) -> None:
-        """Forget every processed frame."""
-
-    @abstractmethod
-    def process(self, sample: Sample, predictions=None) -> None:
-        """Score the fruits of one frame (``predictions``: None, Instances or FrameMasks)."""
-
-    @abstractmethod
-    def result(self) -> EvaluationResult:
-        """The full result of the frames processed so far."""
-
-    def evaluate(self) -> dict[str, dict[str, float]]:
-        return self.result().flat()

@@ -76,6 +76,7 @@ class PoseEvaluator(Evaluator):
     """phi / theta errors per theta_mode on the fruits the pose protocol scores."""
 
     task = "pose"
+    needs_depth = True
 
     def __init__(self, theta_modes=MODES, *, protocol: PoseProtocol | None = None, estimator_kwargs=None,
                  n_resamples: int = N_RESAMPLES, seed: int = 0, gallery_k: int = 12, use_peduncle: bool = True,

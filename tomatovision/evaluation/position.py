@@ -57,6 +57,7 @@ class PositionEvaluator(Evaluator):
     """
 
     task = "position"
+    needs_depth = True
 
     def __init__(self, methods=METHODS, regions=REGIONS, *, protocol: PositionProtocol | None = None,
                  camera: str | None = None, noise_scale: float = 1.0, noise_floor_samples: int = 20000,
@@ -76,6 +77,12 @@ class PositionEvaluator(Evaluator):
     @property
     def combos(self) -> list[str]:
         return [combo(m, r) for m in self.methods for r in self.regions]
+
+    def bind(self, ds, model=None, score_threshold=None) -> None:
+        """Check the dataset, then take its camera and noise scale (``info.camera`` / ``info.noise_scale``)."""
+        super().bind(ds, model, score_threshold)
+        self.camera = self.camera or self.context.get("camera")
+        self.noise_scale = self.context.get("noise_scale", self.noise_scale)
 
     def reset(self) -> None:
         self._reset_common()

@@ -2,7 +2,7 @@
 model evaluation that writes ``metrics.json`` + ``predictions.json`` (``model_eval``)."""
 from .coco import coco_evaluate, results_from_instances
 from .confusion import confusion_matrix
-from .matching import Matches, match_image
+from ..matching import Matches, match_image
 from .precision_recall import pr_curve, precision_recall, recall_by_attribute, threshold_for_precision
 
 __all__ = ["Matches", "coco_evaluate", "confusion_matrix", "match_image", "pr_curve", "precision_recall",

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .matching import iou_matrix
+from ..matching import iou_matrix
 
 BACKGROUND = "background"
 

@@ -5,18 +5,15 @@ from __future__ import annotations
 
 import json
 import statistics
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 
-from ..data import DatasetError, load
-from ..data.cards import resolve
-from ..data.provenance import provenance
+from ..data import DatasetError
+from ..engine import Evaluator, Result
 from .coco import coco_evaluate, results_from_instances
 from .confusion import confusion_matrix, plot_confusion
-from .matching import Matches, match_image
+from ..matching import Matches, match_image
 from .precision_recall import (confidence_curves, plot_confidence, plot_pr, pr_curve, precision_recall,
                                recall_by_attribute)
 
@@ -65,91 +62,194 @@ def _short(m: dict) -> dict:
     return {k: m[k] for k in ("AP", "AP50", "AP75")} | {"n_gt": m["n_gt"]}
 
 
+class CocoEvaluator(Evaluator):
+    """COCO scoring of a model (``process(sample, fms)`` with the frame's raw predictions in ``fms.predictions``):
+    box and mask AP, the operating point, confusion, PR and confidence curves, per-ripeness AP, latency.
+
+    task: "segmentation" (operating point on mask IoU) or "detection" (box IoU); threshold: the operating
+    score threshold (default: the runner's, i.e. the model's ``score_threshold``)."""
+
+    local_only = ("_gt",)  # the dataset's COCO dict: needed by result() only, never shipped to a worker
+
+    def __init__(self, task: str = "segmentation", threshold: float | None = None):
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
+        self.task, self.iou_type, self.threshold = task, TASKS[task], threshold
+        self.classes: list[str] = []
+        self._gt: dict | None = None
+        super().__init__()
+
+    def reset(self) -> None:
+        self.records: list[dict] = []
+        self.pairs: list = []
+        self.matches = Matches()
+        self.latency_s: list[float] = []
+        self.image_ids: list[int] = []
+        self.threads: list[int] = []
+        self.image_sizes: list[tuple[int, int]] = []
+
+    def bind(self, ds, model=None, score_threshold: float | None = None) -> None:
+        """The model's classes that are the dataset's categories, their ids, the operating threshold."""
+        if model is None:
+            raise ValueError("COCO scoring needs a model's predictions, not the ground-truth masks")
+        self.cat_ids = {name: cid for cid, name in ds.cat_names.items()}
+        self.classes = [c for c in model.classes if c in self.cat_ids]
+        if not self.classes:
+            raise DatasetError(ds.annotations_path, "categories", f"none of the model's classes "
+                               f"{list(model.classes)} is a category of the dataset {sorted(self.cat_ids)}")
+        self.names = {self.cat_ids[c]: c for c in self.classes}
+        self.model_name, self.model_info = model.name, model.describe()
+        self.device = str(getattr(model, "device", "cpu"))
+        self.threshold = float(self.threshold if self.threshold is not None else
+                               (score_threshold if score_threshold is not None else model.score_threshold))
+        self._gt = ds.coco_dict()
+
+    def process(self, sample, fms) -> None:
+        pred = fms.predictions
+        if pred is None:
+            raise ValueError("CocoEvaluator needs the frame's predictions (run it with a model as the mask source)")
+        recs = results_from_instances(sample.image_id, pred, {c: self.cat_ids[c] for c in self.classes})
+        self.records.extend(recs)
+        gts = [g for g in _gt_items(sample) if g["class_name"] in self.classes]
+        dts = _dt_items(recs, self.names)
+        self.pairs.append((gts, dts))
+        self.matches.extend(match_image(gts, dts, self.iou_type))
+        self.image_ids.append(sample.image_id)
+        self.latency_s.append(float(fms.latency_s))
+        self.threads.append(_threads())
+        self.image_sizes.append(tuple(int(x) for x in sample.frame.rgb.shape[:2]))
+
+    def result(self) -> "CocoResult":
+        classes, records, threshold, iou_type = self.classes, self.records, self.threshold, self.iou_type
+        cat_ids = self.cat_ids
+        eval_ids = [cat_ids[c] for c in classes]
+        keep = set(self.image_ids)
+        gt = dict(self._gt)
+        gt["images"] = [r for r in gt["images"] if r["id"] in keep]
+        gt["annotations"] = [a for a in gt["annotations"] if a["image_id"] in keep]
+        ctx = self.context
+        metrics: dict = {
+            "model": self.model_info, "task": self.task, "classes": classes,
+            "dataset": {"path": ctx.get("dataset_path"), "arg": ctx.get("dataset"), "split": ctx.get("split"),
+                        "n_images": len(self.image_ids), "category_ids": {c: cat_ids[c] for c in classes}},
+            "provenance": ctx.get("provenance"),
+        }
+        for t in ("bbox", "segm"):
+            metrics[t] = coco_evaluate(gt, records, t, cat_ids=eval_ids)
+        if "fruit" in classes and any((a.get("attributes") or {}).get("ripeness") for a in gt["annotations"]):
+            values = sorted({a["attributes"]["ripeness"] for a in gt["annotations"]
+                             if a["category_id"] == cat_ids["fruit"] and (a.get("attributes") or {}).get("ripeness")})
+            metrics["fruit_by_ripeness"] = {
+                v: {t: _short(coco_evaluate(_subset_gt(gt, cat_ids["fruit"], "ripeness", v), records, t,
+                                            cat_ids=[cat_ids["fruit"]])) for t in ("bbox", "segm")} for v in values}
+        matches = self.matches
+        op = {"threshold": threshold, "iou_type": iou_type, "iou_thr": 0.5,
+              "all": precision_recall(matches, threshold),
+              "per_class": {c: precision_recall(matches, threshold, c) for c in classes}}
+        if "fruit" in classes:
+            op["fruit_recall_by_ripeness"] = recall_by_attribute(matches, threshold, "ripeness")
+            op["fruit_recall_by_visibility"] = recall_by_attribute(matches, threshold, "visible")
+        metrics["operating_point"] = op
+        metrics["confusion"] = confusion_matrix(self.pairs, classes, iou_type, 0.5, threshold)
+        curves = {c: pr_curve(matches, c) for c in classes}
+        op["best_f1"] = {c: {k: v for k, v in confidence_curves(curves[c]).items() if k.startswith("best")}
+                         for c in classes}
+        metrics["latency_ms"] = latency_record(self.latency_s, self.device, self.threads, self.image_sizes,
+                                               self.model_info)
+        metrics["pr_curves"] = curves
+        return CocoResult(metrics, records, self.model_name)
+
+
+def _threads() -> int:
+    try:
+        import torch
+
+        return int(torch.get_num_threads())
+    except ImportError:  # pragma: no cover - torch is a dependency
+        return 1
+
+
+def latency_record(lat_s: list[float], device: str, threads: list[int], sizes: list[tuple[int, int]],
+                   model_info: dict) -> dict:
+    """Median / mean / p90 predict() time per image with what it depends on: device, threads, input size."""
+    if not lat_s:
+        return {"n": 0}
+    out = {"median": round(1e3 * statistics.median(lat_s), 2), "mean": round(1e3 * float(np.mean(lat_s)), 2),
+           "p90": round(1e3 * float(np.percentile(lat_s, 90)), 2), "n": len(lat_s), "device": device,
+           "threads": sorted(set(threads)) if len(set(threads)) > 1 else threads[0],
+           "image_hw": list(max(sizes)) if sizes else None, "input_size": model_info.get("imgsz")}
+    return out
+
+
+class CocoResult(Result):
+    """A model's COCO scoring: ``metrics`` (metrics.json), ``predictions`` (COCO results with the dataset's own
+    category ids), ``save()`` (both files and the plots), ``plot()``, ``__str__``."""
+
+    def __init__(self, metrics: dict, predictions: list[dict], model_name: str):
+        super().__init__(metrics)
+        self.task = self.metrics["task"]
+        self.predictions = predictions
+        self.model_name = model_name
+
+    def __str__(self) -> str:
+        lines = [f"{self.model_name} on {self.metrics['dataset'].get('arg')}/{self.metrics['dataset'].get('split')}"
+                 f" ({self.metrics['dataset']['n_images']} images)"]
+        for t in ("bbox", "segm"):
+            m = self.metrics[t]
+            lines.append(f"{t}: AP {_fmt(m['AP'])}  AP50 {_fmt(m['AP50'])}  AP75 {_fmt(m['AP75'])}")
+            for c, v in m["per_class"].items():
+                lines.append(f"  {c:<10} AP {_fmt(v['AP'])}  AP50 {_fmt(v['AP50'])}  (n_gt {v['n_gt']})")
+        op = self.metrics["operating_point"]
+        a = op["all"]
+        lines.append(f"operating point (score >= {op['threshold']:g}, {op['iou_type']} IoU 0.5): precision "
+                     f"{_fmt(a['precision'])} recall {_fmt(a['recall'])}")
+        lat = self.metrics["latency_ms"]
+        if lat.get("n"):
+            lines.append(f"latency: median {lat['median']} ms / image ({lat['device']}, {lat['threads']} threads, "
+                         f"image {lat['image_hw']}, n {lat['n']})")
+        return "\n".join(lines)
+
+    def plot(self, out_dir) -> list[Path]:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        m = self.metrics
+        curves, op, threshold = m["pr_curves"], m["operating_point"], m["operating_point"]["threshold"]
+        where = (f"{self.model_name} on {Path(str(m['dataset'].get('path'))).name}/{m['dataset'].get('split')} "
+                 f"({op['iou_type']}, IoU 0.5)")
+        plot_pr(curves, out / PR_PNG, where,
+                marks={f"operating point (score >= {threshold:g})": (op["all"]["recall"], op["all"]["precision"])})
+        plot_confidence(curves, out / CONF_PNG, where, threshold)
+        plot_confusion(m["confusion"], out / CONFUSION_PNG,
+                       f"{where}\nscore >= {threshold:g}; colour: share of the ground-truth row")
+        return [out / PR_PNG, out / CONF_PNG, out / CONFUSION_PNG]
+
+    def save(self, out_dir, plots: bool = True) -> dict[str, Path]:
+        """predictions.json, the plots and metrics.json (which lists the files)."""
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / PREDICTIONS).write_text(json.dumps(self.predictions))
+        files = {"predictions": PREDICTIONS}
+        if plots:
+            self.plot(out)
+            files.update({"pr_curves": PR_PNG, "confidence_curves": CONF_PNG, "confusion": CONFUSION_PNG})
+        self.metrics["files"] = files
+        return {**super().save(out, plots=False), **{k: out / v for k, v in files.items()}}
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
 def evaluate_model(model, data, split: str | None = "test", out: str | Path | None = None,
                    task: str = "segmentation", threshold: float | None = None, progress: bool = True,
-                   max_images: int | None = None, plots: bool = True) -> dict:
-    """Run ``model.predict`` on every image of ``split`` of ``data`` (DIR|CARD) and score it (see module doc)."""
-    from tqdm import tqdm
+                   max_images: int | None = None, plots: bool = True, workers: int = 1, engine: str = "local",
+                   address: str | None = None) -> dict:
+    """Run ``model.predict`` on every image of ``split`` of ``data`` (DIR|CARD) and score it (see module doc):
+    one :class:`CocoEvaluator` driven by the frame runner; writes its files to ``out``; returns the metrics."""
+    from ..engine.frames import run
 
-    if task not in TASKS:
-        raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
-    path = resolve(data)
-    ds = load(path)
-    if split not in (None, "all") and not any("split" in r for r in ds.images):
-        raise DatasetError(ds.annotations_path, "images[].split", f"the dataset has no splits; use --split all "
-                                                                   f"instead of {split!r}")
-    ds = ds.split(split)
-    cat_ids = {name: cid for cid, name in ds.cat_names.items()}
-    classes = [c for c in model.classes if c in cat_ids]
-    if not classes:
-        raise DatasetError(ds.annotations_path, "categories", f"none of the model's classes {list(model.classes)} "
-                                                              f"is a category of the dataset {sorted(cat_ids)}")
-    names = {cat_ids[c]: c for c in classes}
-    eval_ids = [cat_ids[c] for c in classes]
-    threshold = float(model.score_threshold if threshold is None else threshold)
-    iou_type = TASKS[task]
-    records, pairs, lat = [], [], []
-    matches = Matches()
-    images = ds.images[:max_images] if max_images else ds.images
-    for k, rec in enumerate(tqdm(images, desc=f"{model.name} on {split}", disable=not progress, file=sys.stderr)):
-        s = ds.sample(rec)
-        if k == 0:
-            model.predict(s.frame)  # warm-up, not timed
-        t0 = time.perf_counter()
-        pred = model.predict(s.frame)
-        lat.append(time.perf_counter() - t0)
-        recs = results_from_instances(s.image_id, pred, {c: cat_ids[c] for c in classes})
-        records.extend(recs)
-        gts = [g for g in _gt_items(s) if g["class_name"] in classes]
-        dts = _dt_items(recs, names)
-        pairs.append((gts, dts))
-        matches.extend(match_image(gts, dts, iou_type))
-    gt = ds.coco_dict()
-    gt["images"] = [r for r in gt["images"] if r["id"] in {i["id"] for i in images}]
-    gt["annotations"] = [a for a in gt["annotations"] if a["image_id"] in {i["id"] for i in images}]
-    metrics: dict = {
-        "model": model.describe(), "task": task, "classes": classes,
-        "dataset": {"path": str(path), "arg": str(data), "split": split, "n_images": len(images),
-                    "category_ids": {c: cat_ids[c] for c in classes}},
-        "provenance": provenance(path, str(data)),
-    }
-    for t in ("bbox", "segm"):
-        metrics[t] = coco_evaluate(gt, records, t, cat_ids=eval_ids)
-    if "fruit" in classes and any((a.get("attributes") or {}).get("ripeness") for a in gt["annotations"]):
-        values = sorted({a["attributes"]["ripeness"] for a in gt["annotations"]
-                         if a["category_id"] == cat_ids["fruit"] and (a.get("attributes") or {}).get("ripeness")})
-        metrics["fruit_by_ripeness"] = {
-            v: {t: _short(coco_evaluate(_subset_gt(gt, cat_ids["fruit"], "ripeness", v), records, t,
-                                        cat_ids=[cat_ids["fruit"]])) for t in ("bbox", "segm")} for v in values}
-    op = {"threshold": threshold, "iou_type": iou_type, "iou_thr": 0.5,
-          "all": precision_recall(matches, threshold),
-          "per_class": {c: precision_recall(matches, threshold, c) for c in classes}}
-    if "fruit" in classes:
-        op["fruit_recall_by_ripeness"] = recall_by_attribute(matches, threshold, "ripeness")
-        op["fruit_recall_by_visibility"] = recall_by_attribute(matches, threshold, "visible")
-    metrics["operating_point"] = op
-    metrics["confusion"] = confusion_matrix(pairs, classes, iou_type, 0.5, threshold)
-    curves = {c: pr_curve(matches, c) for c in classes}
-    op["best_f1"] = {c: {k: v for k, v in confidence_curves(curves[c]).items() if k.startswith("best")}
-                     for c in classes}
-    metrics["latency_ms"] = {"median": round(1e3 * statistics.median(lat), 2), "mean": round(1e3 * float(np.mean(lat)), 2),
-                             "p90": round(1e3 * float(np.percentile(lat, 90)), 2), "n": len(lat),
-                             "device": str(getattr(model, "device", "cpu"))}
+    (res,) = run([CocoEvaluator(task, threshold)], data, split=split, masks=model, limit=max_images,
+                 progress=progress, score_threshold=threshold, workers=workers, engine=engine, address=address)
     if out is not None:
-        out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / PREDICTIONS).write_text(json.dumps(records))
-        metrics["files"] = {"predictions": PREDICTIONS}
-        if plots:
-            where = f"{model.name} on {Path(str(path)).name}/{split} ({iou_type}, IoU 0.5)"
-            plot_pr(curves, out / PR_PNG, where,
-                    marks={f"operating point (score >= {threshold:g})": (op["all"]["recall"], op["all"]["precision"])})
-            plot_confidence(curves, out / CONF_PNG, where, threshold)
-            plot_confusion(metrics["confusion"], out / CONFUSION_PNG,
-                           f"{where}\nscore >= {threshold:g}; colour: share of the ground-truth row")
-            metrics["files"].update({"pr_curves": PR_PNG, "confidence_curves": CONF_PNG, "confusion": CONFUSION_PNG})
-        metrics["pr_curves"] = curves
-        (out / METRICS).write_text(json.dumps(metrics, indent=1))
-    else:
-        metrics["pr_curves"] = curves
-    return metrics
+        res.save(out, plots=plots)
+    return res.metrics

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .matching import Matches
+from ..matching import Matches
 
 
 def _ratio(a: int, b: int) -> float | None:

@@ -1,6 +1,6 @@
 """What the review page shows of each frame: its fruits, their labels, and (with predictions) matches and errors.
 
-Matching follows ``tomatovision.evaluation.matching``: per class the file predicts, predictions scoring at least
+Matching follows ``tomatovision.matching``: per class the file predicts, predictions scoring at least
 the operating threshold are taken in decreasing score order and each is matched to the unmatched ground-truth
 instance of highest mask IoU if that IoU is >= 0.5. A ground-truth instance of a predicted class left unmatched is
 a miss; a prediction left unmatched is a false positive. Classes the file never predicts are not scored.
@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from ..data.draw import ALPHA, CLASS_COLOURS, depth_colour, show_frame
-from ..evaluation.matching import IOU_THRESHOLD, greedy_match, mask_iou
+from ..matching import IOU_THRESHOLD, greedy_match, mask_iou
 from ..instances import Instance, decode_mask
 
 MATCHED_COLOUR = (40, 210, 60)  # RGB

@@ -1,9 +1,11 @@
-"""Which mask each ground-truth fruit is scored with: its own (``--masks gt``) or a model's matched instance.
+"""The one matcher: predictions to ground truth, greedy in decreasing score order, one-to-one (COCO's rule).
 
-Matching (``--masks MODEL``): predicted fruit instances scoring at least the model's operating threshold are
-taken in decreasing score order; each is matched to the still-unmatched ground-truth fruit of highest mask IoU
-if that IoU is >= 0.5 (greedy, one-to-one, as COCO's evaluation matches detections). IoUs come from
-pycocotools on the RLEs, so no mask is decoded to match. Every mask is decoded at most once per frame.
+:func:`greedy_match` is the rule on an IoU matrix; :func:`match_image` applies it per class to COCO-style dicts
+(precision / recall, PR curves, the confusion matrix; an *ignored* ground truth, ``iscrowd`` or ``ignore``, is a
+region: a prediction covering it, intersection over the prediction's area >= the threshold, is dropped, neither
+a hit nor a false positive); :func:`matched_masks` to the fruits of a frame (which mask each ground-truth fruit is
+scored with under ``--masks MODEL``). IoUs are pycocotools' ``maskUtils.iou`` on boxes or RLEs, so no mask is
+decoded to match; every mask is decoded at most once per frame (:class:`FrameMasks`).
 """
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pycocotools import mask as mask_utils
 
-from ..instances import Instance, Instances, coco_rle, decode_mask
+from .instances import Instance, Instances, coco_rle, decode_mask
 
 IOU_THRESHOLD = 0.5
 
@@ -22,29 +24,93 @@ def _rle(inst: Instance) -> dict:
 
 
 def mask_iou(pred: list[Instance], gt: list[Instance]) -> np.ndarray:
-    """(len(pred), len(gt)) mask IoU matrix (pycocotools, no crowd regions)."""
+    """(len(pred), len(gt)) mask IoU matrix of Instances (pycocotools, no crowd regions)."""
     if not pred or not gt:
         return np.zeros((len(pred), len(gt)))
     return np.asarray(mask_utils.iou([_rle(p) for p in pred], [_rle(g) for g in gt], [0] * len(gt)), float)
 
 
-def greedy_match(iou: np.ndarray, scores, threshold: float = IOU_THRESHOLD) -> list[tuple[int, int, float]]:
+def _regions(items: list[dict], iou_type: str):
+    if iou_type == "bbox":
+        return [list(map(float, it["bbox"])) for it in items]
+    return [coco_rle(it["segmentation"]) for it in items]
+
+
+def iou_matrix(dts: list[dict], gts: list[dict], iou_type: str = "bbox", crowd: list[bool] | None = None):
+    """(n_dt, n_gt) IoU of COCO-style dicts (for a crowd gt: intersection over the prediction's area)."""
+    if not dts or not gts:
+        return np.zeros((len(dts), len(gts)))
+    crowd = [False] * len(gts) if crowd is None else crowd
+    return np.asarray(mask_utils.iou(_regions(dts, iou_type), _regions(gts, iou_type), [int(c) for c in crowd]))
+
+
+def greedy_match(iou: np.ndarray, scores, threshold: float = IOU_THRESHOLD, ignore=None):
     """One-to-one matches (pred index, gt index, IoU): predictions by decreasing score (stable), each to the
-    unmatched ground truth of highest IoU, kept when that IoU >= ``threshold``."""
+    unmatched, not ignored ground truth of highest IoU (the first on ties), kept when that IoU >= ``threshold``.
+
+    With ``ignore`` (a bool per ground truth: crowd regions) returns ``(matches, dropped)``: ``dropped`` the
+    unmatched predictions that cover an ignored region (IoU >= threshold), neither hits nor false positives."""
     iou = np.asarray(iou, float)
     scores = np.asarray(scores, float)
     if iou.ndim != 2 or iou.shape[0] != len(scores):
         raise ValueError(f"iou {iou.shape} must be (len(scores)={len(scores)}, n_gt)")
-    free = np.ones(iou.shape[1], bool)
-    out = []
+    ign = np.zeros(iou.shape[1], bool) if ignore is None else np.asarray(ignore, bool)
+    free = ~ign
+    out, dropped = [], []
     for i in np.argsort(-scores, kind="stable"):
-        if not free.any():
-            break
         cand = np.where(free, iou[i], -1.0)
-        j = int(np.argmax(cand))
-        if cand[j] >= threshold:
+        j = int(np.argmax(cand)) if cand.size else 0
+        if cand.size and cand[j] >= threshold:
             free[j] = False
             out.append((int(i), j, float(cand[j])))
+        elif ign.any() and bool((iou[i][ign] >= threshold).any()):
+            dropped.append(int(i))
+    return out if ignore is None else (out, dropped)
+
+
+@dataclass
+class Matches:
+    """Per prediction: score, class, hit; per ground truth: class, best matching score (or None), attributes."""
+
+    dt_score: list[float] = field(default_factory=list)
+    dt_class: list[str] = field(default_factory=list)
+    dt_hit: list[bool] = field(default_factory=list)
+    gt_class: list[str] = field(default_factory=list)
+    gt_score: list[float | None] = field(default_factory=list)
+    gt_attrs: list[dict] = field(default_factory=list)
+
+    def extend(self, other: "Matches") -> None:
+        for k in self.__dataclass_fields__:
+            getattr(self, k).extend(getattr(other, k))
+
+    merge = extend  # the engine merges evaluator states with ``merge``
+
+
+def match_image(gts: list[dict], dts: list[dict], iou_type: str = "bbox", iou_thr: float = IOU_THRESHOLD) -> Matches:
+    """Match one image's predictions (dicts with ``class_name, score, bbox, segmentation``) to its ground
+    truth (``class_name, bbox, segmentation, iscrowd|ignore, attributes``), class by class (:func:`greedy_match`)."""
+    out = Matches()
+    for cls in sorted({d["class_name"] for d in dts} | {g["class_name"] for g in gts}):
+        g = [x for x in gts if x["class_name"] == cls]
+        d = [x for x in dts if x["class_name"] == cls]
+        ign = [bool(x.get("iscrowd") or x.get("ignore")) for x in g]
+        scores = [float(x["score"]) for x in d]
+        pairs, dropped = greedy_match(iou_matrix(d, g, iou_type, ign).reshape(len(d), len(g)), scores, iou_thr,
+                                      ignore=ign)
+        hit = {i: j for i, j, _ in pairs}
+        best = {j: scores[i] for i, j, _ in pairs}
+        skip = set(dropped)
+        for i in np.argsort(-np.asarray(scores, float), kind="stable"):
+            if int(i) in skip:
+                continue
+            out.dt_score.append(scores[i])
+            out.dt_class.append(cls)
+            out.dt_hit.append(int(i) in hit)
+        for j, x in enumerate(g):
+            if not ign[j]:
+                out.gt_class.append(cls)
+                out.gt_score.append(best.get(j))
+                out.gt_attrs.append(dict(x.get("attributes") or {}))
     return out
 
 
@@ -80,6 +146,8 @@ class FrameMasks:
     n_unmatched_predictions: int = 0
     _gt: dict[int, Instance] = field(default_factory=dict)
     _cache: dict = field(default_factory=dict)
+    predictions: Instances | None = None  # the model's raw predictions of the frame (None for gt)
+    latency_s: float | None = None  # the model's predict() time on this frame (after a warm-up call)
 
     def fruit(self, fruit_id: int) -> FruitMask:
         """The scoring mask of a ground-truth fruit (decoded on first use)."""

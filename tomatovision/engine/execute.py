@@ -1,0 +1,123 @@
+"""Drive a job's evaluators over its items: serially, in local worker processes, or as Ray tasks.
+
+The items (frames, control trials) are cut in order into contiguous chunks; each chunk is processed by a fresh
+copy of the job's evaluators and the copies are merged back in chunk order, so every engine and every chunking
+gives exactly the serial result (timings add up the workers' time).
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+ENGINES = ("local", "ray")
+
+
+class Job(ABC):
+    """A unit of work shipped whole to each worker: ``evaluators``, a ``clock`` (seconds per step) and the items.
+
+    Subclasses are dataclasses holding what a worker needs (dataset handle, model, trial config); ``run``
+    processes items ``start:stop`` into ``self.evaluators`` and ``self.clock``."""
+
+    evaluators: list
+    clock: dict
+    progress: bool
+
+    @abstractmethod
+    def __len__(self) -> int:
+        """Number of items."""
+
+    @abstractmethod
+    def run(self, start: int, stop: int) -> None:
+        """Process items ``start:stop``."""
+
+    def fresh(self) -> "Job":
+        """A copy for one chunk: reset evaluators (the same configuration), a zero clock, no progress bar."""
+        import copy
+
+        mine = copy.copy(self)
+        mine.evaluators = [copy.copy(e) for e in self.evaluators]  # reset() gives each its own state
+        for e in mine.evaluators:
+            e.reset()
+        mine.clock = {k: 0.0 for k in self.clock}
+        mine.progress = False
+        return mine
+
+
+def chunks(n: int, parts: int) -> list[tuple[int, int]]:
+    """``[0, n)`` cut in order into ``parts`` contiguous, near-equal, non-empty ranges."""
+    parts = max(1, min(int(parts), n))
+    edges = [round(i * n / parts) for i in range(parts + 1)]
+    return list(zip(edges[:-1], edges[1:]))
+
+
+def run_chunk(job: Job, bounds: tuple[int, int]):
+    """One chunk in a worker (one BLAS / OpenMP thread: the workers are the parallelism)."""
+    from threadpoolctl import threadpool_limits
+
+    mine = job.fresh()
+    with threadpool_limits(1):
+        mine.run(*bounds)
+    return mine.evaluators, mine.clock
+
+
+_JOB: Job | None = None  # the job of a local worker process
+
+
+def _init_worker(job: Job) -> None:
+    global _JOB
+    _JOB = job
+
+
+def _local_chunk(bounds):
+    return run_chunk(_JOB, bounds)
+
+
+@dataclass
+class EngineInfo:
+    """How a run was executed (recorded in timing.json)."""
+
+    engine: str
+    workers: int
+    chunks: int
+    address: str | None = None
+
+    def as_dict(self) -> dict:
+        return dict(vars(self))
+
+
+def execute(job: Job, *, workers: int = 1, engine: str = "local", address: str | None = None,
+            chunk_size: int | None = None):
+    """Run ``job`` and return ``(evaluators, clock, EngineInfo)``; the evaluators hold the merged state.
+
+    engine "local": ``workers`` forkserver processes, one chunk each (``workers`` 1: in this process).
+    engine "ray": chunks of ``chunk_size`` items (default: about four per CPU of the cluster) as Ray tasks on
+    the cluster at ``address`` (None: a local Ray with ``workers`` CPUs, or the one already initialised).
+    """
+    if engine not in ENGINES:
+        raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+    n = len(job)
+    if engine == "local" and (workers <= 1 or n <= 1):
+        job.run(0, n)
+        return job.evaluators, job.clock, EngineInfo("local", 1, 1)
+    if engine == "local":
+        from ..parallel import pool
+
+        bounds = chunks(n, workers)
+        with pool(workers, _init_worker, (job,)) as p:
+            parts = p.map(_local_chunk, bounds)
+        info = EngineInfo("local", workers, len(bounds))
+    else:
+        from .ray_engine import map_chunks
+
+        parts, info = map_chunks(job, n, workers=workers, address=address, chunk_size=chunk_size)
+    merged, clock = parts[0]
+    for evs, c in parts[1:]:
+        for e, other in zip(merged, evs):
+            e.merge(other)
+        for k, v in c.items():
+            clock[k] = clock.get(k, 0.0) + v
+    for e, orig in zip(merged, job.evaluators):
+        e.context = orig.context
+        for name in orig.local_only:
+            setattr(e, name, getattr(orig, name, None))
+    return merged, clock, info

@@ -1,0 +1,191 @@
+"""The frame runner: every frame of a dataset split decoded once, a model's predictions made once and matched once,
+and every evaluator fed (COCO scoring of the model, the estimators); driven by :func:`tomatovision.engine.execute`
+serially, in local processes or on Ray."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Iterable
+
+import numpy as np
+
+from .. import sweep
+from ..data import Dataset, DatasetError, load
+from ..data.cards import resolve
+from ..data.provenance import provenance
+from ..matching import gt_masks, matched_masks
+from .base import Evaluator, Result
+from .execute import Job, execute
+
+
+@dataclass
+class FrameJob(Job):
+    """One run's work, shipped whole to each worker: the frames, the evaluators and the mask source."""
+
+    ds: Dataset
+    records: list[dict]
+    evaluators: list[Evaluator]
+    model: object | None  # None: the ground-truth masks
+    source: str
+    score_threshold: float | None  # None with model None
+    clock: dict  # seconds per step, added to as frames are processed
+    progress: bool
+
+    def __len__(self) -> int:
+        return len(self.records)
+
+    def run(self, start: int, stop: int) -> None:
+        """Feed frames ``start:stop`` to the evaluators, adding the time of each step to the clock. A model
+        predicts once per frame; its raw predictions, latency and matched masks go to every evaluator."""
+        from tqdm import tqdm
+
+        ds, model, clock = self.ds, self.model, self.clock
+        warm = model is None
+        for rec in tqdm(self.records[start:stop], desc="evaluate", unit="frame", disable=not self.progress):
+            t0 = time.perf_counter()
+            sample = ds.sample(rec)
+            t1 = time.perf_counter()
+            if model is None:
+                fms = gt_masks(sample.instances)
+                t2 = time.perf_counter()
+            else:
+                if not warm:  # first call of this worker's model (lazy weights, allocators): on a blank frame
+                    model.predict(replace(sample.frame, rgb=np.zeros_like(sample.frame.rgb)))
+                    warm, t1 = True, time.perf_counter()
+                pred = model.predict(sample.frame)
+                tp = time.perf_counter()
+                fms = matched_masks(sample.instances, pred, source=self.source, score_threshold=self.score_threshold)
+                fms.predictions, fms.latency_s = pred, tp - t1
+                t2 = time.perf_counter()
+                clock["predict_s"] += tp - t1
+            clock["decode_s"] += t1 - t0
+            clock["predict_match_s"] += t2 - t1
+            for e in self.evaluators:
+                e.process(sample, fms)
+                t3 = time.perf_counter()
+                clock[f"{e.task}_s"] += t3 - t2
+                t2 = t3
+
+
+class MasksUnavailable(ValueError):
+    """``masks`` names a model that cannot be had (no model zoo yet, unknown name, failed load)."""
+
+
+def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
+    """A Dataset (or a folder / card name, resolved and loaded) cut to ``split``; and its context for reports."""
+    if isinstance(data, Dataset):
+        ds, name = data, str(data.root)
+    else:
+        path = resolve(data).resolve()  # absolute: the loader joins a relative root twice
+        ds, name = load(path, check_images=False), str(data)  # bad files still raise DatasetError on read
+    if split not in (None, "all") and not any("split" in r for r in ds.images):
+        raise DatasetError(ds.annotations_path, "images[].split", f"the dataset has no splits; use --split all "
+                                                                   f"instead of {split!r}")
+    sub = ds.split(split)
+    info = ds.doc.get("info", {})
+    try:
+        label_protocol = sweep.protocol_of(info)
+    except ValueError as e:
+        raise DatasetError(ds.annotations_path, "info.label_protocol", str(e)) from None
+    ctx = {"dataset": info.get("card") or name, "dataset_path": str(ds.root), "split": split or "all",
+           "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0)),
+           "dataset_classes": sorted(set(ds.cat_names.values())),
+           "label_protocol": label_protocol, "provenance": provenance(ds.root, name)}
+    return sub, ctx
+
+
+def load_model(name: str, weights=None, classes=None):
+    """``tomatovision.models.get(name, weights, classes=...)``, imported lazily; MasksUnavailable with the reason
+    otherwise. ``weights``: a checkpoint path or manifest name; ``classes``: a yolo-seg / mask-rcnn class map."""
+    try:
+        from .. import models
+    except ImportError as e:
+        raise MasksUnavailable(f"--masks {name!r}: the model zoo (tomatovision.models) is not available ({e}); "
+                               "use --masks gt") from None
+    get = getattr(models, "get", None)
+    if get is None:
+        raise MasksUnavailable(f"--masks {name!r}: tomatovision.models has no get(name) yet; use --masks gt")
+    try:
+        return get(name, weights=weights, **({"classes": classes} if classes else {}))
+    except Exception as e:  # unknown name, missing weights, optional dependency: all user-facing
+        raise MasksUnavailable(f"--masks {name!r}: cannot load the model: {type(e).__name__}: {e}") from None
+
+
+def predictions_model(path, ds: Dataset, classes=None, score_threshold: float | None = None):
+    """A COCO results file (``--masks FILE.json``) as a model over ``ds``; its image ids must be the dataset's."""
+    from ..models.predictions import PredictionsFile, parse_classes
+
+    if isinstance(classes, str):
+        classes = parse_classes(classes)
+    m = PredictionsFile(path, ds.cat_names, classes, score_threshold)
+    known = {int(r["id"]) for r in ds.images}
+    unknown = sorted(m.image_ids() - known)
+    if unknown and not (m.image_ids() & known):
+        raise DatasetError(Path(path), "image_id", f"no prediction names an image of this dataset/split "
+                           f"(e.g. {unknown[:5]}; the dataset's ids are {min(known)}..{max(known)})")
+    m.foreign_images = len(unknown)  # other splits' images: not scored
+    return m
+
+
+def is_predictions_file(masks) -> bool:
+    return isinstance(masks, (str, Path)) and str(masks).lower().endswith(".json")
+
+
+def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
+        progress: bool = False, score_threshold: float | None = None, workers: int = 1,
+        classes=None, weights=None, engine: str = "local", address: str | None = None,
+        chunk_size: int | None = None) -> list[Result]:
+    """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
+
+    masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, a COCO results file
+    (``*.json``; ``classes`` maps its categories: tomatovision.models.predictions), a model name with
+    ``weights`` (a checkpoint path; ``classes`` maps a yolo-seg / mask-rcnn checkpoint's), or a model object with
+    ``predict(frame) -> Instances``; model predictions are matched to the ground truth (:mod:`.matching`) at
+    ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
+    workers: processes; the frames are split in order and the evaluators merged, so results equal a serial run.
+    engine: "local" (processes) or "ray" (tasks on the cluster at ``address``; None: a local Ray), same results.
+    Each evaluator's ``bind(ds, model, score_threshold)`` checks first that it can score the dataset.
+    """
+    evaluators = list(evaluators)
+    ds, ctx = open_dataset(data, split)
+    model, source = None, "gt"
+    if not (isinstance(masks, str) and masks == "gt"):
+        if is_predictions_file(masks):
+            model = predictions_model(masks, ds, classes, score_threshold)
+            source = f"predictions:{Path(masks).name}"
+        else:
+            model = load_model(masks, weights, classes) if isinstance(masks, str) else masks
+            source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
+        thr = score_threshold if score_threshold is not None else float(getattr(model, "score_threshold", 0.5))
+        ctx["score_threshold"] = thr
+        describe = getattr(model, "describe", None)
+        if callable(describe):
+            ctx["model"] = describe()
+    for e in evaluators:
+        e.reset()
+        e.context = dict(ctx)
+        e.bind(ds, model, thr if model is not None else None)
+    records = ds.images if limit is None else ds.images[: int(limit)]
+    clock = {"decode_s": 0.0, "predict_s": 0.0, "predict_match_s": 0.0, **{f"{e.task}_s": 0.0 for e in evaluators}}
+    job = FrameJob(ds, records, evaluators, model, source, thr if model is not None else None, clock, progress)
+    evaluators, clock, how = execute(job, workers=workers, engine=engine, address=address, chunk_size=chunk_size)
+    results = []
+    for e in evaluators:
+        t0 = time.perf_counter()
+        res = e.result()
+        res.timing = {**_timing(clock, e.task, len(records), time.perf_counter() - t0), "engine": how.as_dict()}
+        results.append(res)
+    return results
+
+
+def _timing(clock: dict, task: str, n_frames: int, summary_s: float) -> dict:
+    """Seconds per stage and per frame; ``estimator_vs_decode`` = this task's processing time / PNG decoding."""
+    n = max(n_frames, 1)
+    out = {"frames": n_frames, **{k: round(v, 4) for k, v in clock.items()}, "summary_s": round(summary_s, 4),
+           "decode_ms_per_frame": round(1000 * clock["decode_s"] / n, 3),
+           "estimators_ms_per_frame": round(1000 * clock[f"{task}_s"] / n, 3)}
+    out["estimator_vs_decode"] = round(clock[f"{task}_s"] / clock["decode_s"], 3) if clock["decode_s"] > 0 else None
+    return out
+
+

@@ -1,0 +1,65 @@
+"""Ray as the engine (``--engine ray [--address ADDR]``): the job is put once in Ray's object store and each chunk
+of items is one task; the chunks' evaluator states come back and are merged in order (engine.execute).
+
+Ray is an optional extra (``pip install 'tomatovision[ray]'``). What a task receives: a reference to the job
+(the dataset's index, the evaluators' configuration, the model and its weights, or the trial config) and its
+item range; frames are read by each task from the dataset's path, so on a cluster that path must be on storage
+every node sees (docs/scale.md).
+"""
+from __future__ import annotations
+
+import math
+
+
+def _ray():
+    try:
+        import ray
+    except ImportError:
+        raise RuntimeError("--engine ray needs Ray: pip install 'tomatovision[ray]' (or use --engine local)") from None
+    return ray
+
+
+def connect(address: str | None = None, workers: int = 1) -> bool:
+    """Initialise Ray unless it already is: ``address`` ("auto", "ray://host:10001", "host:6379") joins a cluster,
+    None starts a local one with ``workers`` CPUs. Returns whether this call started it (and should stop it)."""
+    ray = _ray()
+    if ray.is_initialized():
+        return False
+    kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
+    if address:
+        ray.init(address=address, **kw)
+    else:
+        ray.init(num_cpus=max(1, int(workers)), **kw)
+    return True
+
+
+def map_chunks(job, n: int, *, workers: int = 1, address: str | None = None, chunk_size: int | None = None):
+    """Run ``job``'s items as Ray tasks; returns the per-chunk ``(evaluators, clock)`` in item order and the
+    EngineInfo."""
+    from tqdm import tqdm
+
+    from .execute import EngineInfo, chunks, run_chunk
+
+    ray = _ray()
+    started = connect(address, workers)
+    try:
+        cpus = int(ray.cluster_resources().get("CPU", 1))
+        size = int(chunk_size) if chunk_size else max(1, math.ceil(n / (4 * cpus)))
+        bounds = chunks(n, math.ceil(n / size))
+        task = ray.remote(num_cpus=1, max_retries=2)(run_chunk)
+        ref = ray.put(job)
+        futures = [task.remote(ref, b) for b in bounds]
+        index = {f: i for i, f in enumerate(futures)}
+        parts: list = [None] * len(futures)
+        pending = list(futures)
+        with tqdm(total=n, desc="ray", unit="item", disable=not getattr(job, "progress", False)) as bar:
+            while pending:
+                done, pending = ray.wait(pending, num_returns=1)
+                for f in done:
+                    i = index[f]
+                    parts[i] = ray.get(f)
+                    bar.update(bounds[i][1] - bounds[i][0])
+        return parts, EngineInfo("ray", cpus, len(bounds), address)
+    finally:
+        if started:
+            ray.shutdown()
