@@ -56,10 +56,10 @@ def bench_estimators(card: str = "tomato-synth-v1") -> list[dict]:
     from .evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator, run
     from .pipeline import load_config
 
-    est = load_config()["estimators"]
-    evs = [ApproachEvaluator(tuple(est["approach"]["methods"]), n_resamples=100),
-           PoseEvaluator(tuple(est["pose"]["theta_modes"]), n_resamples=100),
-           PositionEvaluator(tuple(est["position"]["methods"]), tuple(est["position"]["regions"]), n_resamples=100)]
+    est = load_config().estimators
+    evs = [ApproachEvaluator(tuple(est.approach.methods), n_resamples=100),
+           PoseEvaluator(tuple(est.pose.theta_modes), n_resamples=100),
+           PositionEvaluator(tuple(est.position.methods), tuple(est.position.regions), n_resamples=100)]
     rows = []
     t = time.perf_counter()
     results = run(evs, card, split="test")

@@ -12,12 +12,16 @@ import sys
 import time
 import tomllib
 import traceback
+from contextlib import contextmanager
 from pathlib import Path
+
+from pydantic import ValidationError
 
 from . import __version__
 from .data.cards import resolve
 from .data.provenance import provenance
 from .outputs import atomic_dir
+from .config import RunConfig, validation_message
 from .paths import REPO
 
 DEFAULT_CONFIG = REPO / "eval" / "configs" / "all.toml"
@@ -49,112 +53,167 @@ def read_document(path: str | Path, what: str, error: type[ConfigError] = Config
         raise error(path, "<toml>" if toml else "<json>", "nested too deeply") from None
 
 
-def load_config(path: str | Path | None = None) -> dict:
-    """A run config (TOML); unknown top-level keys are an error, missing ones take the default config's."""
+def load_config(path: str | Path | None = None) -> RunConfig:
+    """A run config (TOML) as a validated :class:`~tomatovision.config.RunConfig`: unknown keys (at any level)
+    and unknown names are ConfigErrors naming the file and field; missing top-level keys take the default
+    config's (eval/configs/all.toml)."""
     base = tomllib.loads(DEFAULT_CONFIG.read_text())
-    if path is None:
-        base["_path"] = str(DEFAULT_CONFIG)
-        return base
-    path = Path(path)
-    user = read_document(path, "config file")
-    unknown = sorted(set(user) - set(base))
+    path = DEFAULT_CONFIG if path is None else Path(path)
+    user = base if path == DEFAULT_CONFIG else read_document(path, "config file")
+    unknown = sorted(set(user) - set(RunConfig.model_fields))
     if unknown:
-        raise ConfigError(path, unknown[0], f"unknown key; known: {sorted(base)}")
-    cfg = {**base, **user}
-    cfg["_path"] = str(path)
+        raise ConfigError(path, unknown[0], f"unknown key; known: {sorted(RunConfig.model_fields)}")
+    cfg = config_from({**base, **user}, path)
+    cfg._path = str(path)
     return cfg
+
+
+def config_from(doc: dict, path: str | Path = "<config>", error: type[ConfigError] = ConfigError) -> RunConfig:
+    """``doc`` validated as a RunConfig; ``error(path, field, message)`` otherwise."""
+    try:
+        return RunConfig.model_validate(doc)
+    except ValidationError as e:
+        field, msg = validation_message(e)
+        raise error(path, field, msg) from None
 
 
 # ---- stages ----------------------------------------------------------------------------------------------------
 
-def stage_models(cfg: dict, data: Path, out: Path, progress: bool) -> dict:
-    """COCO box / mask metrics of each configured model (task -> model -> metrics, or {"skipped": reason})."""
-    from .metrics.model_eval import evaluate_model
-    from .models import get, info
-
-    res: dict = {}
-    for task, names in cfg.get("models", {}).items():
-        for name in names:
-            status = info(name)["status"]
-            if status != "ready":
-                res.setdefault(task, {})[name] = {"skipped": status}
-                continue
-            m = evaluate_model(get(name), data, cfg["split"], out=out / f"{task}-{name}", task=task,
-                               progress=progress)
-            res.setdefault(task, {})[name] = m
-    return res
-
-
-def _mask_sources(cfg: dict) -> list[str]:
+def _ready(name: str) -> str | None:
+    """None when the model can run, else why not (missing weights or extra)."""
     from .models import info
 
+    status = info(name)["status"]
+    return None if status == "ready" else status
+
+
+def mask_sources(cfg: RunConfig) -> list[str]:
+    """Every mask source of the run in order: gt (for the estimators), then each model of either stage."""
     out = []
-    for m in cfg.get("estimators", {}).get("masks", ["gt"]):
-        if m == "gt" or info(m)["status"] == "ready":
-            out.append(m)
+    if cfg.estimators and "gt" in cfg.estimators.masks:
+        out.append("gt")
+    names = [*(cfg.estimators.masks if cfg.estimators else []),
+             *((cfg.models.segmentation + cfg.models.detection) if cfg.models else [])]
+    for n in names:
+        if n != "gt" and n not in out:
+            out.append(n)
     return out
 
 
-def stage_estimators(cfg: dict, data: Path, out: Path, progress: bool) -> dict:
-    """Approach, pose and position per mask source (ground truth, then each ready model)."""
-    from .evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator, run
+def _evaluators(cfg: RunConfig, source: str) -> tuple[list, list, bool]:
+    """The evaluators of one pass over the frames with ``source``'s masks: (COCO tasks, evaluators, estimators)."""
+    from .evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator
+    from .metrics.model_eval import CocoEvaluator
 
-    est = cfg.get("estimators", {})
-    kw = dict(seed=int(cfg.get("seed", 0)), n_resamples=int(cfg.get("resamples", 1000)))
+    tasks = [t for t in ("segmentation", "detection") if cfg.models and source in getattr(cfg.models, t)]
+    evs: list = [CocoEvaluator(t) for t in tasks]
+    est = cfg.estimators
+    with_estimators = bool(est and source in est.masks)
+    if with_estimators:
+        kw = dict(seed=cfg.seed, n_resamples=cfg.resamples)
+        evs += [ApproachEvaluator(tuple(est.approach.methods), **kw), PoseEvaluator(tuple(est.pose.theta_modes), **kw),
+                PositionEvaluator(tuple(est.position.methods), tuple(est.position.regions), **kw)]
+    return tasks, evs, with_estimators
+
+
+def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: dict) -> dict:
+    """The models and estimators stages in one pass over the frames per mask source: a model predicts once per
+    frame, and its predictions feed its COCO scoring and the estimators. Returns {"models": ..., "estimators":
+    ...}; a failed pass is recorded in ``errors`` under the stages it served, the other passes still run."""
+    from .evaluation import run
+    from .models import get
+
     res: dict = {}
-    for masks in _mask_sources(cfg):
-        evs = [ApproachEvaluator(tuple(est.get("approach", {}).get("methods", ("ellipse", "sweep-3d"))), **kw),
-               PoseEvaluator(tuple(est.get("pose", {}).get("theta_modes", ("metric", "conjugate"))), **kw),
-               PositionEvaluator(tuple(est.get("position", {}).get("methods", ("bbox-mean", "cap-mean"))),
-                                 tuple(est.get("position", {}).get("regions", ("mask", "box"))), **kw)]
-        results = run(evs, data, split=cfg["split"], masks=masks, progress=progress,
-                      workers=int(cfg.get("workers", 1)))
-        res[masks] = {}
+    for source in mask_sources(cfg):
+        tasks, evs, with_est = _evaluators(cfg, source)
+        stages = [s for s, on in (("models", tasks), ("estimators", with_est)) if on]
+        for s in stages:
+            res.setdefault(s, {"seconds": 0.0})
+        why = None if source == "gt" else _ready(source)
+        if why:
+            for t in tasks:
+                res["models"].setdefault(t, {})[source] = {"skipped": why}
+            if with_est:
+                res["estimators"].setdefault("skipped_mask_sources", []).append(source)
+            continue
+        t0 = time.perf_counter()
+        try:
+            results = run(evs, data, split=cfg.split, masks=source if source == "gt" else get(source),
+                          progress=progress, workers=cfg.workers, engine=cfg.engine, address=cfg.address)
+        except Exception as e:  # a failed pass is reported and fails the run; the other passes still run
+            for s in stages:
+                errors[s] = (errors.get(s, "") + "; " if s in errors else "") + f"{source}: {type(e).__name__}: {e}"
+                (out / s).mkdir(parents=True, exist_ok=True)
+                (out / s / f"error-{source}.txt").write_text(traceback.format_exc())
+            continue
         for r in results:
-            r.save(out / masks / r.task)
-            res[masks][r.task] = {**r.metrics, "timing": r.timing}
-    skipped = [m for m in est.get("masks", []) if m not in res]
-    if skipped:
-        res["skipped_mask_sources"] = skipped
+            if r.task in tasks:
+                r.save(out / "models" / f"{r.task}-{source}")
+                res["models"].setdefault(r.task, {})[source] = {**r.metrics, "timing": r.timing}
+            else:
+                r.save(out / "estimators" / source / r.task)
+                res["estimators"].setdefault(source, {})[r.task] = {**r.metrics, "timing": r.timing}
+        for s in stages:  # a shared pass counts for both stages
+            res[s]["seconds"] = round(res[s]["seconds"] + time.perf_counter() - t0, 2)
     return res
 
 
-def stage_control(cfg: dict, data: Path, out: Path, progress: bool) -> dict:
+def stage_control(cfg: RunConfig, data: Path, out: Path, progress: bool) -> dict:
     """Each controller with each perception: success rate, time, errors (tomatovision.control.evaluate)."""
     from .control.evaluate import evaluate
 
-    c = cfg.get("control", {})
+    c = cfg.control
     res: dict = {}
-    for ctrl in c.get("controllers", []):
-        for perception in c.get("perception", ["oracle"]):
-            m = evaluate(ctrl, int(c.get("trials", 100)), int(cfg.get("seed", 0)), out / f"{ctrl}-{perception}",
-                         mode=c.get("mode", "fast"), perception=perception, plots=False,
-                         workers=int(cfg.get("workers", 1)), progress=progress)
+    for ctrl in c.controllers:
+        for perception in c.perception:
+            m = evaluate(ctrl, c.trials, cfg.seed, out / f"{ctrl}-{perception}", mode=c.mode, perception=perception,
+                         plots=False, workers=cfg.workers, progress=progress, engine=cfg.engine,
+                         address=cfg.address)
             res.setdefault(ctrl, {})[perception] = m
     return res
 
 
-STAGES = {"models": stage_models, "estimators": stage_estimators, "control": stage_control}
+@contextmanager
+def engine_session(cfg: RunConfig):
+    """One Ray connection for the whole run (engine "ray"); nothing for local processes."""
+    started = False
+    if cfg.engine == "ray":
+        from .engine.ray_engine import connect
+
+        started = connect(cfg.address, cfg.workers)
+    try:
+        yield
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
 
 
-def run_stages(cfg: dict, out_dir: Path, progress: bool = False, fail_fast: bool = False) -> tuple[dict, dict]:
+def run_stages(cfg: RunConfig, out_dir: Path, progress: bool = False, fail_fast: bool = False) -> tuple[dict, dict]:
     """Run the config's stages; returns (metrics by stage, errors by stage)."""
-    data = resolve(cfg["data"]).resolve()
+    if isinstance(cfg, dict):
+        cfg = config_from(cfg)
+    data = resolve(cfg.data).resolve()
     metrics, errors = {}, {}
-    for name in STAGE_KEYS:
-        if not cfg.get(name):
-            continue
-        t0 = time.perf_counter()
-        try:
-            metrics[name] = STAGES[name](cfg, data, out_dir / name, progress)
-            metrics[name]["seconds"] = round(time.perf_counter() - t0, 2)
-        except Exception as e:  # a failed stage is reported and fails the run; the others still run
-            if fail_fast:
-                raise
-            errors[name] = f"{type(e).__name__}: {e}"
-            (out_dir / name).mkdir(parents=True, exist_ok=True)
-            (out_dir / name / "error.txt").write_text(traceback.format_exc())
-    return metrics, errors
+    stages = cfg.stages()
+    with engine_session(cfg):
+        if "models" in stages or "estimators" in stages:
+            metrics.update(stage_frames(cfg, data, out_dir, progress, errors))
+            if fail_fast and errors:
+                raise RuntimeError("; ".join(errors.values()))
+        if "control" in stages:
+            t0 = time.perf_counter()
+            try:
+                metrics["control"] = stage_control(cfg, data, out_dir / "control", progress)
+                metrics["control"]["seconds"] = round(time.perf_counter() - t0, 2)
+            except Exception as e:  # a failed stage is reported and fails the run; the others still ran
+                if fail_fast:
+                    raise
+                errors["control"] = f"{type(e).__name__}: {e}"
+                (out_dir / "control").mkdir(parents=True, exist_ok=True)
+                (out_dir / "control" / "error.txt").write_text(traceback.format_exc())
+    return {k: metrics[k] for k in STAGE_KEYS if k in metrics}, errors
 
 
 # ---- the run -----------------------------------------------------------------------------------------------------
@@ -169,25 +228,27 @@ def weights_digests() -> dict:
         return {"error": f"{type(e).__name__}: {e}"}
 
 
-def evaluate_all(cfg: dict, reports: str | Path = "reports", run_id: str | None = None,
+def evaluate_all(cfg: RunConfig, reports: str | Path = "reports", run_id: str | None = None,
                  progress: bool = True) -> tuple[Path, dict, dict]:
     """Run every stage and write ``reports/<run-id>/`` atomically (``tomatovision.outputs.atomic_dir``)."""
     from .report.build import build_report
 
+    if isinstance(cfg, dict):
+        cfg = config_from(cfg)
     run_id = run_id or time.strftime("%Y%m%d-%H%M%S")
     reports = Path(reports)
     final = reports / run_id
     with atomic_dir(final) as tmp:  # an existing run folder is refused (OutputExists, a FileExistsError)
-        data = resolve(cfg["data"]).resolve()
-        prov = provenance(data, cfg["data"])  # before the stages: a mismatch warns at the start
+        data = resolve(cfg.data).resolve()
+        prov = provenance(data, cfg.data)  # before the stages: a mismatch warns at the start
         started = time.time()
         metrics, errors = run_stages(cfg, tmp, progress)
         run = {"run_id": run_id, "version": __version__,
                "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)),
                "seconds": round(time.time() - started, 1), "python": sys.version.split()[0],
-               "config": {k: v for k, v in cfg.items() if not k.startswith("_")}, "config_file": cfg.get("_path"),
-               "dataset": {**prov["dataset"], "name": cfg["data"], "sha256": prov["dataset"]["annotations_sha256"]},
-               "environment": prov["environment"], "split": cfg["split"], "weights": weights_digests(),
+               "config": cfg.model_dump(), "config_file": getattr(cfg, "_path", None),
+               "dataset": {**prov["dataset"], "name": cfg.data, "sha256": prov["dataset"]["annotations_sha256"]},
+               "environment": prov["environment"], "split": cfg.split, "weights": weights_digests(),
                "errors": errors}
         doc = {"run": run, **metrics}
         (tmp / "metrics.json").write_text(json.dumps(doc, indent=1, default=str, allow_nan=False))

@@ -157,7 +157,7 @@ def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None
     """Run a suite's stages and compare with (or, with ``update``, rewrite) its baseline."""
     import tempfile
 
-    from .pipeline import load_config, run_stages
+    from .pipeline import config_from, load_config, run_stages
 
     suite = read_suite(path)
     old = None
@@ -170,8 +170,10 @@ def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None
             old = None  # --update-baseline rewrites a bad baseline from the suite's own metric table
     elif not update:
         read_baseline(suite["_baseline_path"])  # raises the clear error
-    cfg = {k: v for k, v in load_config().items() if k in ("split", "seed", "resamples", "workers")}
-    cfg.update({k: v for k, v in suite.items() if not k.startswith("_") and k not in ("metrics", "baseline")})
+    base = load_config()
+    doc = {"split": base.split, "seed": base.seed, "resamples": base.resamples, "workers": base.workers}
+    doc.update({k: v for k, v in suite.items() if not k.startswith("_") and k not in ("metrics", "baseline", "name")})
+    cfg = config_from(doc, path, SuiteError)
     with tempfile.TemporaryDirectory() as tmp:
         metrics, errors = run_stages(cfg, Path(out_dir) if out_dir else Path(tmp), progress)
     if errors:

@@ -19,8 +19,7 @@ CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 def run(tmp_path_factory):
     root = tmp_path_factory.mktemp("run")
     generate(root / "ds", 8, seed=9, workers=1, progress=False)
-    cfg = load_config()
-    cfg.update(data=str(root / "ds"), workers=2, resamples=200,
+    cfg = load_config().updated(data=str(root / "ds"), workers=2, resamples=200,
                models={"segmentation": ["cr-threshold"]},
                estimators={"masks": ["gt", "cr-threshold"], "approach": {"methods": ["ellipse", "sweep-3d"]},
                            "pose": {"theta_modes": ["metric", "conjugate"]},
@@ -56,7 +55,7 @@ def test_index_html_is_self_contained(run):
 def test_an_existing_run_is_never_overwritten(run):
     root, path, doc, _ = run
     with pytest.raises(FileExistsError):
-        evaluate_all(load_config() | {"data": str(root / "ds")}, root / "reports", "r1", progress=False)
+        evaluate_all(load_config().updated(data=str(root / "ds")), root / "reports", "r1", progress=False)
 
 
 def test_bad_config_names_the_file_and_field(tmp_path):

@@ -10,11 +10,14 @@ import click
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
               help="Run config (TOML); default eval/configs/all.toml.")
 @click.option("--workers", type=click.IntRange(1), default=None, help="Processes (overrides the config).")
+@click.option("--engine", type=click.Choice(["local", "ray"]), default=None,
+              help="Where the frames and trials run: local processes or Ray tasks (overrides the config).")
+@click.option("--address", default=None, help="Ray cluster address with --engine ray (default: a local Ray).")
 @click.option("--out", "reports", default="reports", show_default=True, type=click.Path(file_okay=False),
               help="Reports folder; the run goes to OUT/<run-id>/.")
 @click.option("--run-id", default=None, help="Name of the run's folder (default: the start time).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show progress bars.")
-def evaluate_all_cmd(config, workers, reports, run_id, progress) -> None:
+def evaluate_all_cmd(config, workers, engine, address, reports, run_id, progress) -> None:
     """Every stage on the default benchmark: models, estimators (ground-truth and model masks), control."""
     from ..pipeline import ConfigError, evaluate_all, load_config
 
@@ -22,8 +25,11 @@ def evaluate_all_cmd(config, workers, reports, run_id, progress) -> None:
         cfg = load_config(config)
     except ConfigError as e:
         raise click.UsageError(str(e)) from None
-    if workers:
-        cfg["workers"] = workers
+    changes = {k: v for k, v in (("workers", workers), ("engine", engine), ("address", address)) if v}
+    if address and not engine and cfg.engine != "ray":
+        raise click.UsageError("--address is the Ray cluster's: give --engine ray with it")
+    if changes:
+        cfg = cfg.updated(**changes)
     if run_id is not None and (not run_id or run_id in (".", "..") or "/" in run_id or "\\" in run_id):
         raise click.BadParameter(f"{run_id!r} is not a folder name", param_hint="--run-id")
     from ..data import DatasetError

@@ -12,11 +12,12 @@ import csv
 import json
 import math
 import time
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
+from ..engine import Evaluator, Job, Result, execute
 from ..environment import environment_record
 from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
 from .scenarios import scenario_set
@@ -75,36 +76,90 @@ def trial_row(k: int, variant: str, sc, out) -> dict:
             "placement": m.get("placement"), "distance_m": _r(m.get("distance_m"), 3)}
 
 
-_POOL_CFG: TrialConfig | None = None  # the config of a worker process (set by _init_worker)
-
-
-def _init_worker(cfg: TrialConfig) -> None:
-    global _POOL_CFG
-    _POOL_CFG = cfg
-
-
 def _one(cfg: TrialConfig, set_name: str, seed: int, variant: str, k: int) -> dict:
     sc, ep, out = run_trial(cfg, set_name, variant, seed, k)
     return trial_row(k, variant, sc, out)
 
 
-def _work(args) -> dict:
-    return _one(_POOL_CFG, *args)
+class TrialEvaluator(Evaluator):
+    """Collects the per-trial rows (``process(row)``); ``result()`` summarises them (:func:`summarise`)."""
+
+    task = "control"
+
+    def reset(self) -> None:
+        self.rows: list[dict] = []
+
+    def process(self, row: dict) -> None:
+        self.rows.append(row)
+
+    def result(self) -> "ControlResult":
+        return ControlResult(summarise(self.rows), self.rows)
+
+
+class ControlResult(Result):
+    """Trials of one controller: ``metrics`` (success rate with its Wilson interval, times, errors, failures),
+    ``rows`` (per_trial.csv); ``save()`` writes both, ``plot()`` success by variant."""
+
+    task = "control"
+
+    def __init__(self, metrics: dict, rows: list[dict]):
+        super().__init__(metrics)
+        self.rows = rows
+
+    def __str__(self) -> str:
+        m = self.metrics
+        lo, hi = m["ci95"]
+        return (f"{m.get('controller', 'control')}: success {m['successes']}/{m['n']} = {m['success_rate']:.3f} "
+                f"[{lo:.3f}, {hi:.3f}], mean harvest time {m.get('mean_time_s')} s, failures {m['failures']}")
+
+    def plot(self, out_dir) -> list[Path]:
+        from .plots import plot_success_by_variant
+
+        return [plot_success_by_variant(self.metrics, Path(out_dir) / "plots" / "success_by_variant.png")]
+
+    def save(self, out_dir, plots: bool = True) -> dict[str, Path]:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "per_trial.csv", "w", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=FIELDS)
+            w.writeheader()
+            w.writerows(self.rows)
+        return {"per_trial": out / "per_trial.csv", **super().save(out, plots)}
+
+
+@dataclass
+class TrialJob(Job):
+    """Control trials ``(set, seed, variant, k)`` run with ``cfg``, each row fed to the evaluators."""
+
+    cfg: TrialConfig
+    trials: list[tuple]
+    evaluators: list
+    clock: dict
+    progress: bool = False
+
+    def __len__(self) -> int:
+        return len(self.trials)
+
+    def run(self, start: int, stop: int) -> None:
+        from tqdm import tqdm
+
+        for j in tqdm(self.trials[start:stop], disable=not self.progress, desc=self.cfg.controller):
+            t0 = time.perf_counter()
+            row = _one(self.cfg, *j)
+            self.clock["trials_s"] += time.perf_counter() - t0
+            for e in self.evaluators:
+                e.process(row)
 
 
 def run_trials(cfg: TrialConfig, set_name: str, trials: int, seed: int, *, workers: int = 1,
-               progress: bool = False) -> list[dict]:
-    """Rows of ``trials`` trials (deterministic for a seed, whatever ``workers``)."""
-    from tqdm import tqdm
-
-    from ..parallel import pool
-
+               progress: bool = False, engine: str = "local", address: str | None = None) -> list[dict]:
+    """Rows of ``trials`` trials (deterministic for a seed, whatever ``workers`` and ``engine``)."""
     jobs = [(set_name, seed, v, k) for v, k in scenario_set(set_name, trials, seed)]
-    if workers > 1 and len(jobs) > 1:
-        with pool(workers, _init_worker, (replace(cfg, arms={}),)) as p:  # the arm cache does not pickle
-            return list(tqdm(p.imap(_work, jobs, chunksize=8), total=len(jobs), disable=not progress,
-                             desc=cfg.controller))
-    return [_one(cfg, *j) for j in tqdm(jobs, disable=not progress, desc=cfg.controller)]
+    serial = engine == "local" and (workers <= 1 or len(jobs) <= 1)
+    job = TrialJob(cfg if serial else replace(cfg, arms={}),  # the arm cache does not pickle
+                   jobs, [TrialEvaluator()], {"trials_s": 0.0}, progress)
+    (ev,), _, _ = execute(job, workers=workers, engine=engine, address=address)
+    return ev.rows
 
 
 def _mean(vals):
@@ -141,7 +196,8 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
              set_name: str | None = None, noise_scale: float = 1.0, handeye_deg: float = 0.0,
              model: str | None = None, position_method: str | None = None, plots: bool = True,
              sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, workers: int = 1,
-             progress: bool = False, scenario_kw: dict | None = None) -> dict:
+             progress: bool = False, scenario_kw: dict | None = None, engine: str = "local",
+             address: str | None = None) -> dict:
     """Run the evaluation and write its files to ``out``; returns the metrics dict (also metrics.json)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; known: {CONTROLLERS}")
@@ -158,12 +214,8 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
                       position_method=position_method, model=model, handeye_deg=handeye_deg,
                       scenario_kw=dict(scenario_kw or {}))
     t0 = time.perf_counter()
-    rows = run_trials(cfg, set_name, trials, seed, workers=workers, progress=progress)
+    rows = run_trials(cfg, set_name, trials, seed, workers=workers, progress=progress, engine=engine, address=address)
     wall = time.perf_counter() - t0
-    with open(out / "per_trial.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=FIELDS)
-        w.writeheader()
-        w.writerows(rows)
     metrics = {"controller": controller, "set": set_name, "mode": mode, "perception": perception,
                "seed": seed, "noise_scale": noise_scale, "handeye_error_deg": handeye_deg,
                "scenario_kw": dict(scenario_kw or {}), **summarise(rows),
@@ -176,9 +228,12 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
         metrics["plots"] = [str(Path(q).relative_to(out)) for q in example_plots(cfg, set_name, seed, out / "plots")]
     for name in sweeps:
         n_sw = int(sweep_trials or min(trials, 60))
-        metrics[f"sweep_{name}"] = sweep(cfg, set_name, name, n_sw, seed, out, workers=workers)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    return metrics
+        metrics[f"sweep_{name}"] = sweep(cfg, set_name, name, n_sw, seed, out, workers=workers, engine=engine,
+                                         address=address)
+    res = ControlResult(metrics, rows)
+    res.timing = {"wall_s": round(wall, 3), "engine": engine, "workers": workers}
+    res.save(out, plots=False)  # per_trial.csv, metrics.json, report.txt, timing.json
+    return res.metrics
 
 
 def paper_beside(controller: str, set_name: str, m: dict) -> dict:
@@ -210,7 +265,7 @@ def example_plots(cfg: TrialConfig, set_name: str, seed: int, plot_dir: Path) ->
 
 
 def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, out: Path, *,
-          workers: int = 1) -> list[dict]:
+          workers: int = 1, engine: str = "local", address: str | None = None) -> list[dict]:
     """Success rate against depth-noise scale (``noise``), start distance (``distance``) or the hand-eye
     calibration error (``handeye``: the believed camera pose rotated about a random axis across the optical
     axis, which moves every estimate across the line of sight by about distance x angle)."""
@@ -220,21 +275,21 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     if name == "noise":
         for s in NOISE_SCALES:
             c = TrialConfig(**{**cfg.__dict__, "noise_scale": s, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
+            r = summarise(run_trials(c, set_name, trials, seed, workers=workers, engine=engine, address=address))
             rows.append({"noise_scale": s, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "noise_scale", "depth-noise scale (x the camera's RMS)"
     elif name == "distance":
         key = "depth_range" if set_name == "growth-angle" else "distance_range"
         for lo, hi in DISTANCE_BINS[set_name]:
             c = TrialConfig(**{**cfg.__dict__, "scenario_kw": {**cfg.scenario_kw, key: (lo, hi)}, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
+            r = summarise(run_trials(c, set_name, trials, seed, workers=workers, engine=engine, address=address))
             rows.append({"distance_m": round(0.5 * (lo + hi), 3), "range_m": [lo, hi],
                          **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "distance_m", "start distance (m)" if set_name == "grasp" else "start depth (m)"
     elif name == "handeye":
         for d in HANDEYE_DEG:
             c = TrialConfig(**{**cfg.__dict__, "handeye_deg": d, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, workers=workers))
+            r = summarise(run_trials(c, set_name, trials, seed, workers=workers, engine=engine, address=address))
             rows.append({"handeye_deg": d, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "handeye_deg", "hand-eye rotation error (deg)"
     else:

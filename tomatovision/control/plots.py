@@ -153,3 +153,21 @@ def plot_sweep(rows: list[dict], x_key: str, path, title: str, xlabel: str):
     ax.set_title(title)
     ax.grid(alpha=0.3)
     return _finish(fig, path)
+
+
+def plot_success_by_variant(metrics: dict, path, title: str | None = None):
+    """Success rate per scenario variant with its 95 % Wilson interval (n under each bar)."""
+    plt = _plt()
+    by = metrics.get("by_variant") or {"all": metrics}
+    names = list(by)
+    y = np.array([by[v]["success_rate"] for v in names], float)
+    lo = np.array([by[v]["ci95"][0] for v in names], float)
+    hi = np.array([by[v]["ci95"][1] for v in names], float)
+    fig, ax = plt.subplots(figsize=(max(3.5, 1.1 * len(names) + 2), 3.5))
+    ax.bar(range(len(names)), y, yerr=[y - lo, hi - y], capsize=4, color="#6a9f58")
+    ax.set_xticks(range(len(names)), [f"{v}\nn={by[v]['n']}" for v in names])
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.set_title(title or f"{metrics.get('controller', '')}: success by variant")
+    ax.grid(alpha=0.3, axis="y")
+    return _finish(fig, path)

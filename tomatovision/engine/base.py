@@ -99,7 +99,9 @@ class Evaluator(ABC):
 
     def __init__(self) -> None:
         self.context: dict = {}
+        before = set(vars(self))
         self.reset()
+        self._state = tuple(k for k in vars(self) if k not in before)  # what reset() creates: merged
 
     @abstractmethod
     def reset(self) -> None:
@@ -118,14 +120,13 @@ class Evaluator(ABC):
 
     def merge(self, other: "Evaluator") -> None:
         """Fold in the state of an evaluator of the same kind that processed the *following* items, so a split
-        run (items cut in order into chunks) gives exactly the serial result: lists are concatenated, Counters
-        and the ``counters`` added, objects with their own ``merge`` (and dicts of them) merged."""
+        run (items cut in order into chunks) gives exactly the serial result. Only the state ``reset()`` creates
+        is merged (configuration is left alone): lists are concatenated, Counters and the ``counters`` added,
+        objects with their own ``merge`` (and dicts of them) merged."""
         if type(other) is not type(self):
             raise TypeError(f"cannot merge {type(other).__name__} into {type(self).__name__}")
-        for name, value in vars(other).items():
-            if name == "context" or name in self.local_only:
-                continue
-            mine = getattr(self, name, None)
+        for name in self._state:
+            value, mine = getattr(other, name, None), getattr(self, name, None)
             if isinstance(value, list) and isinstance(mine, list):
                 mine.extend(value)
             elif isinstance(value, Counter) and isinstance(mine, Counter):

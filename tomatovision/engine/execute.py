@@ -10,6 +10,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 
 ENGINES = ("local", "ray")
+LOCAL_CHUNKS_PER_WORKER = 4  # a few chunks per process, handed out as they finish: uneven items balance
 
 
 class Job(ABC):
@@ -63,9 +64,11 @@ def run_chunk(job: Job, bounds: tuple[int, int]):
 _JOB: Job | None = None  # the job of a local worker process
 
 
-def _init_worker(job: Job) -> None:
+def _init_worker(blob: bytes) -> None:
     global _JOB
-    _JOB = job
+    import pickle
+
+    _JOB = pickle.loads(blob)
 
 
 def _local_chunk(bounds):
@@ -89,7 +92,8 @@ def execute(job: Job, *, workers: int = 1, engine: str = "local", address: str |
             chunk_size: int | None = None):
     """Run ``job`` and return ``(evaluators, clock, EngineInfo)``; the evaluators hold the merged state.
 
-    engine "local": ``workers`` forkserver processes, one chunk each (``workers`` 1: in this process).
+    engine "local": ``workers`` forkserver processes taking ``LOCAL_CHUNKS_PER_WORKER`` chunks each as they
+    finish (``workers`` 1: in this process).
     engine "ray": chunks of ``chunk_size`` items (default: about four per CPU of the cluster) as Ray tasks on
     the cluster at ``address`` (None: a local Ray with ``workers`` CPUs, or the one already initialised).
     """
@@ -102,9 +106,12 @@ def execute(job: Job, *, workers: int = 1, engine: str = "local", address: str |
     if engine == "local":
         from ..parallel import pool
 
-        bounds = chunks(n, workers)
-        with pool(workers, _init_worker, (job,)) as p:
-            parts = p.map(_local_chunk, bounds)
+        bounds = chunks(n, workers * LOCAL_CHUNKS_PER_WORKER)
+        import pickle
+
+        # plain pickle, not multiprocessing's: torch's reducers would pass a model's tensors as file descriptors
+        with pool(workers, _init_worker, (pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL),)) as p:
+            parts = p.map(_local_chunk, bounds, chunksize=1)
         info = EngineInfo("local", workers, len(bounds))
     else:
         from .ray_engine import map_chunks

@@ -41,7 +41,6 @@ class FrameJob(Job):
         from tqdm import tqdm
 
         ds, model, clock = self.ds, self.model, self.clock
-        warm = model is None
         for rec in tqdm(self.records[start:stop], desc="evaluate", unit="frame", disable=not self.progress):
             t0 = time.perf_counter()
             sample = ds.sample(rec)
@@ -50,9 +49,9 @@ class FrameJob(Job):
                 fms = gt_masks(sample.instances)
                 t2 = time.perf_counter()
             else:
-                if not warm:  # first call of this worker's model (lazy weights, allocators): on a blank frame
-                    model.predict(replace(sample.frame, rgb=np.zeros_like(sample.frame.rgb)))
-                    warm, t1 = True, time.perf_counter()
+                if not getattr(model, "_warm", False):  # this process's first call (lazy weights, allocators):
+                    model.predict(replace(sample.frame, rgb=np.zeros_like(sample.frame.rgb)))  # on a blank frame
+                    model._warm, t1 = True, time.perf_counter()
                 pred = model.predict(sample.frame)
                 tp = time.perf_counter()
                 fms = matched_masks(sample.instances, pred, source=self.source, score_threshold=self.score_threshold)
