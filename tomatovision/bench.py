@@ -17,15 +17,50 @@ import cv2
 from . import __version__
 
 
-def bench_synth(frames: int = 120) -> dict:
-    """Generator throughput: frames/s at 640x480 with files written (default worker count)."""
+def raycast_floor(frames: int = 40, seed: int = 1) -> dict:
+    """The generator's floor: open3d's RaycastingScene alone (build the scene's triangles, cast one ray per
+    pixel at 640 x 480) on the generator's own scenes; meshes are built before the clock starts."""
+    import numpy as np
+    import open3d as o3d
+
+    from .camera import CameraIntrinsics
+    from .synth import meshes
+    from .synth.render import _rays
+    from .synth.scene import sample_scene
+
+    rng = np.random.default_rng(seed)
+    tris = []
+    for _ in range(frames):
+        sc = sample_scene(rng)
+        parts = [meshes.ellipsoid(f.center, f.rotation, f.semi_axes, 24) for f in sc.fruits]
+        parts += [meshes.tube(t.points, t.radius, 12 if t.kind == "main_stem" else 8) for t in sc.tubes]
+        parts += [(p.verts, p.faces) for p in sc.parts]
+        tris.append([(o3d.core.Tensor(np.ascontiguousarray(v, np.float32)),
+                      o3d.core.Tensor(np.ascontiguousarray(f, np.uint32))) for v, f in parts])
+    _, rays = _rays(CameraIntrinsics.from_model("d405"))  # the generator's default camera
+    t = time.perf_counter()
+    for parts in tris:
+        rc = o3d.t.geometry.RaycastingScene()
+        for v, f in parts:
+            rc.add_triangles(v, f)
+        rc.cast_rays(rays)["t_hit"].numpy()
+    dt = time.perf_counter() - t
+    return {"frames": frames, "seconds": dt, "frames_per_s": frames / dt}
+
+
+def bench_synth(frames: int = 40) -> list[dict]:
+    """Generator throughput (640 x 480, files written, one process) against its ray-casting floor."""
     from .synth.generator import generate
 
+    floor = raycast_floor(frames)
     with tempfile.TemporaryDirectory() as tmp:
         t = time.perf_counter()
-        generate(Path(tmp) / "ds", frames, seed=1, progress=False)
+        generate(Path(tmp) / "ds", frames, seed=1, workers=1, progress=False)
         dt = time.perf_counter() - t
-    return {"stage": "synth", "frames": frames, "seconds": dt, "frames_per_s": frames / dt}
+    fps = frames / dt
+    return [{"stage": "synth.raycast-floor", **floor},
+            {"stage": "synth (1 process)", "frames": frames, "seconds": dt, "frames_per_s": fps,
+             "x_floor": floor["frames_per_s"] / fps, "target_x_floor": 2.0}]
 
 
 def decode_floor_ms(ds, n: int = 60) -> float:
@@ -75,36 +110,62 @@ def bench_estimators(card: str = "tomato-synth-v1") -> list[dict]:
     return rows
 
 
+def _pycocotools_plain(gt: dict, results: list[dict], iou_type: str, cat_ids: list[int]) -> list[float]:
+    """The reference a user would run: pycocotools' COCO on the dict, loadRes, COCOeval on ``cat_ids``; the
+    records keep only the field scored (with a bbox present, loadRes would take a mask's area from its box)."""
+    import contextlib
+    import copy
+    import io
+
+    from .metrics.coco import _for_iou_type
+
+    from pycocotools.coco import COCO
+    from pycocotools.cocoeval import COCOeval
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        g = COCO()
+        g.dataset = gt
+        g.createIndex()
+        d = g.loadRes(copy.deepcopy(_for_iou_type(results, iou_type)))  # loadRes writes into the records
+        e = COCOeval(g, d, iou_type)
+        e.params.catIds = cat_ids
+        e.evaluate()
+        e.accumulate()
+        e.summarize()
+    return [float(x) for x in e.stats]
+
+
 def bench_coco(card: str = "tomato-synth-v1") -> list[dict]:
-    """faster-coco-eval against pycocotools on the same predictions (cr-threshold masks on every image of the
-    benchmark): best of three timings each, and whether the numbers are identical."""
+    """Our COCO scoring (tomatovision.metrics.coco, faster-coco-eval, one thread) against plain pycocotools on
+    the same predictions (cr-threshold on every image of the benchmark, its class fruit): best of five each,
+    and whether the 12 COCO numbers are identical."""
     from .data import load
     from .data.cards import resolve
-    from .metrics.coco import coco_evaluate, results_from_instances
+    from .metrics.coco import STATS, coco_evaluate, results_from_instances
     from .models import get
 
     ds = load(resolve(card))
     model = get("cr-threshold")
     cat_ids = {name: cid for cid, name in ds.cat_names.items()}
+    ids = [cat_ids[c] for c in model.classes]
     results = []
     for s in ds:
         results += results_from_instances(s.image_id, model.predict(s.frame), cat_ids)
     gt = ds.coco_dict()
     rows = []
     for iou in ("bbox", "segm"):
-        out = {}
-        for backend in ("faster-coco-eval", "pycocotools"):
-            best = None
-            for _ in range(3):
-                t = time.perf_counter()
-                res = coco_evaluate(gt, results, iou, backend=backend)
-                best = min(best or 1e9, time.perf_counter() - t)
-            out[backend] = (res, best)
-        a, b = out["faster-coco-eval"][0], out["pycocotools"][0]
-        same = all(a[k] == b[k] or abs((a[k] or 0) - (b[k] or 0)) < 1e-9 for k in ("AP", "AP50", "AP75", "AR100"))
+        ours, ref, a, b = 1e9, 1e9, None, None
+        for _ in range(5):
+            t = time.perf_counter()
+            a = coco_evaluate(gt, results, iou, cat_ids=ids)
+            ours = min(ours, time.perf_counter() - t)
+            t = time.perf_counter()
+            b = _pycocotools_plain(gt, results, iou, ids)
+            ref = min(ref, time.perf_counter() - t)
+        same = all(abs((a[k] if a[k] is not None else -1.0) - round(v, 6)) < 1e-6 for k, v in zip(STATS, b))
         rows.append({"stage": f"coco-eval.{iou}", "images": len(ds), "detections": len(results),
-                     "faster_s": out["faster-coco-eval"][1], "pycocotools_s": out["pycocotools"][1],
-                     "speedup": out["pycocotools"][1] / out["faster-coco-eval"][1], "identical": same})
+                     "ours_s": ours, "pycocotools_s": ref, "speedup": ref / ours, "target_speedup": 3.0,
+                     "identical": same})
     return rows
 
 
@@ -133,12 +194,24 @@ def bench_models(card: str = "tomato-synth-ci") -> list[dict]:
     return rows
 
 
-def bench_control() -> dict:
+def bench_control() -> list[dict]:
+    """Fast-mode episodes per minute: one process (and per CPU second), and the machine's two cores (the
+    engine's local processes, as ``evaluate all`` runs them)."""
     from .control.bench import run
+    from .control.episode_factory import TrialConfig
+    from .control.evaluate import run_trials
 
     r = run()
-    return {"stage": "control.fast (episodes)", "episodes_per_min": r["episodes_per_min"],
-            "episodes_per_cpu_min": r["episodes_per_cpu_min"], "target": r["target_episodes_per_min"]}
+    rows = [{"stage": "control.fast (1 process)", "episodes_per_min": r["episodes_per_min"],
+             "episodes_per_cpu_min": r["episodes_per_cpu_min"], "target": r["target_episodes_per_min"]}]
+    workers = min(2, __import__("os").cpu_count() or 1)
+    n = 400
+    t = time.perf_counter()
+    run_trials(TrialConfig("hvsc-fuzzy"), "growth-angle", n, 12345, workers=workers)
+    dt = time.perf_counter() - t
+    rows.append({"stage": f"control.fast ({workers} workers)", "episodes_per_min": 60 * n / dt,
+                 "target": r["target_episodes_per_min"], "meets_target": 60 * n / dt >= r["target_episodes_per_min"]})
+    return rows
 
 
 def bench_evaluate_all() -> dict:
@@ -154,8 +227,47 @@ def bench_evaluate_all() -> dict:
     return {"stage": "evaluate all", "frames": n, "seconds": dt, "frames_per_s": n / dt, "errors": len(errors)}
 
 
+def bench_scale(card: str = "tomato-synth-ci", trials: int = 300) -> list[dict]:
+    """The scaling curve of docs/scale.md: the estimators (ground-truth masks, the card's test split) and
+    fast-mode control trials with 1 and 2 local processes and on a local Ray with 2 CPUs (started before the
+    clock: its start-up is reported apart)."""
+    from .control.episode_factory import TrialConfig
+    from .control.evaluate import run_trials
+    from .evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator, run
+
+    def evs():
+        return [ApproachEvaluator(n_resamples=100), PoseEvaluator(("conjugate",), n_resamples=100),
+                PositionEvaluator(("bbox-mean", "cap-mean"), ("mask",), n_resamples=100)]
+
+    rows = []
+    cfg = TrialConfig("hvsc-fuzzy")
+    run_trials(cfg, "growth-angle", 3, 1)  # warm-up
+    setups = [("local", 1), ("local", 2), ("ray", 2)]
+    for engine, workers in setups:
+        started = 0.0
+        if engine == "ray":
+            import ray
+
+            t = time.perf_counter()
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+            started = time.perf_counter() - t
+        t = time.perf_counter()
+        (r, *_) = run(evs(), card, split="test", workers=workers, engine=engine)
+        dt = time.perf_counter() - t
+        t = time.perf_counter()
+        run_trials(cfg, "growth-angle", trials, 7, workers=workers, engine=engine)
+        dc = time.perf_counter() - t
+        if engine == "ray":
+            ray.shutdown()
+        n = r.timing["frames"]
+        rows.append({"stage": f"scale.{engine} x{workers}", "frames": n, "frames_per_s": n / dt,
+                     "trials_per_min": 60 * trials / dc, "engine_start_s": started})
+    return rows
+
+
 STAGES = {"synth": bench_synth, "decode": bench_decode, "estimators": bench_estimators, "coco": bench_coco,
-          "models": bench_models, "control": bench_control, "evaluate-all": bench_evaluate_all}
+          "models": bench_models, "control": bench_control, "evaluate-all": bench_evaluate_all,
+          "scale": bench_scale}
 
 
 def format_table(rows: list[dict]) -> str:

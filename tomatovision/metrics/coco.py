@@ -6,7 +6,6 @@ COCO's -1 ("undefined": no ground truth for that class or size) becomes None, ne
 from __future__ import annotations
 
 import contextlib
-import copy
 import io
 
 import numpy as np
@@ -46,16 +45,33 @@ def _for_iou_type(results: list[dict], iou_type: str) -> list[dict]:
     return out
 
 
-def _prepare_gt(gt: dict) -> dict:
-    """A deep copy with ``iscrowd`` and ``area`` on every annotation and private keys (``_rle``) removed."""
-    g = {"images": [{k: v for k, v in im.items()} for im in gt["images"]],
-         "categories": copy.deepcopy(gt["categories"]), "annotations": []}
+_ANN_KEYS = ("id", "image_id", "category_id", "area", "ignore")  # what the COCO evaluators read (+ bbox, segm)
+
+
+def _prepare_gt(gt: dict, cat_ids=None) -> dict:
+    """A copy of the annotations of ``cat_ids`` with ``iscrowd`` and ``area`` on each, only the keys COCO reads.
+
+    New dicts per image, category, annotation and segmentation (the evaluators write ``ignore`` and replace
+    ``segmentation`` in them); their values (numbers, RLE strings) are immutable and shared, not deep-copied."""
+    g = {"images": [dict(im) for im in gt["images"]], "categories": [dict(c) for c in gt["categories"]],
+         "annotations": []}
+    keep = None if cat_ids is None else set(cat_ids)
     for a in gt["annotations"]:
-        a = {k: v for k, v in a.items() if not k.startswith("_") and k != "fruit_3d"}
-        a.setdefault("iscrowd", 0)
+        if keep is not None and a["category_id"] not in keep:
+            continue  # a category not evaluated: COCOeval would skip it anyway (params.catIds)
+        b = {k: a[k] for k in _ANN_KEYS if k in a}
+        b["iscrowd"] = a.get("iscrowd", 0)
+        b["bbox"] = list(a["bbox"])
         if "area" not in a:
-            a["area"] = float(a["bbox"][2] * a["bbox"][3])
-        g["annotations"].append(copy.deepcopy(a))
+            b["area"] = float(a["bbox"][2] * a["bbox"][3])
+        seg = a.get("segmentation")
+        if isinstance(seg, dict):
+            b["segmentation"] = {"size": list(seg["size"]), "counts": seg["counts"]}
+        elif isinstance(seg, list):
+            b["segmentation"] = [list(p) for p in seg]
+        if isinstance(a.get("attributes"), dict):
+            b["attributes"] = dict(a["attributes"])
+        g["annotations"].append(b)
     return g
 
 
@@ -82,7 +98,7 @@ def _coco_objects(gt: dict, results: list[dict], backend: str):
     g = make(gt)
     if results:
         with contextlib.redirect_stdout(io.StringIO()):
-            d = g.loadRes(copy.deepcopy(results))
+            d = g.loadRes(results)  # fresh dicts (_for_iou_type): loadRes writes area / id into them
     else:  # loadRes cannot take an empty list: an empty result set scores 0 wherever there is ground truth
         d = make({"images": gt["images"], "categories": gt["categories"], "annotations": []})
     return g, d, Eval
@@ -108,16 +124,18 @@ def coco_evaluate(gt: dict, results: list[dict], iou_type: str = "bbox", cat_ids
     """
     if iou_type not in IOU_TYPES:
         raise ValueError(f"iou_type must be one of {IOU_TYPES}, got {iou_type!r}")
-    g_dict = _prepare_gt(gt)
-    cats = {c["id"]: c["name"] for c in g_dict["categories"]}
+    cats = {c["id"]: c["name"] for c in gt["categories"]}
     ids = sorted(cats) if cat_ids is None else [int(c) for c in cat_ids]
     unknown = [c for c in ids if c not in cats]
     if unknown:
         raise ValueError(f"category ids {unknown} are not in the ground truth's categories {cats}")
+    g_dict = _prepare_gt(gt, ids)
     res = [r for r in _for_iou_type(results, iou_type) if r["category_id"] in ids]
     g, d, Eval = _coco_objects(g_dict, res, backend)
     ev = Eval(g, d, iou_type)
     ev.params.catIds = ids
+    if hasattr(ev, "rle_iou_max_workers"):  # per-image IoUs are small: threads cost more than they give
+        ev.rle_iou_max_workers = 1
     ev.params.imgIds = sorted(im["id"] for im in g_dict["images"])
     with contextlib.redirect_stdout(io.StringIO()):
         ev.evaluate()
