@@ -227,7 +227,7 @@ def bench_evaluate_all() -> dict:
     return {"stage": "evaluate all", "frames": n, "seconds": dt, "frames_per_s": n / dt, "errors": len(errors)}
 
 
-def bench_scale(card: str = "tomato-synth-ci", trials: int = 300) -> list[dict]:
+def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]:
     """The scaling curve of docs/scale.md: the estimators (ground-truth masks, the card's test split) and
     fast-mode control trials with 1 and 2 local processes and on a local Ray with 2 CPUs (started before the
     clock: its start-up is reported apart)."""

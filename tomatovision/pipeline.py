@@ -13,6 +13,7 @@ import time
 import tomllib
 import traceback
 from contextlib import contextmanager
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pydantic import ValidationError
@@ -116,25 +117,54 @@ def _evaluators(cfg: RunConfig, source: str) -> tuple[list, list, bool]:
     return tasks, evs, with_estimators
 
 
-def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: dict) -> dict:
+@dataclass
+class RunResult:
+    """Every stage's result objects: ``models[task][name]`` (CocoResult, or the reason it was skipped),
+    ``estimators[source][task]`` (EvaluationResult), ``control[controller][perception]`` (ControlResult)."""
+
+    models: dict = field(default_factory=dict)
+    estimators: dict = field(default_factory=dict)
+    control: dict = field(default_factory=dict)
+    skipped_mask_sources: list = field(default_factory=list)
+    seconds: dict = field(default_factory=dict)
+
+    def doc(self) -> dict:
+        """The metrics.json layout (stage -> ... -> metrics), what the regression suites' metric paths name."""
+        out: dict = {}
+        if self.models or "models" in self.seconds:
+            out["models"] = {t: {n: r if isinstance(r, dict) else {**r.metrics, "timing": r.timing}
+                                 for n, r in per.items()} for t, per in self.models.items()}
+            out["models"]["seconds"] = self.seconds.get("models", 0.0)
+        if self.estimators or "estimators" in self.seconds:
+            out["estimators"] = {s: {t: {**r.metrics, "timing": r.timing} for t, r in per.items()}
+                                 for s, per in self.estimators.items()}
+            if self.skipped_mask_sources:
+                out["estimators"]["skipped_mask_sources"] = list(self.skipped_mask_sources)
+            out["estimators"]["seconds"] = self.seconds.get("estimators", 0.0)
+        if self.control or "control" in self.seconds:
+            out["control"] = {c: {p: r.metrics for p, r in per.items()} for c, per in self.control.items()}
+            out["control"]["seconds"] = self.seconds.get("control", 0.0)
+        return out
+
+
+def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: dict, res: RunResult) -> None:
     """The models and estimators stages in one pass over the frames per mask source: a model predicts once per
-    frame, and its predictions feed its COCO scoring and the estimators. Returns {"models": ..., "estimators":
-    ...}; a failed pass is recorded in ``errors`` under the stages it served, the other passes still run."""
+    frame, and its predictions feed its COCO scoring and the estimators. A failed pass is recorded in ``errors``
+    under the stages it served; the other passes still run."""
     from .evaluation import run
     from .models import get
 
-    res: dict = {}
     for source in mask_sources(cfg):
         tasks, evs, with_est = _evaluators(cfg, source)
         stages = [s for s, on in (("models", tasks), ("estimators", with_est)) if on]
         for s in stages:
-            res.setdefault(s, {"seconds": 0.0})
+            res.seconds.setdefault(s, 0.0)
         why = None if source == "gt" else _ready(source)
         if why:
             for t in tasks:
-                res["models"].setdefault(t, {})[source] = {"skipped": why}
+                res.models.setdefault(t, {})[source] = {"skipped": why}
             if with_est:
-                res["estimators"].setdefault("skipped_mask_sources", []).append(source)
+                res.skipped_mask_sources.append(source)
             continue
         t0 = time.perf_counter()
         try:
@@ -142,35 +172,32 @@ def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: 
                           progress=progress, workers=cfg.workers, engine=cfg.engine, address=cfg.address)
         except Exception as e:  # a failed pass is reported and fails the run; the other passes still run
             for s in stages:
-                errors[s] = (errors.get(s, "") + "; " if s in errors else "") + f"{source}: {type(e).__name__}: {e}"
+                errors[s] = (errors[s] + "; " if s in errors else "") + f"{source}: {type(e).__name__}: {e}"
                 (out / s).mkdir(parents=True, exist_ok=True)
                 (out / s / f"error-{source}.txt").write_text(traceback.format_exc())
             continue
         for r in results:
             if r.task in tasks:
                 r.save(out / "models" / f"{r.task}-{source}")
-                res["models"].setdefault(r.task, {})[source] = {**r.metrics, "timing": r.timing}
+                res.models.setdefault(r.task, {})[source] = r
             else:
                 r.save(out / "estimators" / source / r.task)
-                res["estimators"].setdefault(source, {})[r.task] = {**r.metrics, "timing": r.timing}
+                res.estimators.setdefault(source, {})[r.task] = r
         for s in stages:  # a shared pass counts for both stages
-            res[s]["seconds"] = round(res[s]["seconds"] + time.perf_counter() - t0, 2)
-    return res
+            res.seconds[s] = round(res.seconds[s] + time.perf_counter() - t0, 2)
 
 
-def stage_control(cfg: RunConfig, data: Path, out: Path, progress: bool) -> dict:
+def stage_control(cfg: RunConfig, data: Path, out: Path, progress: bool, res: RunResult) -> None:
     """Each controller with each perception: success rate, time, errors (tomatovision.control.evaluate)."""
-    from .control.evaluate import evaluate
+    from .control.evaluate import run_control
 
     c = cfg.control
-    res: dict = {}
     for ctrl in c.controllers:
         for perception in c.perception:
-            m = evaluate(ctrl, c.trials, cfg.seed, out / f"{ctrl}-{perception}", mode=c.mode, perception=perception,
-                         plots=False, workers=cfg.workers, progress=progress, engine=cfg.engine,
-                         address=cfg.address)
-            res.setdefault(ctrl, {})[perception] = m
-    return res
+            r = run_control(ctrl, c.trials, cfg.seed, out / f"{ctrl}-{perception}", mode=c.mode,
+                            perception=perception, plots=False, workers=cfg.workers, progress=progress,
+                            engine=cfg.engine, address=cfg.address)
+            res.control.setdefault(ctrl, {})[perception] = r
 
 
 @contextmanager
@@ -190,30 +217,38 @@ def engine_session(cfg: RunConfig):
             ray.shutdown()
 
 
-def run_stages(cfg: RunConfig, out_dir: Path, progress: bool = False, fail_fast: bool = False) -> tuple[dict, dict]:
-    """Run the config's stages; returns (metrics by stage, errors by stage)."""
+def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False,
+                      fail_fast: bool = False) -> tuple[RunResult, dict]:
+    """Run the config's stages; returns (the result objects, errors by stage)."""
     if isinstance(cfg, dict):
         cfg = config_from(cfg)
     data = resolve(cfg.data).resolve()
-    metrics, errors = {}, {}
+    res, errors = RunResult(), {}
     stages = cfg.stages()
     with engine_session(cfg):
         if "models" in stages or "estimators" in stages:
-            metrics.update(stage_frames(cfg, data, out_dir, progress, errors))
+            stage_frames(cfg, data, out_dir, progress, errors, res)
             if fail_fast and errors:
                 raise RuntimeError("; ".join(errors.values()))
         if "control" in stages:
             t0 = time.perf_counter()
+            res.seconds["control"] = 0.0
             try:
-                metrics["control"] = stage_control(cfg, data, out_dir / "control", progress)
-                metrics["control"]["seconds"] = round(time.perf_counter() - t0, 2)
+                stage_control(cfg, data, out_dir / "control", progress, res)
             except Exception as e:  # a failed stage is reported and fails the run; the others still ran
                 if fail_fast:
                     raise
                 errors["control"] = f"{type(e).__name__}: {e}"
                 (out_dir / "control").mkdir(parents=True, exist_ok=True)
                 (out_dir / "control" / "error.txt").write_text(traceback.format_exc())
-    return {k: metrics[k] for k in STAGE_KEYS if k in metrics}, errors
+            res.seconds["control"] = round(time.perf_counter() - t0, 2)
+    return res, errors
+
+
+def run_stages(cfg: RunConfig, out_dir: Path, progress: bool = False, fail_fast: bool = False) -> tuple[dict, dict]:
+    """:func:`run_stage_results` as (the metrics.json stage layout, errors by stage)."""
+    res, errors = run_stage_results(cfg, out_dir, progress, fail_fast)
+    return res.doc(), errors
 
 
 # ---- the run -----------------------------------------------------------------------------------------------------
@@ -242,7 +277,8 @@ def evaluate_all(cfg: RunConfig, reports: str | Path = "reports", run_id: str | 
         data = resolve(cfg.data).resolve()
         prov = provenance(data, cfg.data)  # before the stages: a mismatch warns at the start
         started = time.time()
-        metrics, errors = run_stages(cfg, tmp, progress)
+        results, errors = run_stage_results(cfg, tmp, progress)
+        metrics = results.doc()
         run = {"run_id": run_id, "version": __version__,
                "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)),
                "seconds": round(time.time() - started, 1), "python": sys.version.split()[0],
@@ -252,7 +288,7 @@ def evaluate_all(cfg: RunConfig, reports: str | Path = "reports", run_id: str | 
                "errors": errors}
         doc = {"run": run, **metrics}
         (tmp / "metrics.json").write_text(json.dumps(doc, indent=1, default=str, allow_nan=False))
-        summary = build_report(tmp, doc)
+        summary = build_report(tmp, run, results)
         (tmp / "summary.txt").write_text(summary + "\n")
     return final, doc, errors
 

@@ -27,6 +27,40 @@ def _store_weights(ctx, param, value):
     return value
 
 
+def _store(name):
+    def cb(ctx, param, value):
+        ctx.meta[name] = value
+        return value
+    return cb
+
+
+def engine_options(f):
+    """--workers / --engine / --address / --threads, kept on the click context (``ctx.meta``)."""
+    opts = [
+        click.option("--workers", default=1, show_default=True, type=click.IntRange(1), expose_value=False,
+                     callback=_store("workers"), help="Processes (or Ray CPUs); results equal a serial run."),
+        click.option("--engine", default="local", show_default=True, type=click.Choice(["local", "ray"]),
+                     expose_value=False, callback=_store("engine"),
+                     help="Run the frames in local processes or as Ray tasks (docs/scale.md)."),
+        click.option("--address", default=None, expose_value=False, callback=_store("address"),
+                     help="Ray cluster address for --engine ray (default: start a local Ray)."),
+        click.option("--threads", default=None, type=click.IntRange(1), expose_value=False,
+                     callback=_store("threads"), help="torch threads of a model's inference (reported beside "
+                                                      "its latency; default: torch's own)."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def apply_threads(threads) -> None:
+    """torch.set_num_threads for --threads (a model's inference; recorded in latency_ms.threads)."""
+    if threads:
+        import torch
+
+        torch.set_num_threads(int(threads))
+
+
 def _common(f):
     """Options every evaluate command shares."""
     opts = [
@@ -56,7 +90,7 @@ def _common(f):
     ]
     for o in reversed(opts):
         f = o(f)
-    return f
+    return engine_options(f)
 
 
 def _split_list(value: str, known: tuple[str, ...], name: str) -> tuple[str, ...]:
@@ -79,6 +113,10 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
 
     meta = click.get_current_context().meta
     classes, weights = meta.get("classes"), meta.get("weights")
+    engine, address = meta.get("engine", "local"), meta.get("address")
+    if address and engine != "ray":
+        raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
+    apply_threads(meta.get("threads"))
     if weights is not None and (masks == "gt" or is_predictions_file(masks)):
         raise click.UsageError("--weights is for --masks MODEL (a model's checkpoint)")
     if classes is not None and not is_predictions_file(masks) and (weights is None or masks not in (
@@ -95,7 +133,7 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
             try:
                 (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
                              progress=progress, score_threshold=score_threshold, classes=classes,
-                             weights=weights)
+                             weights=weights, workers=meta.get("workers", 1), engine=engine, address=address)
             except MasksUnavailable as e:
                 raise click.UsageError(str(e)) from None
             except DatasetError as e:

@@ -17,6 +17,7 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
 
     from ..data.cards import resolve
     from ..metrics.model_eval import evaluate_model
+    from .evaluate import apply_threads
     from ..models import get
     from ..outputs import OutputError, atomic_dir
 
@@ -43,8 +44,13 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
                                         parse_classes(classes), threshold)
                 else:
                     m = get(model, weights=weights, **({"classes": classes} if classes else {}))
+                meta = click.get_current_context().meta
+                if meta.get("address") and meta.get("engine") != "ray":
+                    raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
+                apply_threads(meta.get("threads"))
                 r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=progress, plots=plots,
-                                   max_images=max_images)
+                                   max_images=max_images, workers=meta.get("workers", 1),
+                                   engine=meta.get("engine", "local"), address=meta.get("address"))
             except (DatasetError, ModelError, ValueError) as e:
                 raise click.ClickException(str(e)) from None
     except OutputError as e:
@@ -65,7 +71,8 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
             click.echo(f"  fruit recall by {key.rsplit('_', 1)[1]}: "
                        + ", ".join(f"{v} {_fmt(d['recall'])} (n {d['n_gt']})" for v, d in op[key].items()))
     lat = r["latency_ms"]
-    click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']} (n {lat['n']})")
+    click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']}, {lat.get('threads')} torch "
+               f"threads, image {lat.get('image_hw')} (n {lat['n']})")
     click.echo(f"wrote {', '.join(['metrics.json', *r.get('files', {}).values()])} to {out}")
 
 
@@ -96,7 +103,9 @@ def _options(f):
         click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole)."),
     ]):
         f = opt(f)
-    return f
+    from .evaluate import engine_options
+
+    return engine_options(f)
 
 
 def _merge_aliases(kw: dict) -> dict:

@@ -106,6 +106,22 @@ class ControlResult(Result):
         super().__init__(metrics)
         self.rows = rows
 
+    @property
+    def success_rate(self) -> float:
+        return self.metrics["success_rate"]
+
+    @property
+    def ci95(self) -> tuple[float, float]:
+        return tuple(self.metrics["ci95"])
+
+    @property
+    def n(self) -> int:
+        return self.metrics["n"]
+
+    @property
+    def paper(self) -> dict:
+        return self.metrics.get("paper", {})
+
     def __str__(self) -> str:
         m = self.metrics
         lo, hi = m["ci95"]
@@ -199,6 +215,20 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
              progress: bool = False, scenario_kw: dict | None = None, engine: str = "local",
              address: str | None = None) -> dict:
     """Run the evaluation and write its files to ``out``; returns the metrics dict (also metrics.json)."""
+    return run_control(controller, trials, seed, out, mode=mode, perception=perception, set_name=set_name,
+                       noise_scale=noise_scale, handeye_deg=handeye_deg, model=model,
+                       position_method=position_method, plots=plots, sweeps=sweeps, sweep_trials=sweep_trials,
+                       workers=workers, progress=progress, scenario_kw=scenario_kw, engine=engine,
+                       address=address).metrics
+
+
+def run_control(controller: str, trials: int, seed: int, out, *, mode: str = "fast", perception: str = "estimators",
+                set_name: str | None = None, noise_scale: float = 1.0, handeye_deg: float = 0.0,
+                model: str | None = None, position_method: str | None = None, plots: bool = True,
+                sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, workers: int = 1,
+                progress: bool = False, scenario_kw: dict | None = None, engine: str = "local",
+                address: str | None = None) -> "ControlResult":
+    """:func:`evaluate` returning the :class:`ControlResult` (its files written to ``out``)."""
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; known: {CONTROLLERS}")
     if mode not in MODES or perception not in PERCEPTIONS:
@@ -213,6 +243,23 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
     cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
                       position_method=position_method, model=model, handeye_deg=handeye_deg,
                       scenario_kw=dict(scenario_kw or {}))
+    started = False
+    if engine == "ray":  # one Ray connection for the trials and every sweep
+        from ..engine.ray_engine import connect
+
+        started = connect(address, workers)
+    try:
+        return _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, noise_scale, handeye_deg,
+                         scenario_kw, plots, sweeps, sweep_trials, workers, progress, engine, address)
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+
+
+def _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, noise_scale, handeye_deg, scenario_kw,
+              plots, sweeps, sweep_trials, workers, progress, engine, address) -> "ControlResult":
     t0 = time.perf_counter()
     rows = run_trials(cfg, set_name, trials, seed, workers=workers, progress=progress, engine=engine, address=address)
     wall = time.perf_counter() - t0
@@ -233,7 +280,7 @@ def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast"
     res = ControlResult(metrics, rows)
     res.timing = {"wall_s": round(wall, 3), "engine": engine, "workers": workers}
     res.save(out, plots=False)  # per_trial.csv, metrics.json, report.txt, timing.json
-    return res.metrics
+    return res
 
 
 def paper_beside(controller: str, set_name: str, m: dict) -> dict:
@@ -303,4 +350,5 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     return rows
 
 
-__all__ = ["PAPER", "evaluate", "run_trials", "summarise", "sweep", "wilson"]
+__all__ = ["PAPER", "ControlResult", "TrialEvaluator", "evaluate", "run_control", "run_trials", "summarise", "sweep",
+           "wilson"]

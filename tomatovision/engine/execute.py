@@ -61,18 +61,36 @@ def run_chunk(job: Job, bounds: tuple[int, int]):
     return mine.evaluators, mine.clock
 
 
-_JOB: Job | None = None  # the job of a local worker process
+_JOB: tuple[str, Job] | None = None  # a local worker's current job, by token (unpickled once per run)
+_POOL: tuple[int, object] | None = None  # the driver's worker pool (workers, Pool), kept between runs
 
 
-def _init_worker(blob: bytes) -> None:
+def _local_chunk(task):
     global _JOB
-    import pickle
+    token, blob, bounds = task
+    if _JOB is None or _JOB[0] != token:
+        import pickle
 
-    _JOB = pickle.loads(blob)
+        _JOB = (token, pickle.loads(blob))
+    return run_chunk(_JOB[1], bounds)
 
 
-def _local_chunk(bounds):
-    return run_chunk(_JOB, bounds)
+def local_pool(workers: int):
+    """The process's pool of ``workers`` forkserver workers, started once and reused by every later run (a pool
+    start with its imports costs seconds); a different size replaces it."""
+    global _POOL
+    if _POOL is not None and _POOL[0] == workers:
+        return _POOL[1]
+    if _POOL is not None:
+        _POOL[1].terminate()
+    import atexit
+
+    from ..parallel import pool
+
+    p = pool(workers)
+    atexit.register(p.terminate)
+    _POOL = (workers, p)
+    return p
 
 
 @dataclass
@@ -104,14 +122,14 @@ def execute(job: Job, *, workers: int = 1, engine: str = "local", address: str |
         job.run(0, n)
         return job.evaluators, job.clock, EngineInfo("local", 1, 1)
     if engine == "local":
-        from ..parallel import pool
+        import pickle
+        import uuid
 
         bounds = chunks(n, workers * LOCAL_CHUNKS_PER_WORKER)
-        import pickle
-
-        # plain pickle, not multiprocessing's: torch's reducers would pass a model's tensors as file descriptors
-        with pool(workers, _init_worker, (pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL),)) as p:
-            parts = p.map(_local_chunk, bounds, chunksize=1)
+        # plain pickle, not multiprocessing's: torch's reducers would pass a model's tensors as file descriptors;
+        # every task carries the bytes, a worker unpickles them once per run (the token)
+        blob, token = pickle.dumps(job, protocol=pickle.HIGHEST_PROTOCOL), uuid.uuid4().hex
+        parts = local_pool(workers).map(_local_chunk, [(token, blob, b) for b in bounds], chunksize=1)
         info = EngineInfo("local", workers, len(bounds))
     else:
         from .ray_engine import map_chunks

@@ -57,6 +57,20 @@ class ApproachEvaluation(EvaluationResult):
     def blocked(self) -> pd.DataFrame:
         return self.extra_tables.get("blocked", pd.DataFrame())
 
+    @property
+    def methods(self) -> dict[str, dict]:
+        """method -> {accuracy: {I, II, III, mean, overall}, ci95, n, ...}."""
+        return self.metrics.get("methods", {})
+
+    @property
+    def primary(self) -> str | None:
+        """The method the targets are stated for (sweep-3d when run)."""
+        return self.metrics.get("primary")
+
+    @property
+    def n_blocked(self) -> int | None:
+        return (self.metrics.get("protocol") or {}).get("n_blocked")
+
     def plot(self, out_dir) -> list[Path]:
         from . import plots
 

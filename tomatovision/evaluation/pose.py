@@ -54,6 +54,15 @@ def theta_error(theta_pred: float, theta_label: float, phi_pred: float, phi_labe
 class PoseEvaluation(EvaluationResult):
     task = "pose"
 
+    @property
+    def modes(self) -> dict[str, dict]:
+        """theta mode -> {phi_mae_deg, theta_mae_deg, ci95, n_ok, flip_share, ...}."""
+        return self.metrics.get("modes", {})
+
+    @property
+    def primary(self) -> str | None:
+        return self.metrics.get("primary")
+
     def __str__(self) -> str:
         from .report_table import fmt
 

@@ -43,6 +43,20 @@ def combo(method: str, region: str) -> str:
 class PositionEvaluation(EvaluationResult):
     task = "position"
 
+    @property
+    def headline(self) -> dict:
+        """The best eligible method's figures (``common``: fruits every method answered; ``with_failures``)."""
+        return self.metrics.get("headline") or {}
+
+    @property
+    def methods(self) -> dict[str, dict]:
+        """"method/region" -> {median_mm, mean_mm, rmse_mm, bias_mm, n_ok, failure_rate, ...}."""
+        return self.metrics.get("methods", {})
+
+    @property
+    def paper(self) -> dict:
+        return self.metrics.get("paper", {})
+
     def plot(self, out_dir) -> list[Path]:
         from . import plots
 

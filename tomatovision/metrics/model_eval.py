@@ -191,6 +191,19 @@ class CocoResult(Result):
         self.predictions = predictions
         self.model_name = model_name
 
+    def per_class(self, iou_type: str) -> dict[str, dict]:
+        """class -> {AP, AP50, AP75, n_gt} for ``bbox`` or ``segm``."""
+        return self.metrics.get(iou_type, {}).get("per_class", {})
+
+    @property
+    def operating_point(self) -> dict:
+        return self.metrics.get("operating_point", {})
+
+    @property
+    def latency(self) -> dict:
+        """median / mean / p90 ms per image with device, threads and input size."""
+        return self.metrics.get("latency_ms", {})
+
     def __str__(self) -> str:
         lines = [f"{self.model_name} on {self.metrics['dataset'].get('arg')}/{self.metrics['dataset'].get('split')}"
                  f" ({self.metrics['dataset']['n_images']} images)"]

@@ -1,4 +1,5 @@
-"""Turn a run's metrics (tomatovision.pipeline) into report sections, ``index.html`` and the terminal summary."""
+"""Turn a run's result objects (tomatovision.pipeline.RunResult) into report sections, ``index.html`` and the
+terminal summary."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -28,22 +29,21 @@ def _ci(d: dict | None, key: str):
     return tuple(v) if ok else None
 
 
-def models_section(m: dict, root: Path) -> Section:
+def models_section(models_by_task: dict, root: Path) -> Section:
+    """``models_by_task[task][name]``: a CocoResult, or {"skipped": reason}."""
     sec = Section("models", "Models: COCO metrics (test split)")
     rows, vis_rows = [], []
-    for task, models in m.items():
-        if not isinstance(models, dict):
-            continue
+    for task, models in models_by_task.items():
         for name, r in models.items():
-            if "skipped" in r:
-                sec.rows.append(Row(f"{name}: skipped", None, paper=r["skipped"][:60]))
+            if isinstance(r, dict):
+                sec.rows.append(Row(f"{name}: skipped", None, paper=r.get("skipped", "")[:60]))
                 continue
-            op = r.get("operating_point", {}).get("all", {})
+            op = r.operating_point.get("all", {})
             for iou in ("bbox", "segm"):
-                for cls, pc in r.get(iou, {}).get("per_class", {}).items():
+                for cls, pc in r.per_class(iou).items():
                     rows.append({"model": name, "task": task, "iou": iou, "class": cls, "AP": pc.get("AP"),
                                  "AP50": pc.get("AP50"), "AP75": pc.get("AP75")})
-            fruit_ap50 = r.get("bbox" if task == "detection" else "segm", {}).get("per_class", {}).get("fruit", {})
+            fruit_ap50 = r.per_class("bbox" if task == "detection" else "segm").get("fruit", {})
             tgt = {"faster-rcnn": ">= 0.90", "yolo-seg": ">= 0.90"}.get(name, "")
             val = fruit_ap50.get("AP50")
             sec.rows.append(Row(f"{name}: fruit {'box' if task == 'detection' else 'mask'} AP50", val,
@@ -56,13 +56,14 @@ def models_section(m: dict, root: Path) -> Section:
                                     target=f">= {t}" if name == "faster-rcnn" else "",
                                     met=(v >= t) if name == "faster-rcnn" and v is not None else None))
             if name == "yolo-seg":
-                ped = r.get("segm", {}).get("per_class", {}).get("peduncle", {}).get("AP50")
+                ped = r.per_class("segm").get("peduncle", {}).get("AP50")
                 sec.rows.append(Row("yolo-seg: peduncle mask AP50", ped, target=">= 0.50",
                                     met=None if ped is None else ped >= 0.5))
-            for b, d in r.get("operating_point", {}).get("fruit_recall_by_visibility", {}).items():
+            for b, d in r.operating_point.get("fruit_recall_by_visibility", {}).items():
                 vis_rows.append({"model": name, "visible fraction": b, "fruit recall": d["recall"], "n": d["n_gt"]})
-            lat = r.get("latency_ms", {}).get("median")
-            sec.rows.append(Row(f"{name}: latency ms/image (median, CPU)", lat, digits=1))
+            lat = r.latency
+            sec.rows.append(Row(f"{name}: latency ms/image (median; {lat.get('device')}, {lat.get('threads')} "
+                                f"threads, image {lat.get('image_hw')})", lat.get("median"), n=lat.get("n"), digits=1))
     if rows:
         sec.tables.append(("AP per model, IoU type and class", pd.DataFrame(rows)))
     if vis_rows:
@@ -71,10 +72,11 @@ def models_section(m: dict, root: Path) -> Section:
     return sec
 
 
-def approach_section(masks: str, m: dict, root: Path) -> Section:
+def approach_section(masks: str, r, root: Path) -> Section:
+    """``r``: an ApproachEvaluation."""
     sec = Section(f"approach-{masks}", f"Approach direction (masks: {masks})")
-    primary = m.get("primary")
-    for name, mm in m.get("methods", {}).items():
+    primary = r.primary
+    for name, mm in r.methods.items():
         ours = name not in ("ellipse",)
         for key in ("I", "II", "III", "mean"):
             val = mm["accuracy"].get(key)
@@ -83,15 +85,16 @@ def approach_section(masks: str, m: dict, root: Path) -> Section:
             sec.rows.append(Row(f"{name}{' (ours)' if ours else ' (paper method)'}: accuracy {key}", val,
                                 _ci(mm.get("ci95"), key), mm.get("n", {}).get(key),
                                 f"{APPROACH_PAPER[key]:.3f}", tgt, met))
-    sec.text = f"blocked fruits (reported apart): {m.get('protocol', {}).get('n_blocked')}"
+    sec.text = f"blocked fruits (reported apart): {r.n_blocked}"
     sec.images = _pngs(root / "estimators" / masks / "approach")
     return sec
 
 
-def pose_section(masks: str, m: dict, root: Path) -> Section:
+def pose_section(masks: str, r, root: Path) -> Section:
+    """``r``: a PoseEvaluation."""
     sec = Section(f"pose-{masks}", f"Pose: phi and theta (masks: {masks})")
-    primary = m.get("primary")
-    for mode, mm in m.get("modes", {}).items():
+    primary = r.primary
+    for mode, mm in r.modes.items():
         for key, limit in (("phi_mae_deg", 3.0), ("theta_mae_deg", 8.0)):
             val = mm.get(key)
             tgt = f"<= {limit:g}" if mode == primary and masks == "gt" else ""
@@ -102,10 +105,11 @@ def pose_section(masks: str, m: dict, root: Path) -> Section:
     return sec
 
 
-def position_section(masks: str, m: dict, root: Path) -> Section:
+def position_section(masks: str, r, root: Path) -> Section:
+    """``r``: a PositionEvaluation."""
     sec = Section(f"position-{masks}", f"Position (masks: {masks})")
-    h = m.get("headline", {})
-    paper = m.get("paper", {})
+    h = r.headline
+    paper = r.paper
     prange = paper.get("range_mm")
     ptxt = f"{prange[0]}-{prange[1]} mm" if isinstance(prange, (list, tuple)) else "-"
     if h:
@@ -134,7 +138,7 @@ def position_section(masks: str, m: dict, root: Path) -> Section:
                             target="<= 1.5" if masks == "gt" else "",
                             met=None if masks != "gt" or ratio is None else ratio <= 1.5, digits=1))
     rows = []
-    for name, mm in m.get("methods", {}).items():
+    for name, mm in r.methods.items():
         rows.append({"method/region": name, "median_mm": mm.get("median_mm"), "mean_mm": mm.get("mean_mm"),
                      "rmse_mm": mm.get("rmse_mm"), "bias_mm": mm.get("bias_mm"), "n_ok": mm.get("n_ok"),
                      "failure_rate": mm.get("failure_rate"), "noise_floor_median_mm": mm.get("noise_floor_median_mm")})
@@ -144,16 +148,14 @@ def position_section(masks: str, m: dict, root: Path) -> Section:
     return sec
 
 
-def control_section(m: dict, root: Path) -> Section:
+def control_section(control: dict, root: Path) -> Section:
+    """``control[controller][perception]``: a ControlResult."""
     sec = Section("control", "Control: harvest success in the kinematic simulation")
     rows = []
-    for ctrl, per in m.items():
-        if not isinstance(per, dict):
-            continue
-        for perception, r in per.items():
-            if not isinstance(r, dict) or "success_rate" not in r:
-                continue
-            paper = r.get("paper", {})
+    for ctrl, per in control.items():
+        for perception, res in per.items():
+            r = res.metrics
+            paper = res.paper
             ptxt = "-"
             if "overall" in paper:
                 ptxt = f"{paper['overall'].get('paper')}"
@@ -161,8 +163,8 @@ def control_section(m: dict, root: Path) -> Section:
                 ptxt = ", ".join(f"{v}: {d.get('paper_hits')}" for v, d in paper["by_placement"].items()
                                  if d.get("paper_hits"))
             tgt = ">= 0.96" if ctrl == "hvsc-fuzzy" and perception == "oracle" else ""
-            sr = r["success_rate"]
-            sec.rows.append(Row(f"{ctrl} / {perception}: success rate", sr, _ci(r, "ci95"), r.get("n"), ptxt,
+            sr = res.success_rate
+            sec.rows.append(Row(f"{ctrl} / {perception}: success rate", sr, res.ci95, res.n, ptxt,
                                 tgt, None if not tgt else sr >= 0.96))
             rows.append({"controller": ctrl, "perception": perception, "success_rate": sr, "n": r.get("n"),
                          "mean_time_s": r.get("mean_time_s"), "failures": r.get("failures"),
@@ -173,30 +175,26 @@ def control_section(m: dict, root: Path) -> Section:
     return sec
 
 
-def build_sections(doc: dict, root: Path) -> list[Section]:
+def build_sections(run: dict, results, root: Path) -> list[Section]:
+    """Sections from the run record and its :class:`~tomatovision.pipeline.RunResult`."""
     secs: list[Section] = []
-    errors = doc.get("run", {}).get("errors", {})
-    if "models" in doc:
-        secs.append(models_section(doc["models"], root))
-    for masks, per in doc.get("estimators", {}).items():
-        if not isinstance(per, dict):
-            continue
-        if "approach" in per:
-            secs.append(approach_section(masks, per["approach"], root))
-        if "pose" in per:
-            secs.append(pose_section(masks, per["pose"], root))
-        if "position" in per:
-            secs.append(position_section(masks, per["position"], root))
-    if "control" in doc:
-        secs.append(control_section(doc["control"], root))
-    for stage, err in errors.items():
+    if results.models:
+        secs.append(models_section(results.models, root))
+    makers = {"approach": approach_section, "pose": pose_section, "position": position_section}
+    for masks, per in results.estimators.items():
+        for task in ("approach", "pose", "position"):
+            if task in per:
+                secs.append(makers[task](masks, per[task], root))
+    if results.control:
+        secs.append(control_section(results.control, root))
+    for stage, err in run.get("errors", {}).items():
         secs.append(Section(stage, f"{stage} (failed)", failed=err))
     return secs
 
 
-def build_report(root: Path, doc: dict) -> str:
+def build_report(root: Path, run: dict, results) -> str:
     """Write ``index.html`` into ``root``; return the terminal summary."""
-    secs = build_sections(doc, Path(root))
-    (Path(root) / "index.html").write_text(render_html("tomatovision evaluation report", doc.get("run", {}), secs))
-    facts, warns = provenance_lines(doc.get("run", {}))
+    secs = build_sections(run, results, Path(root))
+    (Path(root) / "index.html").write_text(render_html("tomatovision evaluation report", run, secs))
+    facts, warns = provenance_lines(run)
     return "\n".join([*(f"warning: {w}" for w in warns), *facts, "", render_text(secs)]).lstrip("\n")
