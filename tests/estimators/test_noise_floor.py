@@ -36,7 +36,7 @@ def test_monte_carlo_sphere_fit_reaches_the_bound():
     def trial(residual):
         z = np.where(sel, hits.depth + rng.normal(0.0, D405.sigma_z(hits.depth)), 0.0).astype(np.float32)
         res = estimate_position(RGBDFrame(rgb, z, INTR), mask=sel, method="sphere-lsq", residual=residual,
-                                loss="linear", outlier_removal=False)
+                                loss="linear", outlier_removal=False, fit_points=None)  # the bound: all points
         assert res.ok, res.reason
         return 1000.0 * (np.asarray(res.center) - center)
 

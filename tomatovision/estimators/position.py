@@ -34,6 +34,7 @@ from .pointcloud import box_mask, remove_outliers
 METHODS = ("bbox-mean", "cap-mean", "sphere-lsq", "sphere-ransac")
 REGIONS = ("mask", "box")
 MIN_POINTS = 10
+FIT_POINTS = 600  # points a sphere fit uses at most (estimate_position's fit_points)
 CAP_MEDIAN = 1.0 - math.sqrt(0.5)  # median depth of a sphere's visible cap, behind the front point, in radii
 
 
@@ -124,7 +125,13 @@ def algebraic_sphere(p: np.ndarray) -> tuple[np.ndarray, float] | None:
     return c + mu, math.sqrt(r2)
 
 
-def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -> np.ndarray:
+def unit_z_rays(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points' pixel rays scaled to z = 1 and their squared lengths (what the ray residuals reuse)."""
+    d = p / p[:, 2:3]
+    return d, (d * d).sum(1)
+
+
+def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray", rays=None) -> np.ndarray:
     """Residuals of points to a sphere: ``normal`` = |p - c| - r; ``ray`` = z_obs - z of the sphere's front
     intersection with the point's pixel ray (rays that miss get the smooth penalty of a closest approach).
 
@@ -134,8 +141,7 @@ def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") 
     if kind == "normal":
         return np.linalg.norm(p - c, axis=1) - r
     z = p[:, 2]
-    d = p / z[:, None]  # unit-z rays
-    qa = (d * d).sum(1)
+    d, qa = unit_z_rays(p) if rays is None else rays
     qb = d @ c
     qc = float(c @ c - r * r)
     disc = qb * qb - qa * qc
@@ -144,7 +150,7 @@ def sphere_residuals(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") 
     return np.where(disc >= 0, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq)
 
 
-def sphere_jacobian(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -> np.ndarray:
+def sphere_jacobian(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray", rays=None) -> np.ndarray:
     """(N, 4) derivatives of :func:`sphere_residuals` with respect to (cx, cy, cz, r), in closed form.
 
     ``normal``: d/dc = -(p - c) / |p - c|, d/dr = -1. ``ray`` (front intersection t = (qb - sqrt(D)) / qa with
@@ -158,8 +164,7 @@ def sphere_jacobian(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -
         n = np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)
         return np.c_[-v / n, -np.ones(len(p))]
     z = p[:, 2]
-    d = p / z[:, None]
-    qa = (d * d).sum(1)
+    d, qa = unit_z_rays(p) if rays is None else rays
     qb = d @ c
     disc = qb * qb - qa * float(c @ c - r * r)
     root = np.sqrt(np.maximum(np.abs(disc), 1e-12))
@@ -180,28 +185,85 @@ def sphere_jacobian(p: np.ndarray, c: np.ndarray, r: float, kind: str = "ray") -
     return np.c_[jc, jr]
 
 
+ROBUST_LOSSES = ("linear", "soft_l1")
+
+
+def _rho(s: np.ndarray, loss: str) -> tuple[np.ndarray, np.ndarray]:
+    """scipy's robust loss rho(s) of s = (r / f)^2 and its derivative (the IRLS weight)."""
+    if loss == "linear":
+        return s, np.ones_like(s)
+    q = np.sqrt(1.0 + s)
+    return 2.0 * (q - 1.0), 1.0 / q
+
+
+def robust_lm(fun, jac, x0: np.ndarray, loss: str = "soft_l1", f_scale: float = 1.0, *, max_iter: int = 100,
+              xtol: float = 1e-8, ftol: float = 1e-8) -> np.ndarray:
+    """Minimise scipy least_squares' cost ``0.5 f^2 sum rho((r / f)^2)`` by Levenberg-Marquardt on the
+    iteratively reweighted normal equations (a few 4 x 4 solves instead of scipy's trust-region machinery:
+    the same minimum, about ten times faster on a fruit's few hundred points)."""
+    x = np.asarray(x0, float).copy()
+    f2 = f_scale * f_scale
+
+    def cost(r):
+        return 0.5 * f2 * float(_rho(r * r / f2, loss)[0].sum())
+
+    r = fun(x)
+    c = cost(r)
+    lam = 1e-3
+    for _ in range(max_iter):
+        j = jac(x)
+        w = _rho(r * r / f2, loss)[1]
+        jw = j * w[:, None]
+        a = jw.T @ j
+        g = jw.T @ r
+        diag = np.maximum(np.diag(a), 1e-30)
+        while True:
+            try:
+                step = -np.linalg.solve(a + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                if lam > 1e12:
+                    return x
+                continue
+            xn = x + step
+            rn = fun(xn)
+            cn = cost(rn)
+            if np.isfinite(cn) and cn <= c:
+                x, r, c_old, c = xn, rn, c, cn
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 4.0
+            if lam > 1e12:
+                return x
+        if np.linalg.norm(step) <= xtol * (xtol + np.linalg.norm(x)) or c_old - c <= ftol * c_old:  # scipy's tests
+            return x
+    return x
+
+
 def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: float | None = None,
                   prior_sigma_m: float = 0.003, residual: str = "ray", loss: str = "soft_l1",
                   f_scale_m: float | None = None) -> tuple[np.ndarray, float, float]:
-    """Geometric sphere refinement with scipy least_squares; returns (centre, radius, robust residual SD).
+    """Geometric sphere refinement (robust Levenberg-Marquardt, :func:`robust_lm`; scipy least_squares for other
+    losses); returns (centre, radius, robust residual SD).
 
     With a radius prior the cost adds ``((r - r_prior) / prior_sigma_m)^2`` (in units of the residual SD);
     ``prior_sigma_m == 0`` fixes the radius at the prior.
     """
     fixed = radius_prior is not None and prior_sigma_m == 0
-    sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c0, r0, residual)))), 2e-4)
+    rays = unit_z_rays(p) if residual == "ray" else None
+    sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c0, r0, residual, rays)))), 2e-4)
     x0 = np.asarray(c0, float) if fixed else np.r_[c0, r0]
 
     def fun(x, sigma):
         c, r = (x, radius_prior) if fixed else (x[:3], x[3])
-        res = sphere_residuals(p, c, r, residual)
+        res = sphere_residuals(p, c, r, residual, rays)
         if radius_prior is not None and not fixed:
             res = np.r_[res, sigma * (r - radius_prior) / prior_sigma_m]
         return res
 
     def jac(x, sigma):  # closed form (sphere_jacobian): no finite differences, 4-5x fewer residual evaluations
         c, r = (x, radius_prior) if fixed else (x[:3], x[3])
-        j = sphere_jacobian(p, c, r, residual)
+        j = sphere_jacobian(p, c, r, residual, rays)
         if fixed:
             return j[:, :3]
         if radius_prior is not None:
@@ -211,41 +273,66 @@ def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: flo
     x = x0
     for _ in range(2):  # second pass with the residual scale of the first
         fs = f_scale_m if f_scale_m is not None else 3.0 * sig
-        sol = least_squares(fun, x, jac=jac, args=(sig,), loss=loss, f_scale=fs, x_scale="jac", method="trf")
-        x = sol.x
+        if loss in ROBUST_LOSSES:
+            x = robust_lm(lambda x: fun(x, sig), lambda x: jac(x, sig), x, loss, fs)
+        else:
+            x = least_squares(fun, x, jac=jac, args=(sig,), loss=loss, f_scale=fs, x_scale="jac", method="trf").x
         c, r = (x, radius_prior) if fixed else (x[:3], x[3])
-        sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c, r, residual)))), 1e-5)
+        sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c, r, residual, rays)))), 1e-5)
     return np.asarray(c, float), float(r), sig
+
+
+RANSAC_BATCH = 50  # hypotheses scored together (one (batch, N) residual array)
+
+
+def _batch_residuals(p: np.ndarray, c: np.ndarray, r: np.ndarray, residual: str) -> np.ndarray:
+    """(K, N) |residuals| of the points to K spheres (:func:`sphere_residuals`, vectorised over spheres)."""
+    if residual == "normal":
+        return np.abs(np.linalg.norm(p[None] - c[:, None], axis=2) - r[:, None])
+    z = p[:, 2]
+    d = p / z[:, None]
+    qa = (d * d).sum(1)
+    qb = c @ d.T
+    qc = (c * c).sum(1) - r * r
+    disc = qb * qb - qa * qc[:, None]
+    t0 = qb / qa
+    sq = np.sqrt(np.abs(disc)) / qa
+    return np.abs(np.where(disc >= 0, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq))
 
 
 def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, iters: int,
                   radius_range: tuple[float, float], residual: str) -> tuple[np.ndarray, float, np.ndarray] | None:
-    """RANSAC sphere from 4-point minimal samples; (centre, radius, inlier mask) of the best model or None."""
+    """RANSAC sphere from 4-point minimal samples (scored ``RANSAC_BATCH`` at a time, in draw order, with the
+    adaptive stop for a 99 % chance of one all-inlier sample); (centre, radius, inlier mask) of the best or None."""
     n = len(p)
     best, best_count, best_cost = None, 0, np.inf
-    need = iters
-    i = 0
-    while i < min(need, iters):
-        i += 1
-        s = p[rng.choice(n, 4, replace=False)]
-        a = np.c_[2 * (s[1:] - s[0])]
-        b = (s[1:] ** 2).sum(1) - (s[0] ** 2).sum()
-        if abs(np.linalg.det(a)) < 1e-12 * max(1.0, np.abs(a).max() ** 3):
+    need, done = iters, 0
+    while done < min(need, iters):
+        k = min(RANSAC_BATCH, iters - done)
+        done += k
+        s = p[np.array([rng.choice(n, 4, replace=False) for _ in range(k)])]  # (k, 4, 3)
+        a = 2.0 * (s[:, 1:] - s[:, :1])
+        b = (s[:, 1:] ** 2).sum(2) - (s[:, 0] ** 2).sum(1)[:, None]
+        ok = np.abs(np.linalg.det(a)) >= 1e-12 * np.maximum(1.0, np.abs(a).max(axis=(1, 2)) ** 3)
+        if not ok.any():
             continue
-        c = np.linalg.solve(a, b)
-        r = float(np.linalg.norm(s[0] - c))
-        if not (radius_range[0] <= r <= radius_range[1]) or c[2] <= np.median(s[:, 2]):
+        c = np.linalg.solve(a[ok], b[ok][..., None])[..., 0]
+        r = np.linalg.norm(s[ok, 0] - c, axis=1)
+        good = (radius_range[0] <= r) & (r <= radius_range[1]) & (c[:, 2] > np.median(s[ok][:, :, 2], axis=1))
+        if not good.any():
             continue
-        res = np.abs(sphere_residuals(p, c, r, residual))
-        inl = res <= threshold
-        cnt = int(inl.sum())
-        cost = float(np.minimum(res, threshold).sum())
-        if cnt > best_count or (cnt == best_count and cost < best_cost):
-            best, best_count, best_cost = (c, r, inl), cnt, cost
-            w = cnt / n
-            p4 = w ** 4  # chance that a minimal sample is all inliers
-            need = 1 if w >= 1 else (iters if p4 < 1e-12 else int(math.ceil(math.log(0.01) / math.log1p(-p4))))
-            need = max(need, 50)
+        c, r = c[good], r[good]
+        res = _batch_residuals(p, c, r, residual)
+        counts = (res <= threshold).sum(1)
+        costs = np.minimum(res, threshold).sum(1)
+        for j in range(len(c)):
+            cnt, cost = int(counts[j]), float(costs[j])
+            if cnt > best_count or (cnt == best_count and cost < best_cost):
+                best, best_count, best_cost = (c[j], float(r[j]), res[j] <= threshold), cnt, cost
+                w = cnt / n
+                p4 = w ** 4  # chance that a minimal sample is all inliers
+                need = 1 if w >= 1 else (iters if p4 < 1e-12 else int(math.ceil(math.log(0.01) / math.log1p(-p4))))
+                need = max(need, 50)
     return best
 
 
@@ -370,7 +457,8 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
                       prior_sigma_m: float = 0.003, outlier_removal: bool = True, residual: str = "ray",
                       loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
                       ransac_iters: int = 500, radius_range: tuple[float, float] = TOMATO_RADIUS_M,
-                      max_points: int | None = None, cache: dict | None = None) -> PositionResult:
+                      max_points: int | None = None, fit_points: int | None = FIT_POINTS,
+                      cache: dict | None = None) -> PositionResult:
     """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
 
     region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
@@ -379,7 +467,10 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         :func:`depth_noise_sigma` of the region.
     residual: "ray" (depth error along the pixel ray, default) or "normal" (orthogonal distance) for the fits.
     max_points: thin a larger region to about that many points by a fixed pixel stride (deterministic;
-        the fits cost grows with the points; default None keeps every point, as the noise floor assumes).
+        default None keeps every point, as the noise floor assumes).
+    fit_points: the sphere fits (RANSAC and refinement) use about this many of the consensus points, taken by a
+        fixed stride (their cost grows with the points; docs/evaluation.md measures that the error does not
+        move); None fits all. The mean methods and every check always use all points.
     cache: a dict the caller keeps per fruit (same frame, mask and box): the method-independent part (points,
         outlier removal, consensus, checks) then runs once per region, not once per method.
     Returns ok=False with a reason (centre None), never NaN, for: an empty region; too few valid points; a mask
@@ -413,17 +504,23 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         return PositionResult(tuple(float(t) for t in c), r_est, n_all, len(pts), True, "", method, region,
                               truncated, extra)
 
+    all_pts = pts
+    if fit_points and len(pts) > fit_points:
+        pts = pts[:: -(-len(pts) // int(fit_points))]
     rng = np.random.default_rng(seed)
     thr = ransac_threshold_m if ransac_threshold_m is not None else max(0.001, 2.5 * sigma)
     if method == "sphere-ransac":
         lo, hi = radius_range
         if radius_prior is not None:
             lo, hi = max(lo, 0.5 * radius_prior), min(hi, 1.5 * radius_prior)
-        best = ransac_sphere(pts, rng, thr, ransac_iters, (lo, hi), residual)
+        best = ransac_sphere(all_pts, rng, thr, ransac_iters, (lo, hi), residual)  # scored on all the points
         if best is None:
             return _fail(method, region, "RANSAC found no plausible sphere", n_all, truncated)
-        c0, r0, inl = best
-        fit_pts = pts[inl]
+        c0, r0, _ = best
+        inl = np.abs(sphere_residuals(all_pts, c0, r0, residual)) <= thr  # the inliers among all the points
+        fit_pts = all_pts[inl]
+        if fit_points and len(fit_pts) > fit_points:
+            fit_pts = fit_pts[:: -(-len(fit_pts) // int(fit_points))]
         if len(fit_pts) < MIN_POINTS:
             return _fail(method, region, f"RANSAC kept {len(fit_pts)} inliers (< {MIN_POINTS})", n_all, truncated)
     else:
@@ -440,7 +537,7 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
                               prior_sigma_m=prior_sigma_m, residual=residual, loss=loss, f_scale_m=f_scale_m)
     if not (np.all(np.isfinite(c)) and math.isfinite(r)):
         return _fail(method, region, "sphere fit diverged", n_all, truncated)
-    res = np.abs(sphere_residuals(pts, c, r, residual))
+    res = np.abs(sphere_residuals(all_pts, c, r, residual))
     n_in = int((res <= (thr if method == "sphere-ransac" else 3.0 * sig)).sum())
     extra["residual_sd_m"] = sig
     if not (radius_range[0] <= r <= radius_range[1]):
@@ -454,6 +551,6 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
                     f"({r_est * 1000:.1f} mm) by more than a factor {RADIUS_AGREEMENT:g}", n_all, truncated)
         out.extra = extra
         return out
-    if c[2] <= float(np.median(pts[:, 2])):
+    if c[2] <= float(np.median(all_pts[:, 2])):
         return _fail(method, region, "fitted centre in front of the measured surface", n_all, truncated)
     return PositionResult(tuple(float(t) for t in c), r, n_all, n_in, True, "", method, region, truncated, extra)
