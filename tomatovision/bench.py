@@ -228,7 +228,7 @@ def bench_evaluate_all() -> dict:
 
 
 def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]:
-    """The scaling curve of docs/scale.md: the estimators (ground-truth masks, the card's test split) and
+    """The scaling curve of docs/scale.md: the estimators (ground-truth masks, every frame of the card) and
     fast-mode control trials with 1 and 2 local processes and on a local Ray with 2 CPUs (started before the
     clock: its start-up is reported apart)."""
     from .control.episode_factory import TrialConfig
@@ -252,7 +252,7 @@ def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
             started = time.perf_counter() - t
         t = time.perf_counter()
-        (r, *_) = run(evs(), card, split="test", workers=workers, engine=engine)
+        (r, *_) = run(evs(), card, split=None, workers=workers, engine=engine)
         dt = time.perf_counter() - t
         t = time.perf_counter()
         run_trials(cfg, "growth-angle", trials, 7, workers=workers, engine=engine)
