@@ -49,7 +49,8 @@ def raycast_floor(frames: int = 40, seed: int = 1) -> dict:
 
 
 def bench_synth(frames: int = 40) -> list[dict]:
-    """Generator throughput (640 x 480, files written, one process) against its ray-casting floor."""
+    """Generator throughput (640 x 480, files written, one process) against its floors: open3d's ray casting
+    alone, and ray casting plus encoding the frame's two PNGs (what writing the files costs at least)."""
     from .synth.generator import generate
 
     floor = raycast_floor(frames)
@@ -57,10 +58,19 @@ def bench_synth(frames: int = 40) -> list[dict]:
         t = time.perf_counter()
         generate(Path(tmp) / "ds", frames, seed=1, workers=1, progress=False)
         dt = time.perf_counter() - t
+        images = sorted((Path(tmp) / "ds").rglob("*.png"))
+        decoded = [cv2.imread(str(p), cv2.IMREAD_UNCHANGED) for p in images]
+        t = time.perf_counter()
+        for im in decoded:
+            cv2.imencode(".png", im)
+        png_s = time.perf_counter() - t
     fps = frames / dt
+    both = frames / (floor["seconds"] + png_s)
     return [{"stage": "synth.raycast-floor", **floor},
+            {"stage": "synth.raycast+png-floor", "frames": frames, "frames_per_s": both, "png_encode_s": png_s},
             {"stage": "synth (1 process)", "frames": frames, "seconds": dt, "frames_per_s": fps,
-             "x_floor": floor["frames_per_s"] / fps, "target_x_floor": 2.0}]
+             "x_raycast_floor": floor["frames_per_s"] / fps, "x_raycast_png_floor": both / fps,
+             "target_x_floor": 2.0}]
 
 
 def decode_floor_ms(ds, n: int = 60) -> float:

@@ -53,12 +53,17 @@ def test_ray_control_trials_equal_serial(local_ray):
     assert run_trials(cfg, "growth-angle", 12, 4, engine="ray") == serial
 
 
-def test_evaluate_all_on_ray_equals_serial(local_ray, ds, tmp_path):
+def test_evaluate_all_on_ray_equals_serial(local_ray, tmp_path):
+    """On the CI card (tomato-synth-ci, test split): models, estimators on ground-truth and model masks, control."""
+    from tomatovision.synth.cards import build_card
+
+    build_card("tomato-synth-ci", progress=False)
     cfg = load_config().updated(
-        data=str(ds), split="all", workers=1, resamples=100, models={"segmentation": ["cr-threshold"]},
+        data="tomato-synth-ci", split="test", workers=1, resamples=100, models={"segmentation": ["cr-threshold"]},
         estimators={"masks": ["gt", "cr-threshold"], "approach": {"methods": ["ellipse", "sweep-3d"]},
-                    "pose": {"theta_modes": ["conjugate"]}, "position": {"methods": ["cap-mean"], "regions": ["mask"]}},
-        control={"controllers": ["l2va"], "perception": ["oracle"], "trials": 8})
+                    "pose": {"theta_modes": ["conjugate"]},
+                    "position": {"methods": ["bbox-mean", "cap-mean"], "regions": ["mask", "box"]}},
+        control={"controllers": ["hvsc-fuzzy", "l2va"], "perception": ["oracle"], "trials": 8})
     _, serial, e1 = evaluate_all(cfg, tmp_path, "serial", progress=False)
     _, on_ray, e2 = evaluate_all(cfg.updated(engine="ray", workers=2), tmp_path, "ray", progress=False)
     assert e1 == e2 == {}
