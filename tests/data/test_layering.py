@@ -53,3 +53,17 @@ def test_the_import_check_sees_relative_imports():
     assert "tomatovision.synth.generator" in _imports("from ..synth.generator import generate", "tomatovision.data")
     assert "tomatovision.synth" in _imports("from .. import synth", "tomatovision.data")
     assert "tomatovision.synth" in _imports("def f():\n    import tomatovision.synth\n", "tomatovision.data")
+
+
+def test_the_engine_and_the_matcher_point_down_only():
+    """engine (the runner of every stage) knows no stage: it never imports the evaluators, metrics, control,
+    report or pipeline; the matcher imports only the data model; the report never imports a stage."""
+    up = ("tomatovision.evaluation", "tomatovision.metrics", "tomatovision.control", "tomatovision.report",
+          "tomatovision.pipeline", "tomatovision.estimators")
+    offenders = [o for m in up for o in _offenders(sorted((PKG / "engine").rglob("*.py")), m)]
+    for m in ("tomatovision.evaluation", "tomatovision.metrics", "tomatovision.models", "tomatovision.engine",
+              "tomatovision.control", "tomatovision.data"):
+        offenders += _offenders([PKG / "matching.py"], m)
+    for m in ("tomatovision.evaluation", "tomatovision.metrics", "tomatovision.control", "tomatovision.engine"):
+        offenders += _offenders(sorted((PKG / "report").rglob("*.py")), m)
+    assert not offenders, "imports against the layering:\n" + "\n".join(offenders)
