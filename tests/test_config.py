@@ -1,0 +1,51 @@
+"""The typed run configuration: unknown keys at any level and unknown names are errors naming the file and the
+field, before any stage runs; the default config validates; updated() re-validates."""
+import pytest
+from click.testing import CliRunner
+
+from tomatovision.cli import main
+from tomatovision.config import RunConfig
+from tomatovision.pipeline import ConfigError, load_config
+
+
+def test_default_config_is_valid_and_typed():
+    cfg = load_config()
+    assert isinstance(cfg, RunConfig) and cfg.engine == "local" and cfg.workers >= 1
+    assert cfg.stages() == ["models", "estimators", "control"]
+    assert "sweep-3d" in cfg.estimators.approach.methods and cfg.control.trials >= 1
+
+
+@pytest.mark.parametrize("text, field, what", [
+    ('[estimators]\nmasks = ["gt"]\nposition = { methods = ["cap-mean"], regoins = ["mask"] }\n',
+     "estimators.position.regoins", "unknown key"),
+    ('[control]\ncontrollers = ["hvsc-fuzy"]\n', "control.controllers", "unknown controller 'hvsc-fuzy'"),
+    ('[models]\nsegmentation = ["yolo-segg"]\n', "models.segmentation", "unknown model 'yolo-segg'"),
+    ('[estimators]\nmasks = ["gt", "nope"]\n', "estimators.masks", "unknown mask source 'nope'"),
+    ('workers = 0\n', "workers", "greater than or equal to 1"),
+    ('engine = "spark"\n', "engine", "'local' or 'ray'"),
+    ('[control]\ncontrollers = ["pbvs"]\nmode = "slow"\n', "control.mode", "'fast' or 'render'"),
+])
+def test_bad_config_names_the_file_and_the_field(tmp_path, text, field, what):
+    bad = tmp_path / "c.toml"
+    bad.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_config(bad)
+    assert f"c.toml: {field}: " in str(e.value) and what in str(e.value)
+    res = CliRunner().invoke(main, ["evaluate", "all", "--config", str(bad), "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and field in res.output
+    assert not (tmp_path / "r").exists()  # refused before anything is written
+
+
+def test_updated_revalidates():
+    cfg = load_config()
+    new = cfg.updated(workers=3, engine="ray")
+    assert new.workers == 3 and new.engine == "ray" and new.data == cfg.data and cfg.engine == "local"
+    with pytest.raises(Exception, match="workers"):
+        cfg.updated(workers=-1)
+    with pytest.raises(Exception, match="unknown controller"):
+        cfg.updated(control={"controllers": ["nope"]})
+
+
+def test_address_needs_the_ray_engine(tmp_path):
+    res = CliRunner().invoke(main, ["evaluate", "all", "--address", "auto", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2 and "--engine ray" in res.output
