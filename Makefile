@@ -66,13 +66,15 @@ lock:
 
 # retrain the shipped checkpoints and publish them to weights/ (threshold on tomato-synth-v1 val, metrics on its
 # test split). faster-rcnn: from scratch on the benchmark's train split, then fine-tuned on tomato-synth-train
-# (CPU, 2 cores: about 35 + 55 minutes)
+# (CPU, 2 cores: about 35 + 55 minutes); stem-seg: the benchmark's train split (CPU, 2 cores: 11 minutes)
 weights: install
 	$(BIN)/tomatovision dataset build tomato-synth-v1
 	$(BIN)/tomatovision dataset build tomato-synth-train
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-v1 --epochs 26 --imgsz 384 --batch 4 --out .cache/train/faster-rcnn-mnv3 --resume
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-train --epochs 7 --imgsz 384 --batch 4 --lr 0.0005 --weights .cache/train/faster-rcnn-mnv3/model.pt --out .cache/train/faster-rcnn-ft --resume
 	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
+	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 16 --steps 30 --batch 8 --out .cache/train/stem-seg
+	$(BIN)/tomatovision models publish stem-seg .cache/train/stem-seg/model.pt --name stem-seg-unet16-synth-v1 --data tomato-synth-v1 --task segmentation --target-precision 0.8
 
 # yolo-seg (needs the AGPL-3.0 extra): from scratch at 320 px on the benchmark, then fine-tuned at 480 px on
 # tomato-synth-train, validated on the benchmark's val split (CPU: about 25 + 55 minutes)

@@ -1,4 +1,4 @@
-"""``tomatovision train yolo-seg|faster-rcnn|mask-rcnn --data DIR|CARD --epochs E --imgsz S --out DIR [--resume]``."""
+"""``tomatovision train yolo-seg|faster-rcnn|mask-rcnn|stem-seg --data DIR|CARD --epochs E --imgsz S --out DIR [--resume]``."""
 from __future__ import annotations
 
 import shlex
@@ -114,6 +114,28 @@ def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_d
     _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, size=size, device=device,
          resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command(),
          val_data=val_data, weights=weights, warmup_epochs=warmup_epochs)
+
+
+@train.command("stem-seg")
+@click.option("--data", required=True, help="dataset folder or card name (built)")
+@click.option("--epochs", default=16, show_default=True, type=click.IntRange(2), help="epochs")
+@click.option("--steps", "steps_per_epoch", default=30, show_default=True, type=click.IntRange(1),
+              help="optimiser steps per epoch (random 256 x 256 crops)")
+@click.option("--batch", default=8, show_default=True, type=click.IntRange(1), help="crops per step")
+@click.option("--lr", default=2e-3, show_default=True, type=click.FloatRange(0, min_open=True), help="peak learning rate")
+@click.option("--width", default=16, show_default=True, type=click.IntRange(4), help="channels of the first level")
+@click.option("--split", default="train", show_default=True, help="split trained on")
+@click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
+@click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
+@click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
+@click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the crops")
+@click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
+@click.option("--no-progress", is_flag=True, help="no per-epoch lines")
+def stem_seg(no_progress, **kw):
+    """Train stem-seg (peduncle / main stem per pixel at full resolution, RGB-D U-Net)."""
+    from ..training.stem_seg import train as run
+
+    _run(run, progress=not no_progress, command=_command(), **kw)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """Model zoo: ``get(name, weights=None, **kw) -> Model`` with ``Model.predict(frame) -> Instances``.
 
 Registered: ``cr-threshold`` (colour threshold, no weights), ``yolo-seg`` (ultralytics YOLOv8-seg, optional
-extra), ``faster-rcnn`` and ``mask-rcnn`` (torchvision). ``available()`` lists the names, ``info(name)`` says each one's
+extra), ``faster-rcnn`` and ``mask-rcnn`` (torchvision), ``stem-seg`` (peduncles and main stems at full
+resolution, a small U-Net on RGB-D) and ``two-stage`` (faster-rcnn's fruits with stem-seg's parts). ``available()`` lists the names, ``info(name)`` says each one's
 classes, weights and status.
 """
 from __future__ import annotations
@@ -19,7 +20,10 @@ _REGISTRY: dict[str, tuple[str, str, tuple[str, ...], bool]] = {
     "faster-rcnn": ("tomatovision.models.faster_rcnn", "FasterRCNN", ("fruit",), True),
     "mask-rcnn": ("tomatovision.models.mask_rcnn", "MaskRCNN", ("fruit", "peduncle", "main_stem"), True),
     "yolo-seg": ("tomatovision.models.yolo_seg", "YoloSeg", ("fruit", "peduncle", "main_stem"), True),
+    "stem-seg": ("tomatovision.models.stem_seg", "StemSeg", ("peduncle", "main_stem"), True),
+    "two-stage": ("tomatovision.models.two_stage", "TwoStage", ("fruit", "peduncle", "main_stem"), True),
 }
+_COMPOSED = {"two-stage": ("faster-rcnn", "stem-seg")}  # ready when each part is
 
 
 def available() -> list[str]:
@@ -47,6 +51,12 @@ def info(name: str) -> dict:
     """``{name, classes, weights, status}``: status is ``ready``, or says what is missing and how to fix it."""
     mod, _, classes, needs_weights = _entry(name)
     out = {"name": name, "classes": list(classes), "weights": None, "status": "ready"}
+    if name in _COMPOSED:
+        parts = [info(p) for p in _COMPOSED[name]]
+        out["weights"] = " + ".join(str(p["weights"]) for p in parts)
+        bad = [f"{p['name']}: {p['status']}" for p in parts if p["status"] != "ready"]
+        out["status"] = bad[0] if bad else "ready"
+        return out
     if name == "yolo-seg":
         from .yolo_seg import INSTALL_HINT, ultralytics_available
 

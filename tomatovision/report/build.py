@@ -55,9 +55,9 @@ def models_section(models_by_task: dict, root: Path) -> Section:
                 sec.rows.append(Row(f"{name}: {k} @ {op.get('threshold')}", v, paper=paper,
                                     target=f">= {t}" if name == "faster-rcnn" else "",
                                     met=(v >= t) if name == "faster-rcnn" and v is not None else None))
-            if name == "yolo-seg":
+            if name in ("yolo-seg", "two-stage", "stem-seg"):
                 ped = r.per_class("segm").get("peduncle", {}).get("AP50")
-                sec.rows.append(Row("yolo-seg: peduncle mask AP50", ped, target=">= 0.50",
+                sec.rows.append(Row(f"{name}: peduncle mask AP50", ped, target=">= 0.50",
                                     met=None if ped is None else ped >= 0.5))
             for b, d in r.operating_point.get("fruit_recall_by_visibility", {}).items():
                 vis_rows.append({"model": name, "visible fraction": b, "fruit recall": d["recall"], "n": d["n_gt"]})

@@ -1,0 +1,53 @@
+"""stem-seg: instances from the per-pixel probabilities, a short training run that loads through the zoo and is
+scored by evaluate segmentation, and bad checkpoints refused with the file named."""
+import numpy as np
+import pytest
+
+from tomatovision.models import get, info
+from tomatovision.models.stem_seg import CLASSES, instances_from_probs
+from tomatovision.synth.generator import generate
+
+
+def test_instances_are_the_connected_components_of_each_class():
+    p = np.zeros((3, 40, 60), np.float32)
+    p[0] = 1.0
+    p[:, 5:9, 10:30] = np.array([0.1, 0.8, 0.1])[:, None, None]  # one peduncle, 4 x 20 px
+    p[:, 20:22, 40:44] = np.array([0.2, 0.7, 0.1])[:, None, None]  # a second one, 8 px
+    p[:, 30:31, 0:3] = np.array([0.0, 0.9, 0.1])[:, None, None]  # 3 px: below min_area
+    p[:, 10:38, 50:54] = np.array([0.1, 0.2, 0.7])[:, None, None]  # a main stem
+    inst = instances_from_probs(p, min_area=8)
+    peds = [i for i in inst if i.class_name == "peduncle"]
+    stems = [i for i in inst if i.class_name == "main_stem"]
+    assert len(peds) == 2 and len(stems) == 1
+    big = max(peds, key=lambda i: i.mask.sum())
+    assert big.mask.sum() == 80 and big.bbox == (10.0, 5.0, 20.0, 4.0) and big.score == pytest.approx(0.8)
+    assert stems[0].mask.sum() == 28 * 4 and CLASSES == ("peduncle", "main_stem")
+
+
+def test_no_shipped_weights_is_a_clear_status(tmp_path):
+    st = info("stem-seg")["status"]
+    assert st == "ready" or "train stem-seg" in st or "make weights" in st
+    bad = tmp_path / "x.pt"
+    bad.write_bytes(b"not a checkpoint")
+    with pytest.raises(Exception, match="x.pt"):
+        get("stem-seg", weights=bad)
+
+
+def test_short_training_loads_predicts_and_is_scored(tmp_path):
+    from tomatovision.metrics.model_eval import evaluate_model
+    from tomatovision.training.stem_seg import train
+
+    generate(tmp_path / "ds", 4, seed=2, workers=1, progress=False)
+    path = train(tmp_path / "ds", tmp_path / "run", epochs=2, steps_per_epoch=2, batch=2, width=4, split="all",
+                 progress=False, threads=1)
+    m = get("stem-seg", weights=path, score_threshold=0.5)
+    assert m.describe()["weights"] == str(path)
+    from tomatovision.data import load
+    s = load(tmp_path / "ds")[0]
+    pred = m.predict(s.frame)
+    assert pred.image_size == s.frame.depth.shape and {i.class_name for i in pred} <= set(CLASSES)
+    r = evaluate_model(m, tmp_path / "ds", "all", tmp_path / "out", progress=False)
+    assert set(r["segm"]["per_class"]) == set(CLASSES) and r["latency_ms"]["n"] == 4
+    assert (tmp_path / "out" / "predictions.json").is_file()
+    with pytest.raises(ValueError, match="needs an RGBDFrame"):
+        m.predict(s.frame.rgb)

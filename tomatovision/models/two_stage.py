@@ -1,0 +1,51 @@
+"""``two-stage``: fruit instances from a fruit model (faster-rcnn by default) and peduncle / main-stem instances
+from ``stem-seg``, in one ``predict`` so that every consumer (COCO scoring, the estimators) sees one model.
+
+The parts' scores are mapped monotonically so that stem-seg's operating threshold lands on the fruit model's:
+one ``score_threshold`` then serves both, and each class's ranking (its AP) is unchanged.
+"""
+from __future__ import annotations
+
+from ..frame import RGBDFrame
+from ..instances import Instance, Instances
+from .base import Model
+
+
+def remap(score: float, src: float, dst: float) -> float:
+    """Piecewise-linear, increasing map of [0, 1] onto itself taking ``src`` to ``dst``."""
+    if score >= src:
+        return dst + (score - src) * (1.0 - dst) / max(1.0 - src, 1e-9)
+    return score * dst / max(src, 1e-9)
+
+
+class TwoStage(Model):
+    """Fruits from ``fruit`` (a model name), peduncles and main stems from stem-seg (module doc)."""
+
+    name = "two-stage"
+    classes = ("fruit", "peduncle", "main_stem")
+
+    def __init__(self, weights=None, fruit: str = "faster-rcnn", fruit_weights=None, score_threshold=None):
+        from . import get
+
+        self.fruit_model = get(fruit, weights=fruit_weights)
+        self.parts_model = get("stem-seg", weights=weights)
+        self.score_threshold = float(score_threshold if score_threshold is not None
+                                     else self.fruit_model.score_threshold)
+        self.device = getattr(self.fruit_model, "device", "cpu")
+
+    def describe(self) -> dict:
+        return {"name": self.name, "classes": list(self.classes), "score_threshold": self.score_threshold,
+                "fruit": self.fruit_model.describe(), "parts": self.parts_model.describe(),
+                "parts_score_map": f"stem-seg {self.parts_model.score_threshold:g} -> {self.score_threshold:g}"}
+
+    def predict(self, frame: RGBDFrame) -> Instances:
+        fruits = self.fruit_model.predict(frame)
+        parts = self.parts_model.predict(frame)
+        out = Instances(image_size=tuple(frame.depth.shape))
+        for i in fruits:
+            if i.class_name == "fruit":
+                out.append(i)
+        src, dst = self.parts_model.score_threshold, self.score_threshold
+        for i in parts:
+            out.append(Instance(i.class_name, i.rle, i.bbox, remap(float(i.score), src, dst), attributes=i.attributes))
+        return out
