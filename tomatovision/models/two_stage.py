@@ -1,14 +1,20 @@
 """``two-stage``: fruit instances from a fruit model (faster-rcnn by default) and peduncle / main-stem instances
 from ``stem-seg``, in one ``predict`` so that every consumer (COCO scoring, the estimators) sees one model.
 
-The parts' scores are mapped monotonically so that stem-seg's operating threshold lands on the fruit model's:
-one ``score_threshold`` then serves both, and each class's ranking (its AP) is unchanged.
+The parts' scores are mapped monotonically so that stem-seg's operating threshold lands on this model's:
+one ``score_threshold`` then serves both, and each class's ranking (its AP) is unchanged. The default operating
+threshold, ``E2E_THRESHOLD``, was chosen on tomato-synth-v1 **val** for the estimators fed by these masks
+(sweep-3d mean accuracy 0.595 at faster-rcnn's own 0.978, 0.684 at 0.7, 0.694 at 0.5, 0.714 at 0.3, 0.732 at
+0.1): the approach rules need every fruit found more than a precise one.
 """
 from __future__ import annotations
 
 from ..frame import RGBDFrame
 from ..instances import Instance, Instances
 from .base import Model
+
+
+E2E_THRESHOLD = 0.1
 
 
 def remap(score: float, src: float, dst: float) -> float:
@@ -29,8 +35,9 @@ class TwoStage(Model):
 
         self.fruit_model = get(fruit, weights=fruit_weights)
         self.parts_model = get("stem-seg", weights=weights)
-        self.score_threshold = float(score_threshold if score_threshold is not None
-                                     else self.fruit_model.score_threshold)
+        self.score_threshold = float(E2E_THRESHOLD if score_threshold is None else score_threshold)
+        self.threshold_source = "two_stage.E2E_THRESHOLD (tuned on tomato-synth-v1 val)" if score_threshold is None \
+            else "given"
         self.device = getattr(self.fruit_model, "device", "cpu")
 
     def describe(self) -> dict:
