@@ -80,8 +80,14 @@ def approach_section(masks: str, r, root: Path) -> Section:
         ours = name not in ("ellipse",)
         for key in ("I", "II", "III", "mean"):
             val = mm["accuracy"].get(key)
-            tgt = (">= 0.90" if key == "mean" else ">= 0.85") if name == primary and masks == "gt" else ""
-            met = None if not tgt or val is None else val >= (0.90 if key == "mean" else 0.85)
+            if name == primary and masks == "gt":
+                limit = 0.90 if key == "mean" else 0.85
+            elif name == primary and key == "mean":  # end to end on a model's masks (issue 13)
+                limit = 0.80
+            else:
+                limit = None
+            tgt = "" if limit is None else f">= {limit:.2f}"
+            met = None if limit is None or val is None else val >= limit
             sec.rows.append(Row(f"{name}{' (ours)' if ours else ' (paper method)'}: accuracy {key}", val,
                                 _ci(mm.get("ci95"), key), mm.get("n", {}).get(key),
                                 f"{APPROACH_PAPER[key]:.3f}", tgt, met))
