@@ -73,8 +73,8 @@ weights: install
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-v1 --epochs 26 --imgsz 384 --batch 4 --out .cache/train/faster-rcnn-mnv3 --resume
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-train --epochs 7 --imgsz 384 --batch 4 --lr 0.0005 --weights .cache/train/faster-rcnn-mnv3/model.pt --out .cache/train/faster-rcnn-ft --resume
 	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
-	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 16 --steps 30 --batch 8 --out .cache/train/stem-seg
-	$(BIN)/tomatovision models publish stem-seg .cache/train/stem-seg/model.pt --name stem-seg-unet16-synth-v1 --data tomato-synth-v1 --task segmentation --target-precision 0.8
+	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 16 --steps 30 --batch 8 --out .cache/train/stem-seg-f
+	$(BIN)/tomatovision models publish stem-seg .cache/train/stem-seg-f/model.pt --name stem-seg-unet16f-synth-v1 --data tomato-synth-v1 --task segmentation --target-precision 0.8
 
 # yolo-seg (needs the AGPL-3.0 extra): from scratch at 320 px on the benchmark, then fine-tuned at 480 px on
 # tomato-synth-train, validated on the benchmark's val split (CPU: about 25 + 55 minutes)

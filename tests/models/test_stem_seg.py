@@ -46,8 +46,33 @@ def test_short_training_loads_predicts_and_is_scored(tmp_path):
     s = load(tmp_path / "ds")[0]
     pred = m.predict(s.frame)
     assert pred.image_size == s.frame.depth.shape and {i.class_name for i in pred} <= set(CLASSES)
+    again, fruit_px = m.predict_with_fruit(s.frame)  # the fruit output (trained by default)
+    assert fruit_px.shape == s.frame.depth.shape and fruit_px.dtype == bool and len(again) == len(pred)
     r = evaluate_model(m, tmp_path / "ds", "all", tmp_path / "out", progress=False)
     assert set(r["segm"]["per_class"]) == set(CLASSES) and r["latency_ms"]["n"] == 4
     assert (tmp_path / "out" / "predictions.json").is_file()
     with pytest.raises(ValueError, match="needs an RGBDFrame"):
         m.predict(s.frame.rgb)
+
+
+def test_two_stage_turns_a_box_mask_into_the_fruit_blob_inside_it():
+    from tomatovision.instances import Instance, encode_mask
+    from tomatovision.models.two_stage import refine_box_mask, remap
+
+    box = np.zeros((50, 80), bool)
+    box[10:30, 20:50] = True
+    inst = Instance("fruit", encode_mask(box), (20.0, 10.0, 30.0, 20.0), 0.9, attributes={"mask_from": "box"})
+    fruit = np.zeros((50, 80), bool)
+    yy, xx = np.mgrid[:50, :80]
+    fruit |= ((yy - 20) / 9.5) ** 2 + ((xx - 35) / 14.5) ** 2 <= 1  # the fruit inside the box
+    fruit |= ((yy - 12) / 3) ** 2 + ((xx - 47) / 3) ** 2 <= 1  # a neighbour's corner, smaller, also in the box
+    out = refine_box_mask(inst, fruit)
+    inside = fruit & box
+    assert out.mask.sum() < box.sum() and (out.mask <= inside).all() and out.mask[20, 35]
+    assert out.score == 0.9 and out.attributes["mask_from"].startswith("box &")
+    assert refine_box_mask(inst, np.zeros_like(fruit)) is inst  # nothing found: the box mask stays
+    tiny = np.zeros_like(fruit)
+    tiny[15:17, 25:27] = True
+    assert refine_box_mask(inst, tiny) is inst  # < 30 % of the box: the box mask stays
+    assert remap(0.833, 0.833, 0.1) == pytest.approx(0.1) and remap(1.0, 0.833, 0.1) == pytest.approx(1.0)
+    assert remap(0.4, 0.833, 0.1) < 0.1 < remap(0.9, 0.833, 0.1)

@@ -129,6 +129,8 @@ def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_d
 @click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")
 @click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads")
 @click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the crops")
+@click.option("--fruit/--no-fruit", default=True, show_default=True,
+              help="also label fruit pixels (two-stage turns a detector's box masks into fruit masks with them)")
 @click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
 @click.option("--no-progress", is_flag=True, help="no per-epoch lines")
 def stem_seg(no_progress, **kw):

@@ -13,7 +13,8 @@ from ..frame import RGBDFrame
 from ..instances import Instance, Instances, encode_mask
 from .base import Model, ModelError
 
-CLASSES = ("peduncle", "main_stem")  # network outputs: 0 background, 1 peduncle, 2 main stem
+CLASSES = ("peduncle", "main_stem")  # the instances it returns: network outputs 1 and 2 (0 is background)
+FRUIT = "fruit"  # an optional last output: fruit pixels (two-stage refines a detector's box masks with them)
 DEPTH_MAX_M = 1.5
 
 
@@ -25,15 +26,15 @@ def inputs(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return x
 
 
-def build_net(width: int = 16):
-    """The U-Net (:mod:`.stem_seg_net`; torch is imported only here)."""
+def build_net(width: int = 16, fruit: bool = False):
+    """The U-Net (:mod:`.stem_seg_net`; torch is imported only here); ``fruit`` adds the fruit output."""
     from .stem_seg_net import UNet
 
-    return UNet(width, 1 + len(CLASSES))
+    return UNet(width, 1 + len(CLASSES) + int(fruit))
 
 
 def instances_from_probs(prob: np.ndarray, min_area: int = 8, threshold: float = 0.5) -> Instances:
-    """Instances of each class from (1 + len(CLASSES), H, W) probabilities: the 8-connected components of the
+    """Instances of each class from (1 + len(CLASSES) [+ 1], H, W) probabilities: the 8-connected components of the
     pixels whose most likely class it is (and with probability >= ``threshold``), scored by their mean
     probability."""
     import cv2
@@ -73,7 +74,8 @@ class StemSeg(Model):
         if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
             raise ModelError(f"{path}: not a stem-seg checkpoint (no state_dict)")
         w.check_classes(path, ckpt.get("classes", CLASSES), CLASSES)
-        self.net = build_net(int(ckpt.get("width", 16)))
+        self.has_fruit = bool(ckpt.get("fruit_output", False))
+        self.net = build_net(int(ckpt.get("width", 16)), self.has_fruit)
         try:
             self.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()})
         except RuntimeError as e:
@@ -86,7 +88,8 @@ class StemSeg(Model):
         self.score_threshold, self.threshold_source = w.operating_threshold(path, entry, ckpt, score_threshold)
 
     def probabilities(self, frame: RGBDFrame) -> np.ndarray:
-        """(3, H, W) class probabilities (padded to a multiple of 8 and cropped back)."""
+        """(3 or 4, H, W) class probabilities: background, peduncle, main stem [, fruit] (padded to a multiple
+        of 8 and cropped back)."""
         import torch
 
         x = inputs(frame.rgb, frame.depth)
@@ -102,3 +105,11 @@ class StemSeg(Model):
         if not isinstance(frame, RGBDFrame):
             raise ValueError("stem-seg needs an RGBDFrame (it reads depth)")
         return instances_from_probs(self.probabilities(frame), self.min_area)
+
+    def predict_with_fruit(self, frame: RGBDFrame) -> tuple[Instances, np.ndarray | None]:
+        """The instances and the (H, W) bool fruit-pixel map (None without the fruit output), from one pass."""
+        if not isinstance(frame, RGBDFrame):
+            raise ValueError("stem-seg needs an RGBDFrame (it reads depth)")
+        p = self.probabilities(frame)
+        fruit = (p.argmax(0) == len(CLASSES) + 1) if self.has_fruit else None
+        return instances_from_probs(p, self.min_area), fruit

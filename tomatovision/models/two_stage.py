@@ -1,5 +1,6 @@
 """``two-stage``: fruit instances from a fruit model (faster-rcnn by default) and peduncle / main-stem instances
 from ``stem-seg``, in one ``predict`` so that every consumer (COCO scoring, the estimators) sees one model.
+With a stem-seg that labels fruit pixels, a detector's box masks become fruit masks (:func:`refine_box_mask`).
 
 The parts' scores are mapped monotonically so that stem-seg's operating threshold lands on this model's:
 one ``score_threshold`` then serves both, and each class's ranking (its AP) is unchanged. The default operating
@@ -9,8 +10,10 @@ threshold, ``E2E_THRESHOLD``, was chosen on tomato-synth-v1 **val** for the esti
 """
 from __future__ import annotations
 
+import numpy as np
+
 from ..frame import RGBDFrame
-from ..instances import Instance, Instances
+from ..instances import Instance, Instances, encode_mask
 from .base import Model
 
 
@@ -22,6 +25,33 @@ def remap(score: float, src: float, dst: float) -> float:
     if score >= src:
         return dst + (score - src) * (1.0 - dst) / max(1.0 - src, 1e-9)
     return score * dst / max(src, 1e-9)
+
+
+MIN_FILL = 0.3  # a refined mask must cover this share of its box, else the box mask is kept
+
+
+def refine_box_mask(inst: Instance, fruit_px: np.ndarray) -> Instance:
+    """A detector's box-mask fruit as the largest 8-connected blob of stem-seg's fruit pixels inside its box
+    (the box mask itself when that blob covers less than ``MIN_FILL`` of the box)."""
+    import cv2
+
+    h, w = fruit_px.shape
+    x, y, bw, bh = inst.bbox
+    x0, y0 = max(int(np.floor(x)), 0), max(int(np.floor(y)), 0)
+    x1, y1 = min(int(np.ceil(x + bw)), w), min(int(np.ceil(y + bh)), h)
+    if x1 <= x0 or y1 <= y0:
+        return inst
+    crop = fruit_px[y0:y1, x0:x1].astype(np.uint8)
+    n, comp, stats, _ = cv2.connectedComponentsWithStats(crop, connectivity=8)
+    if n <= 1:
+        return inst
+    j = 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    if stats[j, cv2.CC_STAT_AREA] < MIN_FILL * (x1 - x0) * (y1 - y0):
+        return inst
+    m = np.zeros((h, w), bool)
+    m[y0:y1, x0:x1] = comp == j
+    return Instance("fruit", encode_mask(m), inst.bbox, inst.score,
+                    attributes={**inst.attributes, "mask_from": "box & stem-seg fruit pixels"})
 
 
 class TwoStage(Model):
@@ -47,11 +77,11 @@ class TwoStage(Model):
 
     def predict(self, frame: RGBDFrame) -> Instances:
         fruits = self.fruit_model.predict(frame)
-        parts = self.parts_model.predict(frame)
+        parts, fruit_px = self.parts_model.predict_with_fruit(frame)
         out = Instances(image_size=tuple(frame.depth.shape))
         for i in fruits:
             if i.class_name == "fruit":
-                out.append(i)
+                out.append(refine_box_mask(i, fruit_px) if fruit_px is not None else i)
         src, dst = self.parts_model.score_threshold, self.score_threshold
         for i in parts:
             out.append(Instance(i.class_name, i.rle, i.bbox, remap(float(i.score), src, dst), attributes=i.attributes))

@@ -3,7 +3,8 @@
 Random 256 x 256 crops of the training split, most of them centred on a peduncle pixel (peduncles are 0.03 %
 of the pixels); horizontal flips and brightness / contrast jitter (never vertical flips: a peduncle grows above
 its fruit); weighted cross-entropy plus a soft Dice term on the peduncle class. Every epoch writes
-``<out>/last.pt`` (``resume=True`` goes on from it); the end result is ``<out>/model.pt``.
+``<out>/last.pt`` (``resume=True`` goes on from it); the end result is ``<out>/model.pt``. With ``fruit`` (the default) the network also labels fruit pixels, which
+``two-stage`` uses to turn a detector's box masks into fruit masks.
 """
 from __future__ import annotations
 
@@ -16,18 +17,19 @@ import numpy as np
 from ..data import DatasetError, load
 from ..data.cards import resolve
 from ..models import weights as W
-from ..models.stem_seg import CLASSES, build_net, inputs
+from ..models.stem_seg import CLASSES, FRUIT, build_net, inputs
 from . import append_log, resolve_device
 
 LAST = "last.pt"
 FINAL = "model.pt"
 CROP = 256
 CLASS_WEIGHTS = (1.0, 8.0, 3.0)  # background, peduncle, main stem
+FRUIT_WEIGHT = 1.0  # the optional fruit output
 
 
-def load_frames(data, split: str = "train", max_frames: int | None = None):
+def load_frames(data, split: str = "train", max_frames: int | None = None, fruit: bool = False):
     """(inputs (N, 4, H, W) float16, labels (N, H, W) uint8, dataset path) of one split; label k = 1 + index
-    in CLASSES, 0 elsewhere (visible masks: no overlaps)."""
+    in CLASSES (with ``fruit``, fruit pixels len(CLASSES) + 1), 0 elsewhere (visible masks: no overlaps)."""
     path = resolve(data)
     ds = load(path).split(split)
     xs, ys = [], []
@@ -38,6 +40,8 @@ def load_frames(data, split: str = "train", max_frames: int | None = None):
         for inst in s.instances:
             if inst.class_name in CLASSES:
                 y[inst.mask] = 1 + CLASSES.index(inst.class_name)
+            elif fruit and inst.class_name == FRUIT:
+                y[inst.mask] = 1 + len(CLASSES)
         xs.append(inputs(s.frame.rgb, s.frame.depth).astype(np.float16))
         ys.append(y)
     if not xs:
@@ -72,7 +76,7 @@ def _crops(x, y, n, rng, ped_share: float = 0.7):
 def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int = 8, lr: float = 2e-3,
           width: int = 16, split: str = "train", device: str | None = None, threads: int = 2, seed: int = 0,
           resume: bool = False, progress: bool = True, max_frames: int | None = None,
-          command: str | None = None) -> Path:
+          command: str | None = None, fruit: bool = True) -> Path:
     """Train and write ``<out>/model.pt`` (fp16 tomatovision checkpoint); returns its path."""
     import torch
     from torch import nn
@@ -82,8 +86,8 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
     torch.set_num_threads(int(threads))
     dev = resolve_device(device)
     torch.manual_seed(seed)
-    x, y, path = load_frames(data, split, max_frames)
-    net = build_net(width).to(dev)
+    x, y, path = load_frames(data, split, max_frames, fruit)
+    net = build_net(width, fruit).to(dev)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     total = epochs * steps_per_epoch
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=total, pct_start=0.1)
@@ -94,7 +98,7 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
         opt.load_state_dict(st["opt"])
         sched.load_state_dict(st["sched"])
         start, spent = int(st["epoch"]), float(st.get("train_time_s", 0.0))
-    ce = nn.CrossEntropyLoss(weight=torch.tensor(CLASS_WEIGHTS, device=dev))
+    ce = nn.CrossEntropyLoss(weight=torch.tensor(CLASS_WEIGHTS + ((FRUIT_WEIGHT,) if fruit else ()), device=dev))
     rng = np.random.default_rng([seed, start])
     for epoch in range(start, epochs):
         net.train()
@@ -120,6 +124,7 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
         torch.save({"state_dict": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                     "epoch": epoch + 1, "train_time_s": spent}, out / LAST)
     meta = {"model": "stem-seg", "architecture": f"unet4-w{width}-rgbd", "classes": list(CLASSES), "width": width,
+            "fruit_output": bool(fruit),
             "min_size": int(x.shape[2]), "train_time_s": round(spent, 1), "device": str(dev), "threads": int(threads),
             "command": command, "dataset": str(data), "split": split,
             "annotations_sha256": W.sha256(Path(path) / "annotations.json"),
