@@ -45,6 +45,7 @@ class FrameJob(Job):
             t0 = time.perf_counter()
             sample = ds.sample(rec)
             t1 = time.perf_counter()
+            clock["decode_s"] += t1 - t0
             if model is None:
                 fms = gt_masks(sample.instances)
                 t2 = time.perf_counter()
@@ -58,8 +59,7 @@ class FrameJob(Job):
                 fms.predictions, fms.latency_s = pred, tp - t1
                 t2 = time.perf_counter()
                 clock["predict_s"] += tp - t1
-            clock["decode_s"] += t1 - t0
-            clock["predict_match_s"] += t2 - t1
+            clock["predict_match_s"] += t2 - t1  # a warm-up call is in neither clock
             for e in self.evaluators:
                 e.process(sample, fms)
                 t3 = time.perf_counter()
