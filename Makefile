@@ -7,6 +7,8 @@ export YOLO_OFFLINE := 1
 export YOLO_AUTOINSTALL := 0
 export YOLO_CONFIG_DIR := $(CURDIR)/.cache/ultralytics
 export MPLBACKEND := Agg
+# Ray (the optional engine) never reports usage statistics: nothing reaches the network at run time
+export RAY_USAGE_STATS_ENABLED := 0
 # numpy/scipy work here is many small solves: BLAS threads only add contention on 2 cores
 export OPENBLAS_NUM_THREADS := 1
 

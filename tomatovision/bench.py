@@ -256,7 +256,9 @@ def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]
     for engine, workers in setups:
         started = 0.0
         if engine == "ray":
-            import ray
+            from .engine.ray_engine import _ray
+
+            ray = _ray()
 
             t = time.perf_counter()
             ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)

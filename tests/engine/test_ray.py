@@ -1,6 +1,7 @@
 """--engine ray: a local Ray started by the test (num_cpus=2) gives results identical to a serial run, for the
 frame evaluators, control trials, and ``evaluate all`` on a small card (metrics.json equal apart from timings)."""
 import json
+import os
 
 import pandas as pd
 import pytest
@@ -12,6 +13,7 @@ from tomatovision.metrics.model_eval import CocoEvaluator
 from tomatovision.pipeline import evaluate_all, load_config
 from tomatovision.synth.generator import generate
 
+os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # offline, as tomatovision.engine.ray_engine sets it
 ray = pytest.importorskip("ray")
 
 

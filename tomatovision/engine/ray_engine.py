@@ -12,6 +12,9 @@ import math
 
 
 def _ray():
+    import os
+
+    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # offline: Ray never reports usage anywhere
     try:
         import ray
     except ImportError:
