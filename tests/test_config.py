@@ -4,7 +4,7 @@ import pytest
 from click.testing import CliRunner
 
 from tomatovision.cli import main
-from tomatovision.config import RunConfig
+from tomatovision.config import RunConfig, ValidationError
 from tomatovision.pipeline import ConfigError, load_config
 
 
@@ -40,9 +40,9 @@ def test_updated_revalidates():
     cfg = load_config()
     new = cfg.updated(workers=3, engine="ray")
     assert new.workers == 3 and new.engine == "ray" and new.data == cfg.data and cfg.engine == "local"
-    with pytest.raises(Exception, match="workers"):
+    with pytest.raises(ValidationError, match="workers"):
         cfg.updated(workers=-1)
-    with pytest.raises(Exception, match="unknown controller"):
+    with pytest.raises(ValidationError, match="unknown controller"):
         cfg.updated(control={"controllers": ["nope"]})
 
 

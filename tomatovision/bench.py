@@ -253,24 +253,18 @@ def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]
     cfg = TrialConfig("hvsc-fuzzy")
     run_trials(cfg, "growth-angle", 3, 1)  # warm-up
     setups = [("local", 1), ("local", 2), ("ray", 2)]
+    from .engine.ray_engine import session
+
     for engine, workers in setups:
-        started = 0.0
-        if engine == "ray":
-            from .engine.ray_engine import _ray
-
-            ray = _ray()
-
-            t = time.perf_counter()
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False, configure_logging=False)
+        t = time.perf_counter()
+        with session(engine, None, workers):  # a local Ray for engine "ray"; its start-up timed apart
             started = time.perf_counter() - t
-        t = time.perf_counter()
-        (r, *_) = run(evs(), card, split=None, workers=workers, engine=engine)
-        dt = time.perf_counter() - t
-        t = time.perf_counter()
-        run_trials(cfg, "growth-angle", trials, 7, workers=workers, engine=engine)
-        dc = time.perf_counter() - t
-        if engine == "ray":
-            ray.shutdown()
+            t = time.perf_counter()
+            (r, *_) = run(evs(), card, split=None, workers=workers, engine=engine)
+            dt = time.perf_counter() - t
+            t = time.perf_counter()
+            run_trials(cfg, "growth-angle", trials, 7, workers=workers, engine=engine)
+            dc = time.perf_counter() - t
         n = r.timing["frames"]
         rows.append({"stage": f"scale.{engine} x{workers}", "frames": n, "frames_per_s": n / dt,
                      "trials_per_min": 60 * trials / dc, "engine_start_s": started})

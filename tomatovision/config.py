@@ -2,107 +2,69 @@
 unknown keys are errors; every name is checked against its registry before any stage runs)."""
 from __future__ import annotations
 
-from typing import Literal
+import importlib
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, field_validator  # noqa: F401
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_assignment=True)
 
 
-def _known(values: list[str], known, what: str) -> list[str]:
-    bad = [v for v in values if v not in known]
-    if bad:
-        raise ValueError(f"unknown {what} {bad[0]!r}; known: {sorted(known)}")
-    return values
+def _names(what: str, module: str, attr: str, extra: tuple[str, ...] = ()):
+    """``list[str]`` whose every item must be in ``module.attr`` (a tuple, or a function returning the names;
+    imported when a config is validated, not when this module is) or in ``extra``."""
+    def check(values: list[str]) -> list[str]:
+        known = getattr(importlib.import_module(f"tomatovision.{module}"), attr)
+        known = [*extra, *(known() if callable(known) else known)]
+        bad = [v for v in values if v not in known]
+        if bad:
+            raise ValueError(f"unknown {what} {bad[0]!r}; known: {sorted(known)}")
+        return values
+
+    return Annotated[list[str], AfterValidator(check)]
+
+
+ModelNames = _names("model", "models", "available")
 
 
 class ModelsConfig(_Strict):
     """COCO scoring: the models per task (a model whose weights or extra are missing is reported, not run)."""
 
-    segmentation: list[str] = []
-    detection: list[str] = []
-
-    @field_validator("segmentation", "detection")
-    @classmethod
-    def _models(cls, v):
-        from .models import available
-
-        return _known(v, available(), "model")
+    segmentation: ModelNames = []
+    detection: ModelNames = []
 
 
 class ApproachConfig(_Strict):
-    methods: list[str] = ["ellipse", "sweep-3d"]
-
-    @field_validator("methods")
-    @classmethod
-    def _methods(cls, v):
-        from .evaluation.approach import METHODS
-
-        return _known(v, METHODS, "approach method")
+    methods: _names("approach method", "evaluation.approach", "METHODS") = ["ellipse", "sweep-3d"]
 
 
 class PoseConfig(_Strict):
-    theta_modes: list[str] = ["metric", "conjugate"]
-
-    @field_validator("theta_modes")
-    @classmethod
-    def _modes(cls, v):
-        from .evaluation.pose import MODES
-
-        return _known(v, MODES, "theta mode")
+    theta_modes: _names("theta mode", "evaluation.pose", "MODES") = ["metric", "conjugate"]
 
 
 class PositionConfig(_Strict):
-    methods: list[str] = ["bbox-mean", "cap-mean"]
-    regions: list[str] = ["mask", "box"]
-
-    @field_validator("methods")
-    @classmethod
-    def _methods(cls, v):
-        from .estimators.position import METHODS
-
-        return _known(v, METHODS, "position method")
-
-    @field_validator("regions")
-    @classmethod
-    def _regions(cls, v):
-        from .estimators.position import REGIONS
-
-        return _known(v, REGIONS, "region")
+    methods: _names("position method", "estimators.position", "METHODS") = ["bbox-mean", "cap-mean"]
+    regions: _names("region", "estimators.position", "REGIONS") = ["mask", "box"]
 
 
 class EstimatorsConfig(_Strict):
     """Whose masks feed the estimators (``gt``, then model names) and each estimator's variants."""
 
-    masks: list[str] = ["gt"]
+    masks: _names("mask source", "models", "available", extra=("gt",)) = ["gt"]
     approach: ApproachConfig = ApproachConfig()
     pose: PoseConfig = PoseConfig()
     position: PositionConfig = PositionConfig()
-
-    @field_validator("masks")
-    @classmethod
-    def _masks(cls, v):
-        from .models import available
-
-        return _known(v, ["gt", *available()], "mask source")
 
 
 class ControlConfig(_Strict):
     """Each controller with each perception: ``trials`` Monte Carlo trials in ``mode``."""
 
-    controllers: list[str] = []
+    controllers: _names("controller", "control.episode_factory", "CONTROLLERS") = []
     perception: list[Literal["oracle", "estimators"]] = ["oracle"]
     trials: int = Field(100, ge=1)
     mode: Literal["fast", "render"] = "fast"
-
-    @field_validator("controllers")
-    @classmethod
-    def _controllers(cls, v):
-        from .control.episode_factory import CONTROLLERS
-
-        return _known(v, CONTROLLERS, "controller")
 
 
 class RunConfig(_Strict):

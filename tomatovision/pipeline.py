@@ -12,7 +12,6 @@ import sys
 import time
 import tomllib
 import traceback
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -200,23 +199,6 @@ def stage_control(cfg: RunConfig, data: Path, out: Path, progress: bool, res: Ru
             res.control.setdefault(ctrl, {})[perception] = r
 
 
-@contextmanager
-def engine_session(cfg: RunConfig):
-    """One Ray connection for the whole run (engine "ray"); nothing for local processes."""
-    started = False
-    if cfg.engine == "ray":
-        from .engine.ray_engine import connect
-
-        started = connect(cfg.address, cfg.workers)
-    try:
-        yield
-    finally:
-        if started:
-            import ray
-
-            ray.shutdown()
-
-
 def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False,
                       fail_fast: bool = False) -> tuple[RunResult, dict]:
     """Run the config's stages; returns (the result objects, errors by stage)."""
@@ -225,7 +207,9 @@ def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False,
     data = resolve(cfg.data).resolve()
     res, errors = RunResult(), {}
     stages = cfg.stages()
-    with engine_session(cfg):
+    from .engine.ray_engine import session
+
+    with session(cfg.engine, cfg.address, cfg.workers):  # one Ray connection for the whole run
         if "models" in stages or "estimators" in stages:
             stage_frames(cfg, data, out_dir, progress, errors, res)
             if fail_fast and errors:

@@ -7,16 +7,12 @@ from ..data import DatasetError
 from ..models.base import ModelError
 
 
-def _fmt(x) -> str:
-    return "-" if x is None else f"{x:.3f}"
-
-
 def _run(task: str, data, split, model, weights, out, threshold, max_images, progress, overwrite,
          predictions=None, classes=None, plots=True) -> None:
     from pathlib import Path
 
     from ..data.cards import resolve
-    from ..metrics.model_eval import evaluate_model
+    from ..metrics.model_eval import evaluate_model, summary_lines
     from .evaluate import apply_threads
     from ..models import get
     from ..outputs import OutputError, atomic_dir
@@ -55,24 +51,7 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
                 raise click.ClickException(str(e)) from None
     except OutputError as e:
         raise click.UsageError(str(e)) from None
-    for t in ("bbox", "segm"):
-        click.echo(f"{t}: AP {_fmt(r[t]['AP'])}  AP50 {_fmt(r[t]['AP50'])}  AP75 {_fmt(r[t]['AP75'])}")
-        for c, v in r[t]["per_class"].items():
-            click.echo(f"  {c:<10} AP {_fmt(v['AP'])}  AP50 {_fmt(v['AP50'])}  (n_gt {v['n_gt']})")
-    for v, d in r.get("fruit_by_ripeness", {}).items():
-        click.echo(f"fruit ({v}): box AP50 {_fmt(d['bbox']['AP50'])}  mask AP50 {_fmt(d['segm']['AP50'])}"
-                   f"  (n_gt {d['bbox']['n_gt']})")
-    op = r["operating_point"]
-    a = op["all"]
-    click.echo(f"at score >= {op['threshold']:g} ({op['iou_type']} IoU >= 0.5): precision {_fmt(a['precision'])}"
-               f"  recall {_fmt(a['recall'])}  (tp {a['tp']}, fp {a['fp']}, fn {a['fn']})")
-    for key in ("fruit_recall_by_ripeness", "fruit_recall_by_visibility"):
-        if op.get(key):
-            click.echo(f"  fruit recall by {key.rsplit('_', 1)[1]}: "
-                       + ", ".join(f"{v} {_fmt(d['recall'])} (n {d['n_gt']})" for v, d in op[key].items()))
-    lat = r["latency_ms"]
-    click.echo(f"latency: median {lat['median']:.1f} ms/image on {lat['device']}, {lat.get('threads')} torch "
-               f"threads, image {lat.get('image_hw')} (n {lat['n']})")
+    click.echo("\n".join(summary_lines(r)))
     click.echo(f"wrote {', '.join(['metrics.json', *r.get('files', {}).values()])} to {out}")
 
 

@@ -9,7 +9,6 @@ Outputs in ``out``: ``per_trial.csv`` (one row per trial), ``metrics.json`` (``s
 from __future__ import annotations
 
 import csv
-import json
 import math
 import time
 from dataclasses import dataclass, replace
@@ -243,19 +242,11 @@ def run_control(controller: str, trials: int, seed: int, out, *, mode: str = "fa
     cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
                       position_method=position_method, model=model, handeye_deg=handeye_deg,
                       scenario_kw=dict(scenario_kw or {}))
-    started = False
-    if engine == "ray":  # one Ray connection for the trials and every sweep
-        from ..engine.ray_engine import connect
+    from ..engine.ray_engine import session
 
-        started = connect(address, workers)
-    try:
+    with session(engine, address, workers):  # one Ray connection for the trials and every sweep
         return _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, noise_scale, handeye_deg,
                          scenario_kw, plots, sweeps, sweep_trials, workers, progress, engine, address)
-    finally:
-        if started:
-            import ray
-
-            ray.shutdown()
 
 
 def _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, noise_scale, handeye_deg, scenario_kw,

@@ -4,6 +4,7 @@ serially, in local processes or on Ray."""
 from __future__ import annotations
 
 import time
+import weakref
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable
@@ -17,6 +18,20 @@ from ..data.provenance import provenance
 from ..matching import gt_masks, matched_masks
 from .base import Evaluator, Result
 from .execute import Job, execute
+
+
+_WARMED: "weakref.WeakSet" = weakref.WeakSet()  # models this process has called once (not shipped with them)
+
+
+def _first_call(model) -> bool:
+    """Whether this process has not called ``model`` yet (and, from now on, has)."""
+    try:
+        if model in _WARMED:
+            return False
+        _WARMED.add(model)
+    except TypeError:  # an object without weak references: warmed again in each chunk (timing only)
+        pass
+    return True
 
 
 @dataclass
@@ -50,9 +65,9 @@ class FrameJob(Job):
                 fms = gt_masks(sample.instances)
                 t2 = time.perf_counter()
             else:
-                if not getattr(model, "_warm", False):  # this process's first call (lazy weights, allocators):
-                    model.predict(replace(sample.frame, rgb=np.zeros_like(sample.frame.rgb)))  # on a blank frame
-                    model._warm, t1 = True, time.perf_counter()
+                if _first_call(model):  # lazy weights, allocators: a warm-up call on a blank frame, not timed
+                    model.predict(replace(sample.frame, rgb=np.zeros_like(sample.frame.rgb)))
+                    t1 = time.perf_counter()
                 pred = model.predict(sample.frame)
                 tp = time.perf_counter()
                 fms = matched_masks(sample.instances, pred, source=self.source, score_threshold=self.score_threshold)

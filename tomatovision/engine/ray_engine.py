@@ -9,6 +9,7 @@ every node sees (docs/scale.md).
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 
 def _ray():
@@ -36,6 +37,18 @@ def connect(address: str | None = None, workers: int = 1) -> bool:
     return True
 
 
+@contextmanager
+def session(engine: str = "ray", address: str | None = None, workers: int = 1):
+    """One Ray connection around a block (:func:`connect`, then a shutdown if this call started Ray); nothing
+    for ``engine`` "local". Runs inside reuse it, so a whole run or a control sweep starts Ray once."""
+    started = engine == "ray" and connect(address, workers)
+    try:
+        yield
+    finally:
+        if started:
+            _ray().shutdown()
+
+
 def map_chunks(job, n: int, *, workers: int = 1, address: str | None = None, chunk_size: int | None = None):
     """Run ``job``'s items as Ray tasks; returns the per-chunk ``(evaluators, clock)`` in item order and the
     EngineInfo."""
@@ -44,8 +57,7 @@ def map_chunks(job, n: int, *, workers: int = 1, address: str | None = None, chu
     from .execute import EngineInfo, chunks, run_chunk
 
     ray = _ray()
-    started = connect(address, workers)
-    try:
+    with session("ray", address, workers):
         cpus = int(ray.cluster_resources().get("CPU", 1))
         size = int(chunk_size) if chunk_size else max(1, math.ceil(n / (4 * cpus)))
         bounds = chunks(n, math.ceil(n / size))
@@ -63,6 +75,3 @@ def map_chunks(job, n: int, *, workers: int = 1, address: str | None = None, chu
                     parts[i] = ray.get(f)
                     bar.update(bounds[i][1] - bounds[i][0])
         return parts, EngineInfo("ray", cpus, len(bounds), address)
-    finally:
-        if started:
-            ray.shutdown()

@@ -8,15 +8,12 @@ the ground-truth masks, a model's ``Instances``, or a prepared :class:`~.matchin
 from __future__ import annotations
 
 import heapq
-import json
 import math
 import re
-from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
 import pandas as pd
 
 from .. import engine

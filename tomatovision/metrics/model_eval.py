@@ -205,22 +205,9 @@ class CocoResult(Result):
         return self.metrics.get("latency_ms", {})
 
     def __str__(self) -> str:
-        lines = [f"{self.model_name} on {self.metrics['dataset'].get('arg')}/{self.metrics['dataset'].get('split')}"
-                 f" ({self.metrics['dataset']['n_images']} images)"]
-        for t in ("bbox", "segm"):
-            m = self.metrics[t]
-            lines.append(f"{t}: AP {_fmt(m['AP'])}  AP50 {_fmt(m['AP50'])}  AP75 {_fmt(m['AP75'])}")
-            for c, v in m["per_class"].items():
-                lines.append(f"  {c:<10} AP {_fmt(v['AP'])}  AP50 {_fmt(v['AP50'])}  (n_gt {v['n_gt']})")
-        op = self.metrics["operating_point"]
-        a = op["all"]
-        lines.append(f"operating point (score >= {op['threshold']:g}, {op['iou_type']} IoU 0.5): precision "
-                     f"{_fmt(a['precision'])} recall {_fmt(a['recall'])}")
-        lat = self.metrics["latency_ms"]
-        if lat.get("n"):
-            lines.append(f"latency: median {lat['median']} ms / image ({lat['device']}, {lat['threads']} threads, "
-                         f"image {lat['image_hw']}, n {lat['n']})")
-        return "\n".join(lines)
+        d = self.metrics["dataset"]
+        return "\n".join([f"{self.model_name} on {d.get('arg')}/{d.get('split')} ({d['n_images']} images)",
+                          *summary_lines(self.metrics)])
 
     def plot(self, out_dir) -> list[Path]:
         out = Path(out_dir)
@@ -251,6 +238,32 @@ class CocoResult(Result):
 
 def _fmt(v) -> str:
     return "-" if v is None else f"{v:.3f}"
+
+
+def summary_lines(m: dict) -> list[str]:
+    """The text summary of a model's metrics: AP per IoU type and class, per ripeness, the operating point
+    with recall by ripeness and visibility, latency with what it depends on."""
+    lines = []
+    for t in ("bbox", "segm"):
+        lines.append(f"{t}: AP {_fmt(m[t]['AP'])}  AP50 {_fmt(m[t]['AP50'])}  AP75 {_fmt(m[t]['AP75'])}")
+        for c, v in m[t]["per_class"].items():
+            lines.append(f"  {c:<10} AP {_fmt(v['AP'])}  AP50 {_fmt(v['AP50'])}  (n_gt {v['n_gt']})")
+    for v, d in m.get("fruit_by_ripeness", {}).items():
+        lines.append(f"fruit ({v}): box AP50 {_fmt(d['bbox']['AP50'])}  mask AP50 {_fmt(d['segm']['AP50'])}"
+                     f"  (n_gt {d['bbox']['n_gt']})")
+    op = m["operating_point"]
+    a = op["all"]
+    lines.append(f"at score >= {op['threshold']:g} ({op['iou_type']} IoU >= 0.5): precision {_fmt(a['precision'])}"
+                 f"  recall {_fmt(a['recall'])}  (tp {a['tp']}, fp {a['fp']}, fn {a['fn']})")
+    for key in ("fruit_recall_by_ripeness", "fruit_recall_by_visibility"):
+        if op.get(key):
+            lines.append(f"  fruit recall by {key.rsplit('_', 1)[1]}: "
+                         + ", ".join(f"{v} {_fmt(d['recall'])} (n {d['n_gt']})" for v, d in op[key].items()))
+    lat = m["latency_ms"]
+    if lat.get("n"):
+        lines.append(f"latency: median {lat['median']:.1f} ms/image on {lat['device']}, {lat.get('threads')} torch "
+                     f"threads, image {lat.get('image_hw')} (n {lat['n']})")
+    return lines
 
 
 def evaluate_model(model, data, split: str | None = "test", out: str | Path | None = None,

@@ -33,14 +33,15 @@ def build_net(width: int = 16, fruit: bool = False):
     return UNet(width, 1 + len(CLASSES) + int(fruit))
 
 
-def instances_from_probs(prob: np.ndarray, min_area: int = 8, threshold: float = 0.5) -> Instances:
+def instances_from_probs(prob: np.ndarray, min_area: int = 8, threshold: float = 0.5,
+                         label: np.ndarray | None = None) -> Instances:
     """Instances of each class from (1 + len(CLASSES) [+ 1], H, W) probabilities: the 8-connected components of the
     pixels whose most likely class it is (and with probability >= ``threshold``), scored by their mean
     probability."""
     import cv2
 
     h, w = prob.shape[1:]
-    label = prob.argmax(0)
+    label = prob.argmax(0) if label is None else label  # the caller's, when it has it
     out = Instances(image_size=(h, w))
     for k, name in enumerate(CLASSES, start=1):
         sel = ((label == k) & (prob[k] >= threshold)).astype(np.uint8)
@@ -102,14 +103,13 @@ class StemSeg(Model):
         return p[:, :h, :w]
 
     def predict(self, frame: RGBDFrame) -> Instances:
-        if not isinstance(frame, RGBDFrame):
-            raise ValueError("stem-seg needs an RGBDFrame (it reads depth)")
-        return instances_from_probs(self.probabilities(frame), self.min_area)
+        return self.predict_with_fruit(frame)[0]
 
     def predict_with_fruit(self, frame: RGBDFrame) -> tuple[Instances, np.ndarray | None]:
         """The instances and the (H, W) bool fruit-pixel map (None without the fruit output), from one pass."""
         if not isinstance(frame, RGBDFrame):
             raise ValueError("stem-seg needs an RGBDFrame (it reads depth)")
         p = self.probabilities(frame)
-        fruit = (p.argmax(0) == len(CLASSES) + 1) if self.has_fruit else None
-        return instances_from_probs(p, self.min_area), fruit
+        label = p.argmax(0)
+        fruit = (label == len(CLASSES) + 1) if self.has_fruit else None
+        return instances_from_probs(p, self.min_area, label=label), fruit
