@@ -12,6 +12,10 @@ CAMERA_MODELS: dict[str, dict] = {
                  baseline_m=0.018, subpixel_px=0.08, min_z=0.07, max_z=1.0),
     "d435": dict(fx=383.0, fy=383.0, cx=320.0, cy=240.0, width=640, height=480, depth_scale=1e-3,
                  baseline_m=0.050, subpixel_px=0.08, min_z=0.28, max_z=3.0),
+    # a 1024 x 768 photo camera (63 deg HFOV) for the sim-to-real card; its depth is rendered with the D435's
+    # stereo model so that RGB-D tools run (real photos have none: the models train with depth dropped out)
+    "phone": dict(fx=840.0, fy=840.0, cx=512.0, cy=384.0, width=1024, height=768, depth_scale=1e-3,
+                  baseline_m=0.050, subpixel_px=0.08, min_z=0.2, max_z=3.0),
     "ideal": dict(fx=433.0, fy=433.0, cx=320.0, cy=240.0, width=640, height=480, depth_scale=1e-4,
                   baseline_m=0.0, subpixel_px=0.0, min_z=0.0, max_z=10.0),
 }

@@ -13,7 +13,7 @@ from tomatovision.models.base import Model
 
 
 def test_registry():
-    assert available() == ["cr-threshold", "faster-rcnn", "mask-rcnn", "stem-seg", "two-stage", "yolo-seg"]
+    assert available() == ["cr-threshold", "faster-rcnn", "mask-rcnn", "stem-seg", "two-stage", "unet-seg", "yolo-seg"]
     assert info("stem-seg")["classes"] == ["peduncle", "main_stem"] and info("two-stage")["status"] == "ready"
     for n in available():
         assert issubclass(model_class(n), Model) and model_class(n).name == n

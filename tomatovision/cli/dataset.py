@@ -1,4 +1,4 @@
-"""``tomatovision dataset build|path|info|show``"""
+"""``tomatovision dataset build|path|info|show|realism``"""
 from __future__ import annotations
 
 import click
@@ -57,6 +57,27 @@ def info_cmd(dataset_arg: str, split: str | None, as_json: bool) -> None:
 
     info = dataset_info(_open_dataset(dataset_arg, split))
     click.echo(json.dumps(info, indent=2) if as_json else format_info(info))
+
+
+@dataset.command("realism")
+@click.argument("dataset_arg", metavar="DIR|CARD")
+@click.option("--reference", default=None, metavar="DIR|CARD",
+              help="Compare with this dataset (e.g. your real photos imported with 'dataset import coco').")
+@click.option("--split", default=None, help="Only this split (of both).")
+@click.option("--max-images", default=60, show_default=True, type=click.IntRange(1),
+              help="Images measured per set, spread evenly.")
+@click.option("--json", "as_json", is_flag=True, help="Print the report as JSON.")
+def realism_cmd(dataset_arg, reference, split, max_images, as_json) -> None:
+    """Colour, exposure, texture, noise and JPEG statistics and fruit counts / sizes of a dataset's images,
+    against a reference set and against the described real photos (tomatovision.data.realism)."""
+    import json
+
+    from ..data.realism import measure
+
+    rep = _run_user_step(measure, _open_dataset(dataset_arg, split), None, max_images, dataset_arg)
+    if reference:
+        rep.reference = _run_user_step(measure, _open_dataset(reference, split), None, max_images, reference)
+    click.echo(json.dumps(rep.to_dict(), indent=2) if as_json else str(rep))
 
 
 @dataset.command("show")

@@ -117,7 +117,7 @@ def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_d
 
 
 @train.command("stem-seg")
-@click.option("--data", required=True, help="dataset folder or card name (built)")
+@click.option("--data", required=True, help="dataset folder or card name (built); several joined by commas")
 @click.option("--epochs", default=16, show_default=True, type=click.IntRange(2), help="epochs")
 @click.option("--steps", "steps_per_epoch", default=30, show_default=True, type=click.IntRange(1),
               help="optimiser steps per epoch (random 256 x 256 crops)")
@@ -131,10 +131,22 @@ def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_d
 @click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the crops")
 @click.option("--fruit/--no-fruit", default=True, show_default=True,
               help="also label fruit pixels (two-stage turns a detector's box masks into fruit masks with them)")
+@click.option("--fruit-instances", is_flag=True,
+              help="fruit edge / core outputs instead (the unet-seg model: fruit instances too)")
+@click.option("--ped-share", default=0.7, show_default=True, type=click.FloatRange(0, 1),
+              help="share of the crops centred on a peduncle pixel")
+@click.option("--depth-dropout", default=0.0, show_default=True, type=click.FloatRange(0, 1),
+              help="share of the crops with the depth channel zeroed (so that RGB-only photos work)")
+@click.option("--init", default=None, type=click.Path(dir_okay=False, exists=True),
+              help="stem-seg / unet-seg checkpoint to start from (default: scratch)")
+@click.option("--scale", default=None, nargs=2, type=click.FloatRange(0.1, 10),
+              help="zoom range LO HI of the crops (log-uniform; e.g. 0.5 1.6 for photos of any scale)")
+@click.option("--photo-aug", is_flag=True, help="camera-like augmentation: blur, hue / saturation, JPEG")
 @click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
 @click.option("--no-progress", is_flag=True, help="no per-epoch lines")
 def stem_seg(no_progress, **kw):
-    """Train stem-seg (peduncle / main stem per pixel at full resolution, RGB-D U-Net)."""
+    """Train stem-seg (peduncle / main stem per pixel at full resolution, RGB-D U-Net); with --fruit-instances,
+    the unet-seg network (fruit instances as well)."""
     from ..training.stem_seg import train as run
 
     _run(run, progress=not no_progress, command=_command(), **kw)

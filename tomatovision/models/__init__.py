@@ -2,7 +2,8 @@
 
 Registered: ``cr-threshold`` (colour threshold, no weights), ``yolo-seg`` (ultralytics YOLOv8-seg, optional
 extra), ``faster-rcnn`` and ``mask-rcnn`` (torchvision), ``stem-seg`` (peduncles and main stems at full
-resolution, a small U-Net on RGB-D) and ``two-stage`` (faster-rcnn's fruits with stem-seg's parts). ``available()`` lists the names, ``info(name)`` says each one's
+resolution, a small U-Net on RGB-D) and ``two-stage`` (faster-rcnn's fruits with stem-seg's parts), ``unet-seg`` (all three from stem-seg's network
+with fruit edge / core outputs). ``available()`` lists the names, ``info(name)`` says each one's
 classes, weights and status.
 """
 from __future__ import annotations
@@ -22,6 +23,7 @@ _REGISTRY: dict[str, tuple[str, str, tuple[str, ...], bool]] = {
     "yolo-seg": ("tomatovision.models.yolo_seg", "YoloSeg", ("fruit", "peduncle", "main_stem"), True),
     "stem-seg": ("tomatovision.models.stem_seg", "StemSeg", ("peduncle", "main_stem"), True),
     "two-stage": ("tomatovision.models.two_stage", "TwoStage", ("fruit", "peduncle", "main_stem"), True),
+    "unet-seg": ("tomatovision.models.unet_seg", "UNetSeg", ("fruit", "peduncle", "main_stem"), True),
 }
 _COMPOSED = {"two-stage": ("faster-rcnn", "stem-seg")}  # ready when each part is
 

@@ -26,11 +26,12 @@ def inputs(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return x
 
 
-def build_net(width: int = 16, fruit: bool = False):
-    """The U-Net (:mod:`.stem_seg_net`; torch is imported only here); ``fruit`` adds the fruit output."""
+def build_net(width: int = 16, fruit: bool = False, fruit_instances: bool = False):
+    """The U-Net (:mod:`.stem_seg_net`; torch is imported only here); ``fruit`` adds the fruit output,
+    ``fruit_instances`` two (fruit edge and fruit core, :mod:`.unet_seg`)."""
     from .stem_seg_net import UNet
 
-    return UNet(width, 1 + len(CLASSES) + int(fruit))
+    return UNet(width, 1 + len(CLASSES) + (2 if fruit_instances else int(fruit)))
 
 
 def instances_from_probs(prob: np.ndarray, min_area: int = 8, threshold: float = 0.5,
@@ -62,25 +63,31 @@ class StemSeg(Model):
     name = "stem-seg"
     classes = CLASSES
     score_threshold = 0.5
+    requires_fruit_instances = False
+    train_hint = "tomatovision train stem-seg"
 
     def __init__(self, weights=None, device: str = "cpu", min_area: int = 8, score_threshold: float | None = None):
         from . import weights as w
 
-        path, entry = w.resolve("stem-seg", weights)
+        path, entry = w.resolve(self.name, weights)
         if path is None:
-            raise ModelError("stem-seg has no shipped weights: train them with 'tomatovision train stem-seg' "
+            raise ModelError(f"{self.name} has no shipped weights: train them with '{self.train_hint}' "
                              "(or 'make weights'), or pass weights=PATH")
         w.verify(path, entry)
         ckpt = w.load_torch(path)
         if not isinstance(ckpt, dict) or "state_dict" not in ckpt:
-            raise ModelError(f"{path}: not a stem-seg checkpoint (no state_dict)")
+            raise ModelError(f"{path}: not a {self.name} checkpoint (no state_dict)")
         w.check_classes(path, ckpt.get("classes", CLASSES), CLASSES)
         self.has_fruit = bool(ckpt.get("fruit_output", False))
-        self.net = build_net(int(ckpt.get("width", 16)), self.has_fruit)
+        self.fruit_instances = bool(ckpt.get("fruit_instances", False))
+        if self.requires_fruit_instances and not self.fruit_instances:
+            raise ModelError(f"{path}: a stem-seg checkpoint without fruit instances (train with "
+                             f"'tomatovision train stem-seg --fruit-instances')")
+        self.net = build_net(int(ckpt.get("width", 16)), self.has_fruit, self.fruit_instances)
         try:
             self.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()})
         except RuntimeError as e:
-            raise ModelError(f"{path}: state_dict does not fit the stem-seg network: {e}") from None
+            raise ModelError(f"{path}: state_dict does not fit the {self.name} network: {e}") from None
         self.net.eval().to(device)
         self.meta = {k: v for k, v in ckpt.items() if k != "state_dict"}  # the training record (publish reads it)
         self.device, self.min_area = device, int(min_area)
@@ -108,8 +115,8 @@ class StemSeg(Model):
     def predict_with_fruit(self, frame: RGBDFrame) -> tuple[Instances, np.ndarray | None]:
         """The instances and the (H, W) bool fruit-pixel map (None without the fruit output), from one pass."""
         if not isinstance(frame, RGBDFrame):
-            raise ValueError("stem-seg needs an RGBDFrame (it reads depth)")
+            raise ValueError(f"{self.name} needs an RGBDFrame (it reads depth)")
         p = self.probabilities(frame)
         label = p.argmax(0)
-        fruit = (label == len(CLASSES) + 1) if self.has_fruit else None
+        fruit = (label > len(CLASSES)) if self.has_fruit else None
         return instances_from_probs(p, self.min_area, label=label), fruit

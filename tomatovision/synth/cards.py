@@ -20,5 +20,5 @@ def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[P
     generate(out, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
              z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),
              progress=progress, info={"card": card["name"]}, overwrite=True,
-             label_protocol=card_protocol(card))
+             label_protocol=card_protocol(card), style=str(gen.get("style", "v1")))
     return out, True

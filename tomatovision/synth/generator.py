@@ -32,12 +32,12 @@ def frame_rng(seed: int, k: int) -> np.random.Generator:
 
 
 def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8), noise_scale: float = 1.0,
-               protocol: dict | None = None):
+               protocol: dict | None = None, style: str = "v1"):
     """Sample, render and label frame ``k``: returns (RGBDFrame, Instances, [FruitLabel]); ``protocol`` is the
-    approach label's (tomatovision.sweep.protocol)."""
+    approach label's (tomatovision.sweep.protocol); ``style``: synth.scene.STYLES."""
     rng = frame_rng(seed, k)
     intr = CameraIntrinsics.from_model(camera)
-    scene = sample_scene(rng, z_range=z_range)
+    scene = sample_scene(rng, z_range=z_range, style=style)
     r = render(scene, intr, DepthNoiseModel.for_camera(camera, noise_scale), rng)
     counts = np.bincount(r.object_ids.ravel() + 1, minlength=len(r.objects) + 1)[1:]
     ids_f = np.asfortranarray(r.object_ids)  # masks compared in Fortran order encode without a copy
@@ -53,7 +53,7 @@ def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8
                                        attributes={"ripeness": scene.fruits[i].ripeness}))
         fruits.append(fruit_label(scene.fruits[i], scene, intr, int(counts[gid]), fid, protocol))
     for gid, (kind, i) in enumerate(r.objects):
-        if kind == "fruit" or counts[gid] < MIN_AREA_PX:
+        if kind in ("fruit", "clutter") or counts[gid] < MIN_AREA_PX:  # clutter (photo style) is not labelled
             continue
         owner = scene.tubes[i].fruit_id if kind in ("peduncle", "main_stem") else scene.parts[i].fruit_id
         inst.append(Instance.from_mask(kind, ids_f == gid, fruit_id=fruit_ids.get(owner)))
@@ -62,8 +62,8 @@ def make_frame(seed: int, k: int, camera: str, image_id: int, z_range=(0.15, 0.8
 
 def _work(args):
     cv2.setNumThreads(1)
-    root, seed, k, camera, image_id, split, z_range, noise_scale, protocol = args
-    frame, inst, fruits = make_frame(seed, k, camera, image_id, z_range, noise_scale, protocol)
+    root, seed, k, camera, image_id, split, z_range, noise_scale, protocol, style = args
+    frame, inst, fruits = make_frame(seed, k, camera, image_id, z_range, noise_scale, protocol, style)
     w = DatasetWriter.__new__(DatasetWriter)
     w.root = Path(root)
     rec = {"file_name": f"rgb/{image_id:06d}.png", "depth_file": f"depth/{image_id:06d}.png"}
@@ -86,13 +86,18 @@ def assign_splits(n: int, fractions: dict[str, float], seed: int) -> list[str]:
 def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
              splits: dict[str, float] | None = None, workers: int | None = None, z_range=(0.15, 0.8),
              noise_scale: float = 1.0, progress: bool = True, info: dict | None = None,
-             overwrite: bool = False, label_protocol: dict | None = None) -> Path:
+             overwrite: bool = False, label_protocol: dict | None = None, style: str = "v1") -> Path:
     """Write ``frames`` labelled RGB-D frames to ``out``: built beside it and renamed into place; an existing
     non-empty ``out`` is refused (FileExistsError) unless ``overwrite``, which replaces it whole.
 
     ``z_range`` (m) bounds the fruit distances; a range reaching inside the camera's minimum depth range warns
-    (those fruits get no depth). ``label_protocol``: tomatovision.sweep.protocol(...) (defaults: 40 mm, 0.25 m)."""
+    (those fruits get no depth). ``label_protocol``: tomatovision.sweep.protocol(...) (defaults: 40 mm, 0.25 m).
+    ``style``: ``v1`` (the benchmark's scenes) or ``photo`` (synth/photo.py, sim-to-real)."""
     CameraIntrinsics.from_model(camera)  # validates the name
+    from .scene import STYLES
+
+    if style not in STYLES:
+        raise ValueError(f"unknown generator style {style!r}; known: {list(STYLES)}")
     z_range = check_z_range(z_range, camera)
     label_protocol = sweep.protocol(**(label_protocol or {}))
     if not math.isfinite(noise_scale) or noise_scale < 0:
@@ -100,7 +105,8 @@ def generate(out: str | Path, frames: int, seed: int = 0, camera: str = "d405",
     if int(frames) < 1:
         raise ValueError(f"frames must be >= 1, got {frames!r}")
     with atomic_dir(out, overwrite) as tmp:
-        _generate(tmp, frames, seed, camera, splits, workers, z_range, noise_scale, progress, info, label_protocol)
+        _generate(tmp, frames, seed, camera, splits, workers, z_range, noise_scale, progress, info, label_protocol,
+                  style)
     return Path(out) / ANNOTATIONS
 
 
@@ -121,14 +127,14 @@ def check_z_range(z_range, camera: str) -> tuple[float, float]:
 
 
 def _generate(out: Path, frames: int, seed: int, camera: str, splits, workers, z_range, noise_scale: float,
-              progress: bool, info: dict | None, label_protocol: dict) -> Path:
+              progress: bool, info: dict | None, label_protocol: dict, style: str = "v1") -> Path:
     splits = splits or {"train": 0.7, "val": 0.15, "test": 0.15}
     split_of = assign_splits(frames, splits, seed)
     meta = {"generator": "tomatovision.synth", "version": __version__, "seed": seed, "camera": camera,
             "frames": frames, "z_range": list(z_range), "noise_scale": noise_scale,
-            "label_protocol": label_protocol, **(info or {})}
+            "label_protocol": label_protocol, **({"style": style} if style != "v1" else {}), **(info or {})}
     writer = DatasetWriter(out, info=meta)
-    jobs = [(str(out), seed, k, camera, k + 1, split_of[k], tuple(z_range), noise_scale, label_protocol)
+    jobs = [(str(out), seed, k, camera, k + 1, split_of[k], tuple(z_range), noise_scale, label_protocol, style)
             for k in range(frames)]
     workers = workers or min(os.cpu_count() or 1, 4)
     from tqdm import tqdm

@@ -15,7 +15,7 @@ from ..camera import CameraIntrinsics
 from .noise import DepthNoiseModel
 from .scene import Scene
 
-SPECULARITY = {"fruit": 1.0, "calyx": 0.15, "leaf": 0.35, "peduncle": 0.2, "main_stem": 0.2}
+SPECULARITY = {"fruit": 1.0, "calyx": 0.15, "leaf": 0.35, "peduncle": 0.2, "main_stem": 0.2, "clutter": 0.5}
 
 
 @dataclass
@@ -129,7 +129,34 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
     half /= np.linalg.norm(half, axis=1, keepdims=True)
     ndh = np.clip((n * half).sum(1), 0, None)
     spec_hit = spk * light["specular"] * np.exp(light["shininess"] * np.log(np.maximum(ndh, 1e-6)))
+    photo_style = light.get("style") == "photo"
+    if photo_style:  # synth/photo.py: cast shadows, leaves glowing when lit from behind, leaf texture
+        from . import photo
+
+        lit = ndl > 0
+        shadow = np.zeros(len(ndl), np.float32)
+        shadow[lit] = photo.shadows(rc, p[lit], n[lit], L)
+        ndl = ndl * (1 - (1 - np.float32(light["shadow_floor"])) * shadow)
+        spec_hit = spec_hit * (1 - shadow)
+        leaf = np.array([k == "leaf" for k, _ in objects], bool)[g]
+        through = np.clip(-(n @ L), 0, None) * leaf * np.float32(0.45 * light["diffuse"])
+        alb *= (1 + 0.2 * _value_noise(rng, h, w, int(rng.integers(40, 90)), 2).ravel()[idx] * leaf)[:, None]
     shade = light["ambient"] + light["diffuse"] * ndl + light["camera_light"] * ndv
+
+    if photo_style:
+        lin = photo.background(rng, h, w).reshape(-1, 3)
+        lin[idx] = alb * shade[:, None] + spec_hit[:, None] + alb * np.float32([1.3, 1.35, 0.6]) * through[:, None]
+        lin = lin.reshape(h, w, 3)
+        z_clean = z.copy()
+        z_clean[~is_hit] = scene.background_z
+        fz = z[(gid >= 0) & (gid < nf)] if nf else z[is_hit]
+        rgb = photo.camera_response(lin, z_clean, float(np.median(fz)) if fz.size else 0.5, rng)
+        spec = np.zeros(h * w, np.float32)
+        spec[idx] = spec_hit
+        cos_inc = np.ones(h * w, np.float32)
+        cos_inc[idx] = ndv
+        depth = _noisy_depth(z_clean, lin.mean(-1), spec.reshape(h, w), cos_inc.reshape(h, w), noise, rng)
+        return Render(rgb, depth, z_clean, gid, objects)
 
     # background: out-of-focus greenhouse texture on a plane
     bgt = _value_noise(rng, h // 4, w // 4, int(rng.integers(3, 10)), 4)

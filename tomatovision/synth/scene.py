@@ -12,6 +12,7 @@ import numpy as np
 from . import meshes
 
 FRUIT_TYPES = ("cherry", "round", "oblate")
+STYLES = ("v1", "photo")  # v1: the benchmark's scenes (byte-stable); photo: synth/photo.py's sim-to-real scenes
 RIPENESS_RGB = {"red": (0.72, 0.07, 0.04), "orange": (0.88, 0.42, 0.08), "green": (0.36, 0.56, 0.16)}
 
 
@@ -119,17 +120,18 @@ def _peduncle_direction(category: str, to_cam: np.ndarray, rng) -> np.ndarray:
 
 
 def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, z_max: float, stem_x: float, stem_z: float,
-           n: int, ped_albedo, stem_albedo) -> None:
+           n: int, ped_albedo, stem_albedo, tries: int = 3, spread: float = 0.006) -> None:
     """One truss: a rachis from the main stem toward ``focus`` and fruits hanging from it on peduncles.
 
-    Fruit centres are kept between ``z_min`` and ``z_max`` metres from the camera.
+    Fruit centres are kept between ``z_min`` and ``z_max`` metres from the camera; ``tries`` attachment points
+    are drawn per fruit, ``spread`` (m) scatters them sideways around the rachis.
     """
     up = np.array([0.0, -1.0, 0.0])
     start = np.array([stem_x, focus[1] - rng.uniform(0.06, 0.12), stem_z])
     end = focus + np.array([rng.normal() * 0.03, -rng.uniform(0.03, 0.07), rng.normal() * 0.02])
     mid = 0.5 * (start + end) + np.array([0.0, -rng.uniform(0.01, 0.05), rng.normal() * 0.02])
     rachis = meshes.bezier(start, mid, end, 40)
-    ts = np.sort(rng.uniform(0.35, 1.0, n * 3))
+    ts = np.sort(rng.uniform(0.35, 1.0, n * tries))
     placed = 0
     for tt in ts:
         if placed == n:
@@ -139,7 +141,7 @@ def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, z_max: float, stem_x
         cat = ("I", "II", "III")[rng.choice(3, p=[0.5, 0.27, 0.23])]
         guess = attach + np.array([0.0, 0.05, 0.0])
         ped_dir = _peduncle_direction(cat, _unit(-guess), rng)
-        p1 = attach - up * rng.uniform(0.012, 0.035) + rng.normal(size=3) * [0.006, 0.002, 0.006]
+        p1 = attach - up * rng.uniform(0.012, 0.035) + rng.normal(size=3) * [spread, 0.002, spread]
         calyx = p1 - ped_dir * rng.uniform(0.012, 0.03)
         calyx_dir = _unit(ped_dir + rng.uniform(0.2, 1.2) * up)  # the fruit hangs from its peduncle
         c = calyx - calyx_dir * axes[0]
@@ -157,8 +159,59 @@ def _truss(sc: Scene, rng, focus: np.ndarray, z_min: float, z_max: float, stem_x
     sc.tubes.append(Tube("main_stem", rachis, float(rng.uniform(0.003, 0.0045)), stem_albedo))
 
 
-def sample_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7)) -> Scene:
-    """Sample a greenhouse view in the camera frame: 1-2 trusses on a main stem, leaves, background."""
+@dataclass(frozen=True)
+class LeafRecipe:
+    """How compound leaves are drawn (:func:`leaves`): counts, depths, spread, colour and leaflet sizes."""
+
+    count: tuple[int, int]  # leaves (numpy bounds, upper exclusive)
+    front_p: float  # share in front of the trusses (occluders)
+    front_z: tuple[float, float]  # their depth, as fractions of the view's depth
+    back_z: float  # the others lie up to this far behind it (m)
+    spread: float  # leaf bases scatter this many view half-widths around the focus
+    albedo: tuple[float, float, float]
+    albedo_jitter: float
+    leaflets: tuple[int, int]
+    step: float  # leaflet spacing along the leaf (m)
+    normal_xy: float  # how far leaflets tilt from facing the camera
+    length: tuple[float, float]  # leaflet length (m)
+    width: tuple[float, float]  # as a fraction of the length
+    curl: float
+    make: object = None  # (rng, origin, direction, normal, length, width, curl) -> mesh; None: meshes.leaflet
+
+
+LEAVES_V1 = LeafRecipe((3, 10), 0.35, (0.55, 0.95), 0.3, 0.5, (0.20, 0.42, 0.11), 0.3, (2, 6), 0.04, 0.5,
+                       (0.04, 0.11), (0.22, 0.38), 0.5)
+
+
+def leaves(sc: Scene, rng, focus, half_w: float, zc: float, r: LeafRecipe) -> None:
+    """Compound leaves (``r``): some occluding in front of the trusses, most behind."""
+    for _ in range(int(rng.integers(*r.count))):
+        front = rng.random() < r.front_p
+        z = rng.uniform(*r.front_z) * zc if front else zc + rng.uniform(0.0, r.back_z)
+        base = np.array([focus[0] + rng.normal() * r.spread * half_w, focus[1] + rng.normal() * r.spread * half_w, z])
+        d = _unit([rng.normal(), rng.normal(), rng.normal() * 0.3])
+        alb = _jitter(r.albedo, rng, r.albedo_jitter)
+        for j in range(int(rng.integers(*r.leaflets))):
+            o = base + d * j * r.step + rng.normal(size=3) * [r.step / 4, r.step / 4, r.step / 8]
+            dd = _unit(d + np.cross(d, [0, 0, 1]) * rng.choice([-1, 1]) * rng.uniform(0.5, 1.5))
+            normal = _unit([rng.normal() * r.normal_xy, rng.normal() * r.normal_xy, -1.0])
+            L = rng.uniform(*r.length)
+            width, curl = L * rng.uniform(*r.width), rng.uniform(-r.curl, r.curl)
+            v, fc = (r.make(rng, o, dd, normal, L, width, curl) if r.make else
+                     meshes.leaflet(o, dd, normal, L, width, curl))
+            sc.parts.append(Part("leaf", v, fc, _jitter(alb, rng, 0.08)))
+
+
+def sample_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7), style: str = "v1") -> Scene:
+    """Sample a greenhouse view in the camera frame: 1-2 trusses on a main stem, leaves, background.
+    ``style="photo"``: :func:`tomatovision.synth.photo.sample_photo_scene` (trusses of 10-20 fruits, serrated
+    leaves, clutter)."""
+    if style == "photo":
+        from .photo import sample_photo_scene
+
+        return sample_photo_scene(rng, z_range)
+    if style != "v1":
+        raise ValueError(f"unknown scene style {style!r}; known: {list(STYLES)}")
     sc = Scene()
     sc.light["ripeness_p"] = rng.dirichlet([2, 1, 1.5])
     zc = rng.uniform(z_range[0] + 0.04, z_range[1] - 0.06)
@@ -184,19 +237,7 @@ def sample_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7)) 
         v, fc = meshes.ellipsoid(f.calyx_point - f.axis * 0.001, f.rotation, (0.0022, r, r), 10)
         sc.parts.append(Part("calyx", v, fc, _jitter((0.20, 0.38, 0.10), rng, 0.2), f.fruit_id))
 
-    for _ in range(int(rng.integers(3, 10))):  # compound leaves: some occluding in front, most behind
-        front = rng.random() < 0.35
-        z = rng.uniform(0.55, 0.95) * zc if front else zc + rng.uniform(0.0, 0.3)
-        base = np.array([focus[0] + rng.normal() * 0.5 * half_w, focus[1] + rng.normal() * 0.5 * half_w, z])
-        d = _unit([rng.normal(), rng.normal(), rng.normal() * 0.3])
-        alb = _jitter((0.20, 0.42, 0.11), rng, 0.3)
-        for j in range(int(rng.integers(2, 6))):
-            o = base + d * j * 0.04 + rng.normal(size=3) * [0.01, 0.01, 0.005]
-            dd = _unit(d + np.cross(d, [0, 0, 1]) * rng.choice([-1, 1]) * rng.uniform(0.5, 1.5))
-            normal = _unit([rng.normal() * 0.5, rng.normal() * 0.5, -1.0])
-            L = rng.uniform(0.04, 0.11)
-            v, fc = meshes.leaflet(o, dd, normal, L, L * rng.uniform(0.22, 0.38), rng.uniform(-0.5, 0.5))
-            sc.parts.append(Part("leaf", v, fc, _jitter(alb, rng, 0.08)))
+    leaves(sc, rng, focus, half_w, zc, LEAVES_V1)
     sc.background_z = float(stem_z + rng.uniform(0.2, 1.5))
     sc.light.update(direction=_unit([rng.uniform(-1, 1), rng.uniform(-1.2, 0.3), rng.uniform(-1, -0.2)]),
                     ambient=float(rng.uniform(0.15, 0.4)), diffuse=float(rng.uniform(0.5, 1.0)),

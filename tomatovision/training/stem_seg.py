@@ -25,50 +25,100 @@ FINAL = "model.pt"
 CROP = 256
 CLASS_WEIGHTS = (1.0, 8.0, 3.0)  # background, peduncle, main stem
 FRUIT_WEIGHT = 1.0  # the optional fruit output
+INSTANCE_WEIGHTS = (2.0, 1.5)  # fruit edge, fruit core (unet-seg)
 
 
-def load_frames(data, split: str = "train", max_frames: int | None = None, fruit: bool = False):
-    """(inputs (N, 4, H, W) float16, labels (N, H, W) uint8, dataset path) of one split; label k = 1 + index
-    in CLASSES (with ``fruit``, fruit pixels len(CLASSES) + 1), 0 elsewhere (visible masks: no overlaps)."""
-    path = resolve(data)
-    ds = load(path).split(split)
-    xs, ys = [], []
-    for k, s in enumerate(ds):
-        if max_frames is not None and k >= max_frames:
-            break
-        y = np.zeros(s.frame.depth.shape, np.uint8)
-        for inst in s.instances:
-            if inst.class_name in CLASSES:
-                y[inst.mask] = 1 + CLASSES.index(inst.class_name)
-            elif fruit and inst.class_name == FRUIT:
-                y[inst.mask] = 1 + len(CLASSES)
-        xs.append(inputs(s.frame.rgb, s.frame.depth).astype(np.float16))
-        ys.append(y)
-    if not xs:
-        raise DatasetError(path, "images[].split", f"split {split!r} has no image")
-    return np.stack(xs), np.stack(ys), path
+def load_frames(data, split: str = "train", max_frames: int | None = None, fruit: bool = False,
+                fruit_instances: bool = False):
+    """(inputs [(4, H, W) float16], labels [(H, W) uint8], dataset paths) of one split of each dataset in
+    ``data`` (a folder or card, or several joined by commas; frame sizes may differ); label k = 1 + index in
+    CLASSES (with ``fruit``, fruit pixels len(CLASSES) + 1; with ``fruit_instances``, fruit edge
+    len(CLASSES) + 1 and fruit core len(CLASSES) + 2, :func:`tomatovision.models.unet_seg.core_mask`), 0
+    elsewhere (visible masks: no overlaps). ``max_frames`` is per dataset."""
+    from ..models.unet_seg import CORE, EDGE, core_mask
+
+    xs, ys, paths = [], [], []
+    for one in [d.strip() for d in str(data).split(",") if d.strip()]:
+        path = resolve(one)
+        paths.append(path)
+        ds = load(path).split(split)
+        if not len(ds):
+            raise DatasetError(path, "images[].split", f"split {split!r} has no image")
+        for k, s in enumerate(ds):
+            if max_frames is not None and k >= max_frames:
+                break
+            y = np.zeros(s.frame.depth.shape, np.uint8)
+            for inst in s.instances:
+                if inst.class_name in CLASSES:
+                    y[inst.mask] = 1 + CLASSES.index(inst.class_name)
+                elif fruit_instances and inst.class_name == FRUIT:
+                    m = inst.mask
+                    y[m] = EDGE
+                    y[core_mask(m)] = CORE
+                elif fruit and inst.class_name == FRUIT:
+                    y[inst.mask] = 1 + len(CLASSES)
+            xs.append(inputs(s.frame.rgb, s.frame.depth).astype(np.float16))
+            ys.append(y)
+    return xs, ys, paths
 
 
-def _crops(x, y, n, rng, ped_share: float = 0.7):
-    """``n`` random crops (float32 inputs, int64 labels) with flips and photometric jitter."""
-    N, _, H, W = x.shape
+def _photo_aug(a: np.ndarray, rng) -> np.ndarray:
+    """Camera-like augmentation of a crop's RGB (sim-to-real): blur, hue / saturation shift, JPEG re-coding."""
+    import cv2
+
+    rgb = np.ascontiguousarray(np.moveaxis(a[:3], 0, -1))
+    if rng.random() < 0.4:
+        rgb = cv2.GaussianBlur(rgb, (0, 0), float(rng.uniform(0.4, 1.6)))
+    hsv = cv2.cvtColor(rgb, cv2.COLOR_RGB2HSV)
+    hsv[..., 0] = (hsv[..., 0] + np.float32(rng.uniform(-10, 10))) % 360
+    hsv[..., 1] = np.clip(hsv[..., 1] * np.float32(rng.uniform(0.7, 1.4)), 0, 1)
+    rgb = cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+    if rng.random() < 0.5:
+        u8 = np.clip(rgb * 255 + 0.5, 0, 255).astype(np.uint8)
+        ok, buf = cv2.imencode(".jpg", u8, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(45, 96))])
+        rgb = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED).astype(np.float32) / 255
+    a[:3] = np.moveaxis(rgb, -1, 0)
+    return a
+
+
+def _crops(x, y, n, rng, ped_share: float = 0.7, depth_dropout: float = 0.0, scale: tuple | None = None,
+           photo_aug: bool = False):
+    """``n`` random crops (float32 inputs, int64 labels) with flips and photometric jitter; a share
+    ``depth_dropout`` of them with the depth channel zeroed (as an RGB-only image has it); ``scale``: a
+    (lo, hi) range of zoom factors drawn log-uniformly (the crop is cut at CROP / zoom and resized);
+    ``photo_aug``: :func:`_photo_aug`."""
+    import cv2
+
     cx = np.empty((n, 4, CROP, CROP), np.float32)
     cy = np.empty((n, CROP, CROP), np.int64)
     for i in range(n):
-        k = int(rng.integers(N))
+        k = int(rng.integers(len(x)))
+        H, W = y[k].shape
+        zoom = float(np.exp(rng.uniform(*np.log(scale)))) if scale else 1.0
+        c = int(min(round(CROP / zoom), H, W))
         ped = np.argwhere(y[k] == 1) if rng.random() < ped_share else np.empty((0, 2))
         if len(ped):
             v, u = ped[int(rng.integers(len(ped)))]
-            v0 = int(np.clip(v - rng.integers(CROP // 4, 3 * CROP // 4), 0, H - CROP))
-            u0 = int(np.clip(u - rng.integers(CROP // 4, 3 * CROP // 4), 0, W - CROP))
+            v0 = int(np.clip(v - rng.integers(c // 4, 3 * c // 4), 0, H - c))
+            u0 = int(np.clip(u - rng.integers(c // 4, 3 * c // 4), 0, W - c))
         else:
-            v0, u0 = int(rng.integers(H - CROP + 1)), int(rng.integers(W - CROP + 1))
-        a = x[k, :, v0:v0 + CROP, u0:u0 + CROP].astype(np.float32)
-        b = y[k, v0:v0 + CROP, u0:u0 + CROP]
+            v0, u0 = int(rng.integers(H - c + 1)), int(rng.integers(W - c + 1))
+        a = x[k][:, v0:v0 + c, u0:u0 + c].astype(np.float32)
+        b = y[k][v0:v0 + c, u0:u0 + c]
+        if c != CROP:
+            a = np.moveaxis(cv2.resize(np.moveaxis(a, 0, -1), (CROP, CROP), interpolation=cv2.INTER_LINEAR), -1, 0)
+            a[3] = cv2.resize(x[k][3, v0:v0 + c, u0:u0 + c].astype(np.float32), (CROP, CROP),
+                              interpolation=cv2.INTER_NEAREST)
+            b = cv2.resize(b, (CROP, CROP), interpolation=cv2.INTER_NEAREST)
         if rng.random() < 0.5:
             a, b = a[:, :, ::-1], b[:, ::-1]
+        a = np.ascontiguousarray(a)
         a[:3] = np.clip((a[:3] - 0.5) * rng.uniform(0.8, 1.25) + 0.5 + rng.uniform(-0.08, 0.08)
                         + rng.uniform(-0.03, 0.03, (3, 1, 1)), 0, 1)
+        if photo_aug:
+            a = _photo_aug(a, rng)
+        if depth_dropout and rng.random() < depth_dropout:
+            a[3] = 0.0
         cx[i], cy[i] = a, b
     return cx, cy
 
@@ -76,8 +126,12 @@ def _crops(x, y, n, rng, ped_share: float = 0.7):
 def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int = 8, lr: float = 2e-3,
           width: int = 16, split: str = "train", device: str | None = None, threads: int = 2, seed: int = 0,
           resume: bool = False, progress: bool = True, max_frames: int | None = None,
-          command: str | None = None, fruit: bool = True) -> Path:
-    """Train and write ``<out>/model.pt`` (fp16 tomatovision checkpoint); returns its path."""
+          command: str | None = None, fruit: bool = True, fruit_instances: bool = False,
+          ped_share: float = 0.7, depth_dropout: float = 0.0, init: str | Path | None = None,
+          scale: tuple[float, float] | None = None, photo_aug: bool = False) -> Path:
+    """Train and write ``<out>/model.pt`` (fp16 tomatovision checkpoint); returns its path. ``fruit_instances``:
+    the unet-seg targets (fruit edge / core); ``init``: a stem-seg checkpoint to start from (output channels it
+    lacks start from its last one, the fruit output)."""
     import torch
     from torch import nn
 
@@ -86,8 +140,12 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
     torch.set_num_threads(int(threads))
     dev = resolve_device(device)
     torch.manual_seed(seed)
-    x, y, path = load_frames(data, split, max_frames, fruit)
-    net = build_net(width, fruit).to(dev)
+    fruit = fruit or fruit_instances
+    x, y, paths = load_frames(data, split, max_frames, fruit, fruit_instances)
+    net = build_net(width, fruit, fruit_instances)
+    if init is not None and not resume:
+        _init_from(net, init)
+    net = net.to(dev)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
     total = epochs * steps_per_epoch
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=total, pct_start=0.1)
@@ -98,13 +156,14 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
         opt.load_state_dict(st["opt"])
         sched.load_state_dict(st["sched"])
         start, spent = int(st["epoch"]), float(st.get("train_time_s", 0.0))
-    ce = nn.CrossEntropyLoss(weight=torch.tensor(CLASS_WEIGHTS + ((FRUIT_WEIGHT,) if fruit else ()), device=dev))
+    extra = INSTANCE_WEIGHTS if fruit_instances else ((FRUIT_WEIGHT,) if fruit else ())
+    ce = nn.CrossEntropyLoss(weight=torch.tensor(CLASS_WEIGHTS + extra, device=dev))
     rng = np.random.default_rng([seed, start])
     for epoch in range(start, epochs):
         net.train()
         t0, losses = time.perf_counter(), []
         for _ in range(steps_per_epoch):
-            cx, cy = _crops(x, y, batch, rng)
+            cx, cy = _crops(x, y, batch, rng, ped_share, depth_dropout, scale, photo_aug)
             xb, yb = torch.from_numpy(cx).to(dev), torch.from_numpy(cy).to(dev)
             logits = net(xb)
             p = torch.softmax(logits, 1)[:, 1]
@@ -124,13 +183,30 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
         torch.save({"state_dict": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                     "epoch": epoch + 1, "train_time_s": spent}, out / LAST)
     meta = {"model": "stem-seg", "architecture": f"unet4-w{width}-rgbd", "classes": list(CLASSES), "width": width,
-            "fruit_output": bool(fruit),
-            "min_size": int(x.shape[2]), "train_time_s": round(spent, 1), "device": str(dev), "threads": int(threads),
+            "fruit_output": bool(fruit), "fruit_instances": bool(fruit_instances),
+            "init_weights": None if init is None else {"file": str(init), "sha256": W.sha256(Path(init))},
+            "min_size": int(x[0].shape[1]), "train_time_s": round(spent, 1), "device": str(dev), "threads": int(threads),
             "command": command, "dataset": str(data), "split": split,
-            "annotations_sha256": W.sha256(Path(path) / "annotations.json"),
+            "annotations_sha256": W.sha256(Path(paths[0]) / "annotations.json") if len(paths) == 1 else
+            [W.sha256(Path(p) / "annotations.json") for p in paths],
             "recipe": {"epochs": epochs, "steps_per_epoch": steps_per_epoch, "batch": batch, "lr": lr, "crop": CROP,
-                       "class_weights": list(CLASS_WEIGHTS), "seed": seed}}
+                       "class_weights": list(CLASS_WEIGHTS + extra), "seed": seed, "ped_share": ped_share,
+                       "depth_dropout": depth_dropout, "scale": list(scale) if scale else None,
+                       "photo_aug": bool(photo_aug)}}
     return W.save_checkpoint(out / FINAL, net.state_dict(), meta)
+
+
+def _init_from(net, init) -> None:
+    """Load a stem-seg checkpoint into ``net``; head channels it lacks are copied from its last one."""
+    sd = {k: v.float() for k, v in W.load_torch(Path(init))["state_dict"].items()}
+    own = net.state_dict()
+    for k in ("head.weight", "head.bias"):
+        src, dst = sd[k], own[k].clone()
+        n = min(len(src), len(dst))
+        dst[:n] = src[:n]
+        dst[n:] = src[-1]
+        sd[k] = dst
+    net.load_state_dict(sd)
 
 
 __all__ = ["train", "load_frames"]
