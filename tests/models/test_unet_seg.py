@@ -84,4 +84,4 @@ def test_short_training_gives_a_unet_seg_with_fruit_instances(tmp_path):
     pred, fruit_px = m.predict_with_fruit(s.frame)
     assert pred.image_size == s.frame.depth.shape and {i.class_name for i in pred} <= set(m.classes)
     assert fruit_px.shape == s.frame.depth.shape
-    assert m.meta["fruit_instances"] and m.meta["recipe"]["scale"] == [0.5, 1.6] and m.meta["init_weights"]["sha256"]
+    assert m.meta["fruit_instances"] and m.meta["recipe"]["scale"] == [0.5, 1.6] and m.meta["init_weights"] == str(parts)

@@ -1,9 +1,12 @@
 """The generator's photo style (sim-to-real): deterministic frames of a 1024 x 768 camera with trusses of many
 fruits, unlabelled clutter and JPEG coding, that meet the described real photos' targets where v1 does not."""
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 from tomatovision.data import load
+from tomatovision.data.fingerprint import verify
 from tomatovision.data.realism import measure
 from tomatovision.synth.generator import generate, make_frame
 
@@ -13,6 +16,15 @@ def photo(tmp_path_factory):
     out = tmp_path_factory.mktemp("photo") / "ds"
     generate(out, 8, seed=11, camera="phone", z_range=(0.2, 1.1), workers=2, progress=False, style="photo")
     return out
+
+
+REFERENCE = Path(__file__).with_name("photo_seed11_frames8.fingerprint.json.gz")  # tomatovision dataset fingerprint
+
+
+def test_photo_output_matches_the_reference_fingerprint(photo):
+    """Any machine (JPEG coding and the depth-of-field blur included): labels exactly, pixels within tolerance."""
+    v = verify(photo, REFERENCE)
+    assert v.ok, f"photo-style output changed: {v}"
 
 
 def test_photo_frames_are_deterministic_and_label_only_plant_parts():

@@ -39,8 +39,9 @@ def list_models(as_json: bool) -> None:
               help="The operating threshold is the lowest score reaching this precision on val.")
 @click.option("--train-data", default=None,
               help="dataset it was trained on (default: the checkpoint's record, else --data)")
+@click.option("--also", multiple=True, help="another dataset whose test split is scored too (repeatable)")
 @click.option("--no-default", is_flag=True, help="do not make it the model's default weights")
-def publish(model, checkpoint, name, data, task, target_precision, train_data, no_default) -> None:
+def publish(model, checkpoint, name, data, task, target_precision, train_data, also, no_default) -> None:
     """Ship CHECKPOINT as MODEL's weights: threshold on val, metrics on test, manifest entry with sha256."""
     from ..data import DatasetError
     from ..models.base import ModelError
@@ -48,10 +49,12 @@ def publish(model, checkpoint, name, data, task, target_precision, train_data, n
 
     try:
         e = run(model, checkpoint, name, data, task, target_precision=target_precision, default=not no_default,
-                train_data=train_data)
+                train_data=train_data, also=tuple(also))
     except (DatasetError, ModelError) as err:
         raise click.ClickException(str(err)) from None
     t = e["metrics"]["test"]
     click.echo(f"{e['file']}: sha256 {e['sha256'][:12]}..., threshold {e['score_threshold']:.3f}, "
                f"test box AP50 {t['bbox']['AP50']}, mask AP50 {t['segm']['AP50']}, "
                f"precision {t['operating_point']['precision']}, recall {t['operating_point']['recall']}")
+    for d, m in e.get("metrics_also", {}).items():
+        click.echo(f"  {d} test: box AP50 {m['test']['bbox']['AP50']}, mask AP50 {m['test']['segm']['AP50']}")

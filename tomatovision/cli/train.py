@@ -152,5 +152,27 @@ def stem_seg(no_progress, **kw):
     _run(run, progress=not no_progress, command=_command(), **kw)
 
 
+@train.command("pack")
+@click.option("--data", required=True, help="dataset folder or card name (built); several joined by commas")
+@click.option("--split", default="train", show_default=True, help="split packed")
+@click.option("--out", required=True, type=click.Path(dir_okay=False), help="the pack file (.tvpack)")
+@click.option("--budget-mb", default=36.0, show_default=True, type=click.FloatRange(1),
+              help="size limit (the device machine takes 64 MiB with the repository)")
+@click.option("--no-fruit-instances", is_flag=True, help="stem-seg targets (one fruit class) instead of unet-seg's")
+@click.option("--overwrite", is_flag=True, help="replace an existing pack")
+def pack_cmd(data, split, out, budget_mb, no_fruit_instances, overwrite):
+    """Pack a split's training inputs and targets into one small file for an accelerator (training/pack.py);
+    'train stem-seg --data FILE.tvpack' trains on it (tools/device_train.sh)."""
+    from ..data import DatasetError
+    from ..training.pack import pack
+
+    try:
+        m = pack(data, out, split, budget_mb, not no_fruit_instances, overwrite)
+    except (DatasetError, FileExistsError, ValueError) as e:
+        raise click.ClickException(str(e)) from None
+    click.echo(f"wrote {out}: {m['frames']} of {m['of']} frames {m['frames_per_dataset']}, "
+               f"{m['bytes'] / 2**20:.1f} MiB")
+
+
 if __name__ == "__main__":
     train()

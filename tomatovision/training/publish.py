@@ -103,14 +103,23 @@ def total_time(seconds: float | None, init: dict | None) -> float | None:
     return None if rest is None else round(float(seconds) + rest, 1)
 
 
+def _sha_of(cards: str):
+    """sha256 of the annotations.json of a dataset (a list of them for several joined by commas)."""
+    names = [c.strip() for c in cards.split(",") if c.strip()]
+    shas = [file_sha256(Path(c)) if c.endswith(".tvpack") else file_sha256(resolve(c) / "annotations.json")
+            for c in names]
+    return shas[0] if len(shas) == 1 else shas
+
+
 def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-synth-v1",
             task: str = "detection", input_size: int | None = None, target_precision: float = 0.96,
             eval_dir: str | Path | None = None, default: bool = True, progress: bool = False,
-            train_data: str | None = None) -> dict:
+            train_data: str | None = None, also: tuple[str, ...] = ()) -> dict:
     """Copy ``checkpoint`` to ``weights/<name>.pt`` and write its manifest entry; returns the entry.
 
     ``data`` is the benchmark it is scored on (threshold on val, metrics on test); ``train_data`` the data it
-    was trained on (default: the checkpoint's own record, else ``data``)."""
+    was trained on (default: the checkpoint's own record, else ``data``; several joined by commas); ``also``:
+    more datasets whose test split is scored at the same threshold (``metrics_also``)."""
     model_class(model)  # validates the name
     src = Path(checkpoint)
     if not src.is_file():
@@ -127,6 +136,8 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
     test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress)
+    more = {str(d): summary(evaluate_model(m, d, "test", eval_dir / f"test-{Path(str(d)).name}", task=task,
+                                           threshold=thr, progress=progress)) for d in also}
     meta = getattr(m, "meta", None) or run_record(src)
     rec = recipe(meta)
     cmd_file = src.parent / "command.txt"
@@ -140,7 +151,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
              "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
              "dataset": {"card": trained_on, "split": rec["split"] or "train",
-                         "annotations_sha256": file_sha256(resolve(trained_on) / "annotations.json")},
+                         "annotations_sha256": _sha_of(trained_on)},
              "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
                               "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
              "init_weights": init,
@@ -148,6 +159,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
              "train_time_s": train_time, "train_time_total_s": total_time(train_time, init),
              "metrics": {"test": summary(test), "val": summary(val)},
+             **({"metrics_also": {k: {"test": v} for k, v in more.items()}} if more else {}),
              "default": default}
     (wdir / f"{name}.metrics.json").write_text(json.dumps({k: v for k, v in test.items() if k != "pr_curves"},
                                                           indent=1))

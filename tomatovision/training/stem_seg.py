@@ -39,6 +39,17 @@ def load_frames(data, split: str = "train", max_frames: int | None = None, fruit
 
     xs, ys, paths = [], [], []
     for one in [d.strip() for d in str(data).split(",") if d.strip()]:
+        if one.endswith(".tvpack"):  # a training pack (training/pack.py): the targets are already in it
+            from .pack import load_pack
+
+            px, py, meta = load_pack(one)
+            if bool(meta["fruit_instances"]) != bool(fruit_instances):
+                raise DatasetError(Path(one), "meta.json:fruit_instances",
+                                   f"{meta['fruit_instances']}, but this training needs {bool(fruit_instances)}")
+            xs += px[:max_frames] if max_frames else px
+            ys += py[:max_frames] if max_frames else py
+            paths.append(Path(one))
+            continue
         path = resolve(one)
         paths.append(path)
         ds = load(path).split(split)
@@ -184,16 +195,21 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
                     "epoch": epoch + 1, "train_time_s": spent}, out / LAST)
     meta = {"model": "stem-seg", "architecture": f"unet4-w{width}-rgbd", "classes": list(CLASSES), "width": width,
             "fruit_output": bool(fruit), "fruit_instances": bool(fruit_instances),
-            "init_weights": None if init is None else {"file": str(init), "sha256": W.sha256(Path(init))},
+            "init_weights": None if init is None else str(init),
             "min_size": int(x[0].shape[1]), "train_time_s": round(spent, 1), "device": str(dev), "threads": int(threads),
             "command": command, "dataset": str(data), "split": split,
-            "annotations_sha256": W.sha256(Path(paths[0]) / "annotations.json") if len(paths) == 1 else
-            [W.sha256(Path(p) / "annotations.json") for p in paths],
+            "annotations_sha256": _shas(paths),
             "recipe": {"epochs": epochs, "steps_per_epoch": steps_per_epoch, "batch": batch, "lr": lr, "crop": CROP,
                        "class_weights": list(CLASS_WEIGHTS + extra), "seed": seed, "ped_share": ped_share,
                        "depth_dropout": depth_dropout, "scale": list(scale) if scale else None,
                        "photo_aug": bool(photo_aug)}}
     return W.save_checkpoint(out / FINAL, net.state_dict(), meta)
+
+
+def _shas(paths):
+    """sha256 of each dataset's annotations.json (of a pack: the file itself); one string for one dataset."""
+    out = [W.sha256(p if p.suffix == ".tvpack" else p / "annotations.json") for p in map(Path, paths)]
+    return out[0] if len(out) == 1 else out
 
 
 def _init_from(net, init) -> None:
