@@ -68,7 +68,10 @@ lock:
 
 # retrain the shipped checkpoints and publish them to weights/ (threshold on tomato-synth-v1 val, metrics on its
 # test split). faster-rcnn: from scratch on the benchmark's train split, then fine-tuned on tomato-synth-train
-# (CPU, 2 cores: about 35 + 55 minutes); stem-seg: the benchmark's train split (CPU, 2 cores: 11 minutes)
+# (CPU, 2 cores: about 35 + 55 minutes); stem-seg: the benchmark's train split (CPU, 2 cores: 11 minutes);
+# unet-seg: stem-seg's network with fruit edge / core outputs on the benchmark's train split, then with two more
+# levels on it and tomato-synth-photo's (sim-to-real; CPU, 2 cores: about 20 + 30 minutes). On a lent
+# accelerator: tools/device_train.sh (docs/models.md "Training on an accelerator")
 weights: install
 	$(BIN)/tomatovision dataset build tomato-synth-v1
 	$(BIN)/tomatovision dataset build tomato-synth-train
@@ -77,6 +80,10 @@ weights: install
 	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
 	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 16 --steps 30 --batch 8 --out .cache/train/stem-seg-f
 	$(BIN)/tomatovision models publish stem-seg .cache/train/stem-seg-f/model.pt --name stem-seg-unet16f-synth-v1 --data tomato-synth-v1 --task segmentation --target-precision 0.8
+	$(BIN)/tomatovision dataset build tomato-synth-photo
+	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 24 --steps 30 --batch 8 --lr 0.0015 --fruit-instances --ped-share 0.4 --depth-dropout 0.2 --init weights/stem-seg-unet16f-synth-v1.pt --out .cache/train/unet-seg --resume
+	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1,tomato-synth-photo --epochs 32 --steps 30 --batch 8 --lr 0.002 --levels 6 --fruit-instances --ped-share 0.4 --depth-dropout 0.2 --scale 0.5 1.6 --photo-aug --init .cache/train/unet-seg/model.pt --out .cache/train/unet-seg-mix --resume
+	$(BIN)/tomatovision models publish unet-seg .cache/train/unet-seg-mix/model.pt --name unet-seg-w16l6-synth-photo-v1 --data tomato-synth-v1 --task segmentation --also tomato-synth-photo
 
 # yolo-seg (needs the AGPL-3.0 extra): from scratch at 320 px on the benchmark, then fine-tuned at 480 px on
 # tomato-synth-train, validated on the benchmark's val split (CPU: about 25 + 55 minutes)

@@ -77,11 +77,17 @@ def test_short_training_gives_a_unet_seg_with_fruit_instances(tmp_path):
         get("unet-seg", weights=parts, score_threshold=0.5)
     path = train(tmp_path / "ds", tmp_path / "run", epochs=2, steps_per_epoch=2, batch=2, width=4, split="all",
                  progress=False, threads=1, fruit_instances=True, init=parts, depth_dropout=0.5, scale=(0.5, 1.6),
-                 photo_aug=True)
+                 photo_aug=True, levels=6)  # two more levels than its init: those start fresh
     m = get("unet-seg", weights=path, score_threshold=0.5)
     assert m.classes == ("fruit", "peduncle", "main_stem") and m.describe()["weights"] == str(path)
     s = load(tmp_path / "ds")[0]
     pred, fruit_px = m.predict_with_fruit(s.frame)
     assert pred.image_size == s.frame.depth.shape and {i.class_name for i in pred} <= set(m.classes)
     assert fruit_px.shape == s.frame.depth.shape
+    assert m.net.levels == 6 and m.meta["levels"] == 6
+    from dataclasses import replace
+
+    intr = replace(s.frame.intrinsics, width=630, height=470)
+    odd = s.frame.__class__(s.frame.rgb[:470, :630].copy(), s.frame.depth[:470, :630].copy(), intr, 0)
+    assert m.probabilities(odd).shape == (5, 470, 630)  # padded to a multiple of 32 and cropped back
     assert m.meta["fruit_instances"] and m.meta["recipe"]["scale"] == [0.5, 1.6] and m.meta["init_weights"] == str(parts)

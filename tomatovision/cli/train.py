@@ -124,6 +124,8 @@ def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_d
 @click.option("--batch", default=8, show_default=True, type=click.IntRange(1), help="crops per step")
 @click.option("--lr", default=2e-3, show_default=True, type=click.FloatRange(0, min_open=True), help="peak learning rate")
 @click.option("--width", default=16, show_default=True, type=click.IntRange(4), help="channels of the first level")
+@click.option("--levels", default=4, show_default=True, type=click.Choice(["4", "6"]),
+              callback=lambda c, p, v: int(v), help="U-Net levels (6: a receptive field that spans whole fruits)")
 @click.option("--split", default="train", show_default=True, help="split trained on")
 @click.option("--out", required=True, type=click.Path(file_okay=False), help="output folder")
 @click.option("--device", default=None, help="cpu | cuda (default: cuda where present)")

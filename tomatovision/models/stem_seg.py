@@ -26,12 +26,12 @@ def inputs(rgb: np.ndarray, depth: np.ndarray) -> np.ndarray:
     return x
 
 
-def build_net(width: int = 16, fruit: bool = False, fruit_instances: bool = False):
+def build_net(width: int = 16, fruit: bool = False, fruit_instances: bool = False, levels: int = 4):
     """The U-Net (:mod:`.stem_seg_net`; torch is imported only here); ``fruit`` adds the fruit output,
     ``fruit_instances`` two (fruit edge and fruit core, :mod:`.unet_seg`)."""
     from .stem_seg_net import UNet
 
-    return UNet(width, 1 + len(CLASSES) + (2 if fruit_instances else int(fruit)))
+    return UNet(width, 1 + len(CLASSES) + (2 if fruit_instances else int(fruit)), levels=levels)
 
 
 def instances_from_probs(prob: np.ndarray, min_area: int = 8, threshold: float = 0.5,
@@ -83,7 +83,8 @@ class StemSeg(Model):
         if self.requires_fruit_instances and not self.fruit_instances:
             raise ModelError(f"{path}: a stem-seg checkpoint without fruit instances (train with "
                              f"'tomatovision train stem-seg --fruit-instances')")
-        self.net = build_net(int(ckpt.get("width", 16)), self.has_fruit, self.fruit_instances)
+        self.net = build_net(int(ckpt.get("width", 16)), self.has_fruit, self.fruit_instances,
+                             int(ckpt.get("levels", 4)))
         try:
             self.net.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in ckpt["state_dict"].items()})
         except RuntimeError as e:
@@ -96,13 +97,14 @@ class StemSeg(Model):
         self.score_threshold, self.threshold_source = w.operating_threshold(path, entry, ckpt, score_threshold)
 
     def probabilities(self, frame: RGBDFrame) -> np.ndarray:
-        """(3 or 4, H, W) class probabilities: background, peduncle, main stem [, fruit] (padded to a multiple
-        of 8 and cropped back)."""
+        """(3 to 5, H, W) class probabilities: background, peduncle, main stem [, fruit | fruit edge, core]
+        (padded to a multiple of 2^(levels - 1) and cropped back)."""
         import torch
 
         x = inputs(frame.rgb, frame.depth)
         h, w = x.shape[1:]
-        ph, pw = (-h) % 8, (-w) % 8
+        m = 2 ** (getattr(self.net, "levels", 4) - 1)
+        ph, pw = (-h) % m, (-w) % m
         if ph or pw:
             x = np.pad(x, ((0, 0), (0, ph), (0, pw)), mode="edge")
         with torch.inference_mode():

@@ -44,7 +44,7 @@ def models_section(models_by_task: dict, root: Path) -> Section:
                     rows.append({"model": name, "task": task, "iou": iou, "class": cls, "AP": pc.get("AP"),
                                  "AP50": pc.get("AP50"), "AP75": pc.get("AP75")})
             fruit_ap50 = r.per_class("bbox" if task == "detection" else "segm").get("fruit", {})
-            tgt = {"faster-rcnn": ">= 0.90", "yolo-seg": ">= 0.90"}.get(name, "")
+            tgt = {"faster-rcnn": ">= 0.90", "yolo-seg": ">= 0.90", "unet-seg": ">= 0.90"}.get(name, "")
             val = fruit_ap50.get("AP50")
             sec.rows.append(Row(f"{name}: fruit {'box' if task == 'detection' else 'mask'} AP50", val,
                                 n=fruit_ap50.get("n_gt"), target=tgt,
@@ -55,7 +55,7 @@ def models_section(models_by_task: dict, root: Path) -> Section:
                 sec.rows.append(Row(f"{name}: {k} @ {op.get('threshold')}", v, paper=paper,
                                     target=f">= {t}" if name == "faster-rcnn" else "",
                                     met=(v >= t) if name == "faster-rcnn" and v is not None else None))
-            if name in ("yolo-seg", "two-stage", "stem-seg"):
+            if name in ("yolo-seg", "two-stage", "stem-seg", "unet-seg"):
                 ped = r.per_class("segm").get("peduncle", {}).get("AP50")
                 sec.rows.append(Row(f"{name}: peduncle mask AP50", ped, target=">= 0.50",
                                     met=None if ped is None else ped >= 0.5))

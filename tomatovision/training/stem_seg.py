@@ -139,7 +139,7 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
           resume: bool = False, progress: bool = True, max_frames: int | None = None,
           command: str | None = None, fruit: bool = True, fruit_instances: bool = False,
           ped_share: float = 0.7, depth_dropout: float = 0.0, init: str | Path | None = None,
-          scale: tuple[float, float] | None = None, photo_aug: bool = False) -> Path:
+          scale: tuple[float, float] | None = None, photo_aug: bool = False, levels: int = 4) -> Path:
     """Train and write ``<out>/model.pt`` (fp16 tomatovision checkpoint); returns its path. ``fruit_instances``:
     the unet-seg targets (fruit edge / core); ``init``: a stem-seg checkpoint to start from (output channels it
     lacks start from its last one, the fruit output)."""
@@ -153,8 +153,8 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
     torch.manual_seed(seed)
     fruit = fruit or fruit_instances
     x, y, paths = load_frames(data, split, max_frames, fruit, fruit_instances)
-    net = build_net(width, fruit, fruit_instances)
-    if init is not None and not resume:
+    net = build_net(width, fruit, fruit_instances, levels)
+    if init is not None and not (resume and (out / LAST).is_file()):  # a resumed run has its own weights
         _init_from(net, init)
     net = net.to(dev)
     opt = torch.optim.AdamW(net.parameters(), lr=lr, weight_decay=1e-4)
@@ -193,7 +193,8 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
         append_log(out / "train_log.jsonl", {"epoch": epoch + 1, "loss": float(np.mean(losses)), "train_time_s": round(spent, 1)})
         torch.save({"state_dict": net.state_dict(), "opt": opt.state_dict(), "sched": sched.state_dict(),
                     "epoch": epoch + 1, "train_time_s": spent}, out / LAST)
-    meta = {"model": "stem-seg", "architecture": f"unet4-w{width}-rgbd", "classes": list(CLASSES), "width": width,
+    meta = {"model": "unet-seg" if fruit_instances else "stem-seg", "architecture": f"unet{levels}-w{width}-rgbd",
+            "classes": list(CLASSES), "width": width, "levels": levels,
             "fruit_output": bool(fruit), "fruit_instances": bool(fruit_instances),
             "init_weights": None if init is None else str(init),
             "min_size": int(x[0].shape[1]), "train_time_s": round(spent, 1), "device": str(dev), "threads": int(threads),
@@ -213,7 +214,8 @@ def _shas(paths):
 
 
 def _init_from(net, init) -> None:
-    """Load a stem-seg checkpoint into ``net``; head channels it lacks are copied from its last one."""
+    """Load a stem-seg checkpoint into ``net``: head channels it lacks are copied from its last one; layers it
+    lacks or whose shape differs (more levels) keep their fresh initialisation."""
     sd = {k: v.float() for k, v in W.load_torch(Path(init))["state_dict"].items()}
     own = net.state_dict()
     for k in ("head.weight", "head.bias"):
@@ -222,7 +224,7 @@ def _init_from(net, init) -> None:
         dst[:n] = src[:n]
         dst[n:] = src[-1]
         sd[k] = dst
-    net.load_state_dict(sd)
+    net.load_state_dict({k: v for k, v in sd.items() if k in own and own[k].shape == v.shape}, strict=False)
 
 
 __all__ = ["train", "load_frames"]
