@@ -4,7 +4,7 @@
 #
 #   here:   .venv/bin/tomatovision train pack --data tomato-synth-v1,tomato-synth-photo --out .pack/train.tvpack
 #           .venv/bin/pip download --no-deps --only-binary=:all: --python-version 3.12 --implementation cp \
-#               --platform manylinux_2_17_x86_64 -d .whl pycocotools==2.0.10
+#               --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 -d .whl pycocotools==2.0.11
 #   device: run(command="bash tools/device_train.sh", carry=[".pack", ".whl"], timeout_s=590)
 #   here:   .venv/bin/tomatovision models publish unet-seg /work/.device/.../model.pt --name ... --task segmentation
 #

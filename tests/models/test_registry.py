@@ -82,3 +82,12 @@ def test_train_cli_then_publish(split_ds, tmp_path, monkeypatch):
     assert info("faster-rcnn")["status"] == "ready" and info("faster-rcnn")["weights"] == "t1.pt"
     r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(tmp_path / "nope"), "--out", str(out)])
     assert r.exit_code != 0 and "no dataset card named" in r.output
+
+
+def test_init_stage_reads_a_recorded_file_dict(tmp_path):
+    from tomatovision.training.publish import init_stage
+
+    p = tmp_path / "init.pt"
+    p.write_bytes(b"x")
+    assert init_stage({"file": str(p), "sha256": "ignored"})["sha256"] == W.sha256(p)
+    assert init_stage(None) is None and init_stage({"file": None}) is None

@@ -40,8 +40,9 @@ def list_models(as_json: bool) -> None:
 @click.option("--train-data", default=None,
               help="dataset it was trained on (default: the checkpoint's record, else --data)")
 @click.option("--also", multiple=True, help="another dataset whose test split is scored too (repeatable)")
+@click.option("--workers", default=1, show_default=True, type=click.IntRange(1), help="processes scoring the frames")
 @click.option("--no-default", is_flag=True, help="do not make it the model's default weights")
-def publish(model, checkpoint, name, data, task, target_precision, train_data, also, no_default) -> None:
+def publish(model, checkpoint, name, data, task, target_precision, train_data, also, workers, no_default) -> None:
     """Ship CHECKPOINT as MODEL's weights: threshold on val, metrics on test, manifest entry with sha256."""
     from ..data import DatasetError
     from ..models.base import ModelError
@@ -49,7 +50,7 @@ def publish(model, checkpoint, name, data, task, target_precision, train_data, a
 
     try:
         e = run(model, checkpoint, name, data, task, target_precision=target_precision, default=not no_default,
-                train_data=train_data, also=tuple(also))
+                train_data=train_data, also=tuple(also), workers=workers)
     except (DatasetError, ModelError) as err:
         raise click.ClickException(str(err)) from None
     t = e["metrics"]["test"]

@@ -1,7 +1,9 @@
 """Ray-cast a Scene through a camera with open3d's RaycastingScene (Embree): RGB, metric depth, instance ids.
 
 Shading: Lambert (sun + camera-mounted light) plus Blinn-Phong specular, procedural texture, white balance,
-gamma, blur and sensor noise. Depth: exact z plus the camera's noise model (synth/noise.py).
+gamma, blur and sensor noise. Depth: exact z plus the camera's noise model (synth/noise.py). Scenes of the
+photo style (``scene.light["style"] == "photo"``) take synth/photo.py's cast shadows, backlit leaves,
+photographic background and phone camera instead of the background and camera response here.
 """
 from __future__ import annotations
 

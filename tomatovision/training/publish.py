@@ -71,10 +71,12 @@ def recipe(meta: dict) -> dict:
             "command": " && ".join(c for c in cmds if c), "init_weights": init_stage(meta.get("init_weights"))}
 
 
-def init_stage(path: str | None) -> dict | None:
+def init_stage(path: str | dict | None) -> dict | None:
     """What a fine-tune started from: the file's sha256 and the recipe recorded for it (its run folder's
     ``train_meta.json``, else a tomatovision checkpoint's meta), so the manifest keeps the whole chain.
-    None when trained from scratch."""
+    None when trained from scratch. A record that is already ``{file, sha256}`` is read by its file."""
+    if isinstance(path, dict):
+        path = path.get("file")
     if not path:
         return None
     p = Path(path)
@@ -114,7 +116,7 @@ def _sha_of(cards: str):
 def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-synth-v1",
             task: str = "detection", input_size: int | None = None, target_precision: float = 0.96,
             eval_dir: str | Path | None = None, default: bool = True, progress: bool = False,
-            train_data: str | None = None, also: tuple[str, ...] = ()) -> dict:
+            train_data: str | None = None, also: tuple[str, ...] = (), workers: int = 1) -> dict:
     """Copy ``checkpoint`` to ``weights/<name>.pt`` and write its manifest entry; returns the entry.
 
     ``data`` is the benchmark it is scored on (threshold on val, metrics on test); ``train_data`` the data it
@@ -132,12 +134,13 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
         shutil.copyfile(src, dst)
     eval_dir = Path(eval_dir or REPO / ".cache" / "eval" / name)
     m = get(model, weights=dst)
-    val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress)
+    val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress, workers=workers)
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
-    test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress)
+    test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress,
+                          workers=workers)
     more = {str(d): summary(evaluate_model(m, d, "test", eval_dir / f"test-{Path(str(d)).name}", task=task,
-                                           threshold=thr, progress=progress)) for d in also}
+                                           threshold=thr, progress=progress, workers=workers)) for d in also}
     meta = getattr(m, "meta", None) or run_record(src)
     rec = recipe(meta)
     cmd_file = src.parent / "command.txt"
