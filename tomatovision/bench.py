@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import cv2
+import numpy as np
 
 from . import __version__
 
@@ -179,28 +180,47 @@ def bench_coco(card: str = "tomato-synth-v1") -> list[dict]:
     return rows
 
 
+def photo_sized(frame, size=(1024, 768)):
+    """``frame`` resized to a phone photo's 1024 x 768, without depth (as a real photo comes)."""
+    import dataclasses
+
+    from .frame import RGBDFrame
+
+    w, h = size
+    s = w / frame.intrinsics.width
+    i = frame.intrinsics
+    intr = dataclasses.replace(i, fx=i.fx * s, fy=i.fy * s, cx=i.cx * s, cy=i.cy * s, width=w, height=h)
+    return RGBDFrame(cv2.resize(frame.rgb, size, interpolation=cv2.INTER_LINEAR), np.zeros((h, w), np.float32), intr, 0)
+
+
 def bench_models(card: str = "tomato-synth-ci") -> list[dict]:
-    """Median CPU latency per image of each ready model."""
+    """Median CPU latency per image of each ready model, on the card's 640 x 480 RGB-D frames and on the same
+    frames at a phone photo's 1024 x 768 without depth (issue 13: real photos), with torch's thread count."""
+    import torch
+
     from .data import load
     from .data.cards import resolve
     from .models import available, get, info
 
     ds = load(resolve(card)).split("test")
     frames = [ds[i].frame for i in range(min(20, len(ds)))]
+    photos = [photo_sized(f) for f in frames[:8]]
     rows = []
     for name in available():
         if info(name)["status"] != "ready":
             rows.append({"stage": f"model.{name}", "skipped": info(name)["status"][:60]})
             continue
         m = get(name)
-        m.predict(frames[0])
-        times = []
-        for f in frames:
-            t = time.perf_counter()
-            m.predict(f)
-            times.append(time.perf_counter() - t)
-        ms = 1000 * statistics.median(times)
-        rows.append({"stage": f"model.{name}", "frames": len(frames), "ms_per_frame": ms, "frames_per_s": 1000 / ms})
+        for tag, fs in (("", frames), ("@1024x768-rgb", photos)):
+            m.predict(fs[0])
+            times = []
+            for f in fs:
+                t = time.perf_counter()
+                m.predict(f)
+                times.append(time.perf_counter() - t)
+            ms = 1000 * statistics.median(times)
+            rows.append({"stage": f"model.{name}{tag}", "frames": len(fs), "ms_per_frame": ms,
+                         "frames_per_s": 1000 / ms, "threads": torch.get_num_threads()})
     return rows
 
 
