@@ -76,3 +76,20 @@ def test_two_stage_turns_a_box_mask_into_the_fruit_blob_inside_it():
     assert refine_box_mask(inst, tiny) is inst  # < 30 % of the box: the box mask stays
     assert remap(0.833, 0.833, 0.1) == pytest.approx(0.1) and remap(1.0, 0.833, 0.1) == pytest.approx(1.0)
     assert remap(0.4, 0.833, 0.1) < 0.1 < remap(0.9, 0.833, 0.1)
+
+
+def test_two_stage_adds_only_the_extra_fruits_no_box_overlaps():
+    from tomatovision.instances import Instance, encode_mask
+    from tomatovision.models.two_stage import add_missed, box_iou
+
+    def inst(x, y, w, h, score):
+        m = np.zeros((60, 100), bool)
+        m[y:y + h, x:x + w] = True
+        return Instance("fruit", encode_mask(m), (float(x), float(y), float(w), float(h)), score)
+
+    assert box_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150) and box_iou((0, 0, 1, 1), (5, 5, 1, 1)) == 0
+    found = [inst(0, 0, 20, 20, 0.9)]
+    extra = [inst(2, 2, 20, 20, 0.8), inst(50, 30, 15, 15, 0.8)]  # the first is the same fruit, the second missed
+    out = add_missed(found, extra, src=0.8, dst=0.1)
+    assert len(out) == 2 and out[1].bbox == (50.0, 30.0, 15.0, 15.0) and out[1].score == pytest.approx(0.1)
+    assert out[1].attributes["mask_from"] == "extra fruit model" and add_missed(found, [], 0.8, 0.1) == found

@@ -54,17 +54,41 @@ def refine_box_mask(inst: Instance, fruit_px: np.ndarray) -> Instance:
                     attributes={**inst.attributes, "mask_from": "box & stem-seg fruit pixels"})
 
 
+EXTRA_MAX_IOU = 0.3  # an extra model's fruit is added where no detector box overlaps it more than this
+
+
+def box_iou(a, b) -> float:
+    """IoU of two xywh boxes."""
+    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
+    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
+    inter = ix * iy
+    return inter / max(a[2] * a[3] + b[2] * b[3] - inter, 1e-9)
+
+
+def add_missed(fruits: list[Instance], extra: list[Instance], src: float, dst: float) -> list[Instance]:
+    """``fruits`` plus the ``extra`` fruits no box of ``fruits`` overlaps by more than ``EXTRA_MAX_IOU``, their
+    scores mapped (:func:`remap`) from the extra model's threshold ``src`` to ``dst``."""
+    out = list(fruits)
+    for e in extra:
+        if all(box_iou(e.bbox, f.bbox) <= EXTRA_MAX_IOU for f in fruits):
+            out.append(Instance("fruit", e.rle, e.bbox, remap(float(e.score), src, dst),
+                                attributes={**e.attributes, "mask_from": "extra fruit model"}))
+    return out
+
+
 class TwoStage(Model):
     """Fruits from ``fruit`` (a model name), peduncles and main stems from stem-seg (module doc)."""
 
     name = "two-stage"
     classes = ("fruit", "peduncle", "main_stem")
 
-    def __init__(self, weights=None, fruit: str = "faster-rcnn", fruit_weights=None, score_threshold=None):
+    def __init__(self, weights=None, fruit: str = "faster-rcnn", fruit_weights=None, score_threshold=None,
+                 extra_fruit: str | None = None, extra_weights=None):
         from . import get
 
         self.fruit_model = get(fruit, weights=fruit_weights)
         self.parts_model = get("stem-seg", weights=weights)
+        self.extra_model = get(extra_fruit, weights=extra_weights) if extra_fruit else None
         self.score_threshold = float(E2E_THRESHOLD if score_threshold is None else score_threshold)
         self.threshold_source = "two_stage.E2E_THRESHOLD (tuned on tomato-synth-v1 val)" if score_threshold is None \
             else "given"
@@ -79,9 +103,12 @@ class TwoStage(Model):
         fruits = self.fruit_model.predict(frame)
         parts, fruit_px = self.parts_model.predict_with_fruit(frame)
         out = Instances(image_size=tuple(frame.depth.shape))
-        for i in fruits:
-            if i.class_name == "fruit":
-                out.append(refine_box_mask(i, fruit_px) if fruit_px is not None else i)
+        found = [refine_box_mask(i, fruit_px) if fruit_px is not None else i for i in fruits if i.class_name == "fruit"]
+        if self.extra_model is not None:
+            more = [i for i in self.extra_model.predict(frame) if i.class_name == "fruit"]
+            found = add_missed(found, more, self.extra_model.score_threshold, self.score_threshold)
+        for i in found:
+            out.append(i)
         src, dst = self.parts_model.score_threshold, self.score_threshold
         for i in parts:
             out.append(Instance(i.class_name, i.rle, i.bbox, remap(float(i.score), src, dst), attributes=i.attributes))
