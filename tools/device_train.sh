@@ -8,7 +8,8 @@
 #   device: run(command="bash tools/device_train.sh", carry=[".pack", ".whl"], timeout_s=590)
 #   here:   .venv/bin/tomatovision models publish unet-seg /work/.device/.../model.pt --name ... --task segmentation
 #
-# The device image has torch, numpy, opencv, scipy, yaml and click but not pycocotools (carried as a wheel);
+# .pack/ and .whl/ are git-ignored (carried, not sent as the working tree). The device image has torch,
+# numpy, opencv, scipy, yaml and click but not pycocotools (carried as a wheel);
 # nothing else tomatovision's training imports is needed. The checkpoint records device "cuda" and the recipe.
 set -euo pipefail
 : "${OUT:?run me through the device tool: \$OUT is where model.pt goes}"
