@@ -150,7 +150,8 @@ def _aces(x: np.ndarray) -> np.ndarray:
 def camera_response(lin: np.ndarray, z: np.ndarray, focus_z: float, rng: np.random.Generator) -> np.ndarray:
     """Linear scene light (H, W, 3) and exact depth (m) to a phone camera's uint8 RGB (module doc)."""
     h, w = lin.shape[:2]
-    lum = lin.mean(-1)[z < np.percentile(z, 60)]  # metering on the near part of the view (the subject)
+    near = z < np.percentile(z, 60)  # metering on the near part of the view (the subject)
+    lum = lin.mean(-1)[near] if near.any() else lin.mean(-1)
     exposure = np.float32(0.18 / max(float(np.median(lum)), 1e-3) * rng.uniform(0.5, 1.5))
     temp = rng.uniform(-0.25, 0.25)  # colour temperature as a red / blue balance
     wb = np.array([np.exp(temp), 1.0, np.exp(-temp)], np.float32) * rng.uniform(0.95, 1.05, 3).astype(np.float32)
