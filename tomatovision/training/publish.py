@@ -161,6 +161,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "command": command, "sha256": file_sha256(dst), "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
              "train_time_s": train_time, "train_time_total_s": total_time(train_time, init),
+             "trained_with": {"device": meta.get("device"), "threads": meta.get("threads")},
              "metrics": {"test": summary(test), "val": summary(val)},
              **({"metrics_also": {k: {"test": v} for k, v in more.items()}} if more else {}),
              "default": default}
