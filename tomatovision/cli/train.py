@@ -158,8 +158,8 @@ def stem_seg(no_progress, **kw):
 @click.option("--data", required=True, help="dataset folder or card name (built); several joined by commas")
 @click.option("--split", default="train", show_default=True, help="split packed")
 @click.option("--out", required=True, type=click.Path(dir_okay=False), help="the pack file (.tvpack)")
-@click.option("--budget-mb", default=36.0, show_default=True, type=click.FloatRange(1),
-              help="size limit (the device machine takes 64 MiB with the repository)")
+@click.option("--budget-mb", default=30.0, show_default=True, type=click.FloatRange(1),
+              help="size limit (the device machine takes 64 MiB with the repository, itself about 29 MiB)")
 @click.option("--no-fruit-instances", is_flag=True, help="stem-seg targets (one fruit class) instead of unet-seg's")
 @click.option("--overwrite", is_flag=True, help="replace an existing pack")
 def pack_cmd(data, split, out, budget_mb, no_fruit_instances, overwrite):

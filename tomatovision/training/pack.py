@@ -39,7 +39,7 @@ def _frame_files(k: int, x: np.ndarray, y: np.ndarray) -> dict[str, bytes]:
             f"{k:06d}.depth.png": _encode(d8, ".png"), f"{k:06d}.label.png": _encode(y, ".png")}
 
 
-def pack(data, out, split: str = "train", budget_mb: float = 36.0, fruit_instances: bool = True,
+def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instances: bool = True,
          overwrite: bool = False) -> dict:
     """Write a pack of ``data``'s ``split`` (several datasets joined by commas) to ``out`` (``.tvpack``),
     taking frames evenly spread over each dataset until ``budget_mb`` would be passed; returns its meta."""
