@@ -82,9 +82,15 @@ def atomic_dir(out: str | Path, overwrite: bool = False, inputs: tuple = ()):
 def write_atomic(path: Path, data: bytes) -> None:
     """Write ``data`` to ``path``: temporary file in the same folder, fsync, os.replace, fsync of the folder.
 
-    The new file keeps the old one's permission bits (a shared dataset stays readable by the lab)."""
+    The new file keeps the old one's permission bits (a shared dataset stays readable by the lab); a file that
+    did not exist gets 0666 less the umask, as open() would give it."""
     path = Path(path)
-    mode = path.stat().st_mode & 0o777 if path.exists() else None
+    if path.exists():
+        mode = path.stat().st_mode & 0o777
+    else:  # a new file gets the usual permissions (mkstemp's are 0600)
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
