@@ -77,3 +77,12 @@ def test_device_script_trains_from_a_pack(ds, tmp_path):
     m = get("unet-seg", weights=tmp_path / "out" / "model.pt", score_threshold=0.5)
     assert m.meta["fruit_instances"] and m.meta["device"] == "cpu" and m.meta["dataset"].endswith("t.tvpack")
     assert (tmp_path / "out" / "train.log").read_text().count("epoch") == 2
+
+
+def test_spread_order_prefixes_cover_the_split():
+    from tomatovision.training.pack import spread_order
+
+    for n in (1, 3, 7, 280):
+        assert sorted(spread_order(n)) == list(range(n))
+    first = spread_order(280)[:8]
+    assert max(first) >= 240 and min(first) == 0 and len({i // 35 for i in first}) == 8  # one per eighth

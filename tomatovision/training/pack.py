@@ -39,6 +39,22 @@ def _frame_files(k: int, x: np.ndarray, y: np.ndarray) -> dict[str, bytes]:
             f"{k:06d}.depth.png": _encode(d8, ".png"), f"{k:06d}.label.png": _encode(y, ".png")}
 
 
+def spread_order(n: int) -> list[int]:
+    """0 .. n-1 in van der Corput order (0, n/2, n/4, 3n/4, ...): every prefix is spread over the range."""
+    seen, out, r = set(), [], 0
+    while len(out) < n and r < 64 * n:
+        x, f, v = r, 0.5, 0.0
+        while x:
+            v += f * (x & 1)
+            x, f = x >> 1, f / 2
+        i = min(int(v * n), n - 1)
+        if i not in seen:
+            seen.add(i)
+            out.append(i)
+        r += 1
+    return out + [i for i in range(n) if i not in seen]
+
+
 def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instances: bool = True,
          overwrite: bool = False) -> dict:
     """Write a pack of ``data``'s ``split`` (several datasets joined by commas) to ``out`` (``.tvpack``),
@@ -55,8 +71,9 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
     names = [d.strip() for d in str(data).split(",") if d.strip()]
     sets = [load_frames(n, split, fruit=True, fruit_instances=fruit_instances) for n in names]
     paths = [ps[0] for _, _, ps in sets]
-    # interleave the datasets, each one's frames evenly spread, so that a budget cut keeps every dataset's share
-    order = sorted(((i + 0.5) / len(xs), j, i) for j, (xs, _, _) in enumerate(sets) for i in range(len(xs)))
+    # each dataset's frames in a spread-out order (any prefix covers the whole split), the datasets interleaved by
+    # the share taken of each, so that a budget cut keeps every dataset's share and its spread
+    order = sorted(((r / len(xs), j, i) for j, (xs, _, _) in enumerate(sets) for r, i in enumerate(spread_order(len(xs)))))
     files: dict[str, bytes] = {}
     budget, used, taken = budget_mb * 2**20, 0, []
     for _, j, i in order:
@@ -70,7 +87,8 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
     of = sum(len(xs) for xs, _, _ in sets)
     meta = {"format": FORMAT, "data": str(data), "split": split, "fruit_instances": bool(fruit_instances),
             "frames": len(taken), "of": of,
-            "frames_per_dataset": [sum(1 for j, _ in taken if j == k) for k in range(len(sets))], "bytes": used, "jpeg_quality": QUALITY,
+            "frames_per_dataset": [sum(1 for j, _ in taken if j == k) for k in range(len(sets))], "bytes": used,
+            "jpeg_quality": QUALITY,
             "depth": "uint8 = depth / 1.5 m * 255", "datasets": [str(p) for p in paths],
             "annotations_sha256": [W.sha256(Path(p) / "annotations.json") for p in paths]}
     buf = io.BytesIO()
