@@ -29,7 +29,9 @@ def test_pack_round_trip_and_budget(ds, tmp_path):
     xs, ys, _ = load_frames(ds, "train", fruit=True, fruit_instances=True)
     px, py, m = load_pack(tmp_path / "p.tvpack")
     assert m["frames"] == meta["frames"] == 4 and m["fruit_instances"] and len(px) == 4
-    for a, b, la, lb in zip(xs, px, ys, py):
+    assert sorted(i for _, i in m["sources"]) == [0, 1, 2, 3]
+    for (_, k), b, lb in zip(m["sources"], px, py):
+        a, la = xs[k], ys[k]
         assert np.array_equal(la, lb)  # the targets exactly
         assert np.abs(a[3].astype(np.float32) - b[3].astype(np.float32)).max() <= 0.5 / 255 + 1e-3
         assert np.abs(a[:3].astype(np.float32) - b[:3].astype(np.float32)).mean() < 0.02  # JPEG q92

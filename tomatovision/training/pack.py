@@ -88,6 +88,7 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
     meta = {"format": FORMAT, "data": str(data), "split": split, "fruit_instances": bool(fruit_instances),
             "frames": len(taken), "of": of,
             "frames_per_dataset": [sum(1 for j, _ in taken if j == k) for k in range(len(sets))], "bytes": used,
+            "sources": [[j, i] for j, i in taken],  # (dataset, frame of its split) of each packed frame, in order
             "jpeg_quality": QUALITY,
             "depth": "uint8 = depth / 1.5 m * 255", "datasets": [str(p) for p in paths],
             "annotations_sha256": [W.sha256(Path(p) / "annotations.json") for p in paths]}
