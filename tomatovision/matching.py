@@ -30,6 +30,14 @@ def mask_iou(pred: list[Instance], gt: list[Instance]) -> np.ndarray:
     return np.asarray(mask_utils.iou([_rle(p) for p in pred], [_rle(g) for g in gt], [0] * len(gt)), float)
 
 
+def box_iou(pred: list[Instance], gt: list[Instance]) -> np.ndarray:
+    """(len(pred), len(gt)) box IoU matrix of Instances (pycocotools, no crowd regions)."""
+    if not pred or not gt:
+        return np.zeros((len(pred), len(gt)))
+    return np.asarray(mask_utils.iou([list(map(float, p.bbox)) for p in pred], [list(map(float, g.bbox)) for g in gt],
+                                     [0] * len(gt)), float)
+
+
 def _regions(items: list[dict], iou_type: str):
     if iou_type == "bbox":
         return [list(map(float, it["bbox"])) for it in items]

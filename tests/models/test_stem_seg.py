@@ -80,14 +80,16 @@ def test_two_stage_turns_a_box_mask_into_the_fruit_blob_inside_it():
 
 def test_two_stage_adds_only_the_extra_fruits_no_box_overlaps():
     from tomatovision.instances import Instance, encode_mask
-    from tomatovision.models.two_stage import add_missed, box_iou
+    from tomatovision.matching import box_iou
+    from tomatovision.models.two_stage import add_missed
 
     def inst(x, y, w, h, score):
         m = np.zeros((60, 100), bool)
         m[y:y + h, x:x + w] = True
         return Instance("fruit", encode_mask(m), (float(x), float(y), float(w), float(h)), score)
 
-    assert box_iou((0, 0, 10, 10), (5, 0, 10, 10)) == pytest.approx(50 / 150) and box_iou((0, 0, 1, 1), (5, 5, 1, 1)) == 0
+    a, b, c = inst(0, 0, 10, 10, 1.0), inst(5, 0, 10, 10, 1.0), inst(50, 50, 1, 1, 1.0)
+    assert box_iou([a], [b])[0, 0] == pytest.approx(50 / 150) and box_iou([a], [c])[0, 0] == 0
     found = [inst(0, 0, 20, 20, 0.9)]
     extra = [inst(2, 2, 20, 20, 0.8), inst(50, 30, 15, 15, 0.8)]  # the first is the same fruit, the second missed
     out = add_missed(found, extra, src=0.8, dst=0.1)

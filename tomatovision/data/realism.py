@@ -22,13 +22,13 @@ STATS = ("L_mean", "L_std", "a_mean", "b_mean", "saturation", "colourfulness", "
          "laplacian_var", "spectrum_slope", "noise_sigma", "jpeg_blockiness")
 
 
-def _resize(rgb: np.ndarray) -> tuple[np.ndarray, float]:
+def _resize(rgb: np.ndarray) -> np.ndarray:
     import cv2
 
     s = LONG_SIDE / max(rgb.shape[:2])
     if abs(s - 1) < 1e-6:
-        return rgb, 1.0
-    return cv2.resize(rgb, (round(rgb.shape[1] * s), round(rgb.shape[0] * s)), interpolation=cv2.INTER_AREA), s
+        return rgb
+    return cv2.resize(rgb, (round(rgb.shape[1] * s), round(rgb.shape[0] * s)), interpolation=cv2.INTER_AREA)
 
 
 def spectrum_slope(grey: np.ndarray) -> float:
@@ -72,7 +72,7 @@ def image_stats(rgb: np.ndarray) -> dict[str, float]:
     import cv2
 
     own_grey = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    img, _ = _resize(rgb)
+    img = _resize(rgb)
     lab = cv2.cvtColor(img, cv2.COLOR_RGB2LAB).astype(np.float32)
     hsv = cv2.cvtColor(img, cv2.COLOR_RGB2HSV).astype(np.float32)
     grey = cv2.cvtColor(img, cv2.COLOR_RGB2GRAY)

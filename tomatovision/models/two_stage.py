@@ -57,20 +57,15 @@ def refine_box_mask(inst: Instance, fruit_px: np.ndarray) -> Instance:
 EXTRA_MAX_IOU = 0.3  # an extra model's fruit is added where no detector box overlaps it more than this
 
 
-def box_iou(a, b) -> float:
-    """IoU of two xywh boxes."""
-    ix = max(0.0, min(a[0] + a[2], b[0] + b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[1] + a[3], b[1] + b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    return inter / max(a[2] * a[3] + b[2] * b[3] - inter, 1e-9)
-
-
 def add_missed(fruits: list[Instance], extra: list[Instance], src: float, dst: float) -> list[Instance]:
     """``fruits`` plus the ``extra`` fruits no box of ``fruits`` overlaps by more than ``EXTRA_MAX_IOU``, their
     scores mapped (:func:`remap`) from the extra model's threshold ``src`` to ``dst``."""
+    from ..matching import box_iou
+
     out = list(fruits)
-    for e in extra:
-        if all(box_iou(e.bbox, f.bbox) <= EXTRA_MAX_IOU for f in fruits):
+    overlap = box_iou(extra, fruits)
+    for e, row in zip(extra, overlap):
+        if not (row > EXTRA_MAX_IOU).any():
             out.append(Instance("fruit", e.rle, e.bbox, remap(float(e.score), src, dst),
                                 attributes={**e.attributes, "mask_from": "extra fruit model"}))
     return out

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-SUFFIX = ".tvpack"
+from . import PACK_SUFFIX as SUFFIX
 QUALITY = 92
 FORMAT = "tomatovision-train-pack-1"
 
@@ -59,8 +59,8 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
          overwrite: bool = False) -> dict:
     """Write a pack of ``data``'s ``split`` (several datasets joined by commas) to ``out`` (``.tvpack``),
     taking frames evenly spread over each dataset until ``budget_mb`` would be passed; returns its meta."""
-    from ..models import weights as W
     from ..outputs import write_atomic
+    from . import annotations_sha256
     from .stem_seg import load_frames
 
     out = Path(out)
@@ -91,7 +91,7 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
             "sources": [[j, i] for j, i in taken],  # (dataset, frame of its split) of each packed frame, in order
             "jpeg_quality": QUALITY,
             "depth": "uint8 = depth / 1.5 m * 255", "datasets": [str(p) for p in paths],
-            "annotations_sha256": [W.sha256(Path(p) / "annotations.json") for p in paths]}
+            "annotations_sha256": annotations_sha256(paths)}
     buf = io.BytesIO()
     with zipfile.ZipFile(buf, "w", zipfile.ZIP_STORED) as z:
         z.writestr("meta.json", json.dumps(meta, indent=1))

@@ -12,6 +12,7 @@ from ..metrics.model_eval import evaluate_model
 from ..models import get, model_class
 from ..models import weights as W
 from ..paths import REPO, file_sha256
+from . import PACK_SUFFIX, annotations_sha256
 from .yolo_seg import TRAIN_META
 
 
@@ -105,14 +106,6 @@ def total_time(seconds: float | None, init: dict | None) -> float | None:
     return None if rest is None else round(float(seconds) + rest, 1)
 
 
-def _sha_of(cards: str):
-    """sha256 of the annotations.json of a dataset (a list of them for several joined by commas)."""
-    names = [c.strip() for c in cards.split(",") if c.strip()]
-    shas = [file_sha256(Path(c)) if c.endswith(".tvpack") else file_sha256(resolve(c) / "annotations.json")
-            for c in names]
-    return shas[0] if len(shas) == 1 else shas
-
-
 def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-synth-v1",
             task: str = "detection", input_size: int | None = None, target_precision: float = 0.96,
             eval_dir: str | Path | None = None, default: bool = True, progress: bool = False,
@@ -154,7 +147,8 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
              "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
              "dataset": {"card": trained_on, "split": rec["split"] or "train",
-                         "annotations_sha256": _sha_of(trained_on)},
+                         "annotations_sha256": annotations_sha256(
+                             [Path(c) if c.endswith(PACK_SUFFIX) else resolve(c) for c in trained_on.split(",")])},
              "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
                               "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
              "init_weights": init,

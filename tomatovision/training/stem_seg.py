@@ -18,7 +18,7 @@ from ..data import DatasetError, load
 from ..data.cards import resolve
 from ..models import weights as W
 from ..models.stem_seg import CLASSES, FRUIT, build_net, inputs
-from . import append_log, resolve_device
+from . import PACK_SUFFIX, annotations_sha256, append_log, resolve_device
 
 LAST = "last.pt"
 FINAL = "model.pt"
@@ -39,7 +39,7 @@ def load_frames(data, split: str = "train", max_frames: int | None = None, fruit
 
     xs, ys, paths = [], [], []
     for one in [d.strip() for d in str(data).split(",") if d.strip()]:
-        if one.endswith(".tvpack"):  # a training pack (training/pack.py): the targets are already in it
+        if one.endswith(PACK_SUFFIX):  # a training pack (training/pack.py): the targets are already in it
             from .pack import load_pack
 
             px, py, meta = load_pack(one)
@@ -199,18 +199,12 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
             "init_weights": None if init is None else str(init),
             "min_size": int(x[0].shape[1]), "train_time_s": round(spent, 1), "device": str(dev), "threads": int(threads),
             "command": command, "dataset": str(data), "split": split,
-            "annotations_sha256": _shas(paths),
+            "annotations_sha256": annotations_sha256(paths),
             "recipe": {"epochs": epochs, "steps_per_epoch": steps_per_epoch, "batch": batch, "lr": lr, "crop": CROP,
                        "class_weights": list(CLASS_WEIGHTS + extra), "seed": seed, "ped_share": ped_share,
                        "depth_dropout": depth_dropout, "scale": list(scale) if scale else None,
                        "photo_aug": bool(photo_aug)}}
     return W.save_checkpoint(out / FINAL, net.state_dict(), meta)
-
-
-def _shas(paths):
-    """sha256 of each dataset's annotations.json (of a pack: the file itself); one string for one dataset."""
-    out = [W.sha256(p if p.suffix == ".tvpack" else p / "annotations.json") for p in map(Path, paths)]
-    return out[0] if len(out) == 1 else out
 
 
 def _init_from(net, init) -> None:
