@@ -20,7 +20,7 @@ PIP_VERSION := 26.3.1
 UV_VERSION := 0.13.15
 ULTRALYTICS_VERSION := 8.4.190
 
-.PHONY: install evaluate test bench regress chromium yolo weights weights-yolo lock
+.PHONY: install evaluate test fuzz bench regress chromium yolo weights weights-yolo lock
 
 install: $(STAMP)
 
@@ -49,7 +49,14 @@ chromium:
 test: install chromium
 	$(BIN)/python -m pytest tests
 
+# property-based tests with fresh random examples (HYPOTHESIS_PROFILE=fuzz, tests/conftest.py): exploration,
+# not CI; `make test` runs the same tests derandomized
+fuzz: install
+	HYPOTHESIS_PROFILE=fuzz $(BIN)/python -m pytest tests/data/test_loader_fuzz.py
+
 regress: install
+	$(BIN)/tomatovision dataset build tomato-synth-ci
+	$(BIN)/tomatovision dataset build tomato-synth-d435-ci
 	$(BIN)/tomatovision regress eval/suites/ci.toml
 	$(BIN)/tomatovision regress eval/suites/ci-d435.toml
 

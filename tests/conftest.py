@@ -5,8 +5,20 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import os
+
 import numpy as np
 import pytest
+from hypothesis import settings
+
+# Property-based tests: `make test` runs the derandomized "ci" profile (the same examples every run, so the
+# verdict never changes between runs or clones; a failure prints its reproducer); `make fuzz` runs "fuzz"
+# (fresh random examples, 5 000 per test) to explore. HYPOTHESIS_PROFILE picks one.
+settings.register_profile("ci", derandomize=True, max_examples=200, deadline=None, database=None,
+                          print_blob=True)
+settings.register_profile("fuzz", derandomize=False, max_examples=5000, deadline=None, database=None,
+                          print_blob=True)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
 
 from tomatovision.camera import CameraIntrinsics
 from tomatovision.frame import RGBDFrame

@@ -67,7 +67,7 @@ def _well_formed(ds) -> None:
             assert isinstance(a["area"], (int, float)) and a["area"] >= 0 and np.isfinite(a["area"])
 
 
-@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(suppress_health_check=[HealthCheck.function_scoped_fixture])  # examples, seed: the profile (conftest)
 @given(where=st.sampled_from(["images", "annotations"]), k=st.integers(0, 5), field=st.data(), value=JSON_VALUES)
 def test_one_wrong_field_never_crashes_and_never_loads_wrong(tiny, tmp_path_factory, where, k, field, value):
     root, doc = tiny

@@ -41,6 +41,8 @@ def _category_map(pairs: tuple[str, ...]) -> dict | None:
         name, sep, cls = p.partition("=")
         if not sep or not name:
             raise click.BadParameter(f"{p!r} is not NAME=CLASS", param_hint="--map")
+        if name in out:
+            raise click.BadParameter(f"{name!r} is mapped twice", param_hint="--map")
         out[name] = None if cls.lower() in ("", "none", "drop") else cls
     return out or None
 
@@ -110,7 +112,7 @@ def show_cmd(dataset_arg: str, index: int, out: str, split: str | None) -> None:
 _MAP_HELP = "Map a source category to one of ours: NAME=CLASS (CLASS 'none' drops it); repeatable."
 
 
-@dataset.group("import", short_help="Import COCO or YOLO-segmentation datasets, or RGB-D recordings (bags).")
+@dataset.group("import", short_help="Import COCO, VOC or YOLO datasets, or RGB-D recordings (bags).")
 def import_group() -> None:
     """Import COCO or YOLO-segmentation datasets (RGB only; images are not copied), or RGB-D recordings
     (ROS 1 / RealSense .bag, ROS 2 bag folders) as unlabelled datasets."""
@@ -130,6 +132,23 @@ def import_coco_cmd(json_path, image_dir, out, split, pairs, overwrite, lenient)
 
     click.echo(str(_run_user_step(import_coco, json_path, image_dir, out, category_map=_category_map(pairs),
                                   split=split, overwrite=overwrite, strict=not lenient)))
+
+
+@import_group.command("voc", short_help="Convert a Pascal VOC detection set to a box-only tomatovision dataset.")
+@click.argument("root", type=click.Path(file_okay=False))
+@click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output dataset folder.")
+@click.option("--split", default=None, type=click.Choice(["train", "val", "test"]),
+              help="Split stored on every image [default: ImageSets/Main/{train,val,test}.txt].")
+@click.option("--map", "pairs", multiple=True, help=_MAP_HELP)
+@click.option("--overwrite", is_flag=True, help="Replace an existing annotations.json in --out.")
+@click.option("--lenient", is_flag=True, help="Skip and report bad annotation files instead of failing.")
+def import_voc_cmd(root, out, split, pairs, overwrite, lenient) -> None:
+    """Convert a Pascal VOC folder (Annotations/*.xml, JPEGImages/, ImageSets/Main/) to a box-only
+    tomatovision dataset: 1-based corners to pixel edges, 'difficult' objects as ignored regions."""
+    from ..data.voc import import_voc
+
+    click.echo(str(_run_user_step(import_voc, root, out, category_map=_category_map(pairs), split=split,
+                                  overwrite=overwrite, strict=not lenient)))
 
 
 @import_group.command("yolo", short_help="Convert an ultralytics segmentation dataset to a tomatovision dataset.")

@@ -35,10 +35,23 @@ def train() -> None:
     """Train a model (CPU by default, the GPU where present; resumable with --resume)."""
 
 
+def _int_list(ctx, param, value):
+    if value is None:
+        return None
+    try:
+        out = tuple(int(x) for x in str(value).split(","))
+    except ValueError:
+        raise click.BadParameter(f"{value!r}: give integers separated by commas, e.g. 384,448,512") from None
+    if not out or min(out) < 64:
+        raise click.BadParameter(f"{value!r}: every size must be >= 64")
+    return out
+
+
 def _detector_options(archs: list[str], arch_help: str):
     """The options of the torchvision detectors' training commands (faster-rcnn, mask-rcnn)."""
     opts = [
-        click.option("--data", required=True, help="dataset folder or card name (built)"),
+        click.option("--data", required=True,
+                     help="dataset folder or card name (built); several: A,B@K (K frames of B per epoch)"),
         click.option("--epochs", default=30, show_default=True, type=click.IntRange(1),
                      help="passes over the training split"),
         click.option("--imgsz", default=416, show_default=True, type=click.IntRange(64),
@@ -57,6 +70,12 @@ def _detector_options(archs: list[str], arch_help: str):
         click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the data order"),
         click.option("--resume", is_flag=True, help="go on from <out>/last.pt"),
         click.option("--no-progress", is_flag=True, help="no progress bar"),
+        click.option("--scales", default=None, callback=_int_list, metavar="S1,S2,...",
+                     help="short sides drawn per batch in training (multi-scale) [default: --imgsz]"),
+        click.option("--mosaic", "mosaic_p", default=0.0, show_default=True, type=click.FloatRange(0, 1),
+                     help="share of training images made 2 x 2 mosaics (smaller, more fruits per image)"),
+        click.option("--max-size", default=None, type=click.IntRange(64),
+                     help="long-side cap of the network's resize (torchvision max_size) [default: 1333]"),
     ]
 
     def deco(f):
@@ -73,8 +92,9 @@ def _train_detector(kind: str, no_progress: bool, **kw) -> None:
 
 
 @train.command("faster-rcnn")
-@_detector_options(["mobilenet_v3_large_fpn", "resnet50_fpn"],
-                   "backbone: MobileNetV3 for the CPU, ResNet-50 as in the paper")
+@_detector_options(["mobilenet_v3_large_fpn", "resnet50_fpn", "efficientnet_lite0_fpn"],
+                   "backbone: MobileNetV3 for the CPU (from scratch), ResNet-50 as in the paper, ImageNet "
+                   "EfficientNet-Lite0 (pretrained, the shipped model)")
 def faster_rcnn(**kw):
     """Train the Faster R-CNN fruit detector (from scratch unless --weights)."""
     _train_detector("faster-rcnn", **kw)

@@ -40,9 +40,16 @@ def read_card(name: str) -> dict:
         raise DatasetError(p, "<yaml>", f"not valid YAML: {e}") from None
     if not isinstance(card, dict):
         raise DatasetError(p, "<yaml>", "a card must be a mapping (name, generator, seed, frames, splits)")
-    for key in ("name", "generator", "seed", "frames", "splits"):
+    required = ("name", "source") if "source" in card else ("name", "generator", "seed", "frames", "splits")
+    for key in required:  # a generated card, or real photos (``source:``, data/real_cards.py)
         if key not in card:
             raise DatasetError(p, key, "missing")
+    if "source" in card and not (isinstance(card["source"], dict) and isinstance(card["source"].get("folder"), str)):
+        raise DatasetError(p, "source", "must be a mapping with folder (and url, licence)")
+    for key in ("fingerprint", "split_file", "test_copy"):  # files of the card: they stay in its folder
+        v = card.get(key)
+        if v is not None and (not isinstance(v, str) or Path(v).name != v or v in (".", "..") or "\x00" in v):
+            raise DatasetError(p, key, f"{v!r} must be a plain file name in the cards folder {p.parent}")
     if not isinstance(card["name"], str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", card["name"]) \
             or ".." in card["name"]:
         raise DatasetError(p, "name", f"{card['name']!r} is not a dataset name (it names the cache folder)")

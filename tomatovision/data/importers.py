@@ -213,6 +213,12 @@ def import_coco(json_path: str | Path, image_dir: str | Path, out_dir: str | Pat
             out["split"] = split
         images[rec["id"]] = out
 
+    # a box set: no annotation has a segmentation (COCO detection files) -> a box-only dataset
+    box_only = bool(src["annotations"]) and not any(isinstance(a, dict) and a.get("segmentation")
+                                                    for a in src["annotations"])
+    if box_only:
+        doc["info"]["masks"] = False
+        report.notes.append("no annotation has a segmentation: imported as a box-only dataset (no mask metric)")
     ann_ids = set()
     for k, a in enumerate(src["annotations"]):
         where = f"annotations[{k}]"
@@ -231,17 +237,22 @@ def import_coco(json_path: str | Path, image_dir: str | Path, out_dir: str | Pat
             if a["image_id"] not in images:
                 continue  # its image was skipped (and reported)
             rec = images[a["image_id"]]
-            rle = segmentation_to_rle(a.get("segmentation"), rec["height"], rec["width"], json_path,
-                                      f"{where}.segmentation")
-            bbox, area = rle_record(rle)
-            if area == 0:
-                raise DatasetError(json_path, f"{where}.segmentation", "empty mask (polygon outside the image?)")
+            if box_only:
+                rle, bbox = None, _coco_box(a.get("bbox"), rec, json_path, f"{where}.bbox")
+                area = bbox[2] * bbox[3]
+            else:
+                rle = segmentation_to_rle(a.get("segmentation"), rec["height"], rec["width"], json_path,
+                                          f"{where}.segmentation")
+                bbox, area = rle_record(rle)
+                if area == 0:
+                    raise DatasetError(json_path, f"{where}.segmentation", "empty mask (polygon outside the image?)")
         except DatasetError as e:
             fail(e)
             continue
         cls, attrs = cats[a["category_id"]]
         extra = a.get("attributes") if isinstance(a.get("attributes"), dict) else {}
-        ann = {"id": a["id"], "image_id": a["image_id"], "category_id": CATEGORY_ID[cls], "segmentation": rle,
+        ann = {"id": a["id"], "image_id": a["image_id"], "category_id": CATEGORY_ID[cls],
+               **({} if rle is None else {"segmentation": rle}),
                "bbox": bbox, "area": area, "iscrowd": int(bool(a.get("iscrowd", 0)))}
         if attrs or extra:
             ann["attributes"] = {**extra, **attrs}
@@ -251,6 +262,18 @@ def import_coco(json_path: str | Path, image_dir: str | Path, out_dir: str | Pat
     report.images, report.annotations = len(doc["images"]), len(doc["annotations"])
     report.path = write_annotations(out_dir, doc, overwrite, protect=(json_path,))
     return report
+
+
+def _coco_box(bbox, rec: dict, file, fld: str) -> list[float]:
+    """A COCO ``[x, y, w, h]`` box checked against its image (finite, w and h > 0, inside by 0.5 px)."""
+    if not (isinstance(bbox, list) and len(bbox) == 4 and all(_is_number(b) and math.isfinite(b) for b in bbox)):
+        raise DatasetError(file, fld, f"must be 4 finite numbers [x, y, w, h], got {bbox!r}")
+    x, y, w, h = (float(b) for b in bbox)
+    if w <= 0 or h <= 0:
+        raise DatasetError(file, fld, f"width and height must be > 0, got {bbox}")
+    if x < -0.5 or y < -0.5 or x + w > rec["width"] + 0.5 or y + h > rec["height"] + 0.5:
+        raise DatasetError(file, fld, f"{bbox} lies outside the {rec['width']}x{rec['height']} image")
+    return [max(x, 0.0), max(y, 0.0), min(w, rec["width"] - max(x, 0.0)), min(h, rec["height"] - max(y, 0.0))]
 
 
 def _is_number(x) -> bool:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import stat
 from collections import Counter, defaultdict
 from pathlib import Path
 
@@ -47,6 +48,12 @@ class Dataset:
     def __iter__(self):
         for rec in self.images:
             yield self.sample(rec)
+
+    @property
+    def has_masks(self) -> bool:
+        """False for a box-only dataset (``info.masks: false``, e.g. an import of Pascal VOC or YOLO boxes):
+        its instances' masks are their filled boxes, and no mask metric is computed on it."""
+        return self.doc.get("info", {}).get("masks", True) is not False
 
     @property
     def has_depth(self) -> bool:
@@ -96,8 +103,9 @@ class Dataset:
         inst = Instances(image_size=(intr.height, intr.width))
         fruits = []
         for a in self.anns.get(rec["id"], []):
+            attrs = {**a.get("attributes", {}), **({"mask_from": "box"} if a.get("_mask_from_box") else {})}
             inst.append(Instance(self.cat_names[a["category_id"]], a["_rle"], tuple(a["bbox"]), a.get("score"),
-                                 a.get("fruit_id"), a["id"], a.get("attributes", {})))
+                                 a.get("fruit_id"), a["id"], attrs))
             if "fruit_3d" in a:
                 fruits.append(FruitLabel.from_dict(a["fruit_3d"]))
         return Sample(rec["id"], frame, inst, fruits, rec.get("split"), rec["file_name"])
@@ -110,8 +118,7 @@ class Dataset:
 
 
 def read_rgb(path: Path, field: str) -> np.ndarray:
-    if not path.is_file():
-        raise DatasetError(path, field, "image file not found")
+    check_regular_file(path, field, "image file")
     img = cv2.imread(str(path), cv2.IMREAD_COLOR | cv2.IMREAD_IGNORE_ORIENTATION)
     if img is None:
         raise DatasetError(path, field, "image cannot be decoded (corrupt or not an image)")
@@ -119,8 +126,7 @@ def read_rgb(path: Path, field: str) -> np.ndarray:
 
 
 def read_depth(path: Path, field: str) -> np.ndarray:
-    if not path.is_file():
-        raise DatasetError(path, field, "depth file not found")
+    check_regular_file(path, field, "depth file")
     d = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if d is None:
         raise DatasetError(path, field, "depth image cannot be decoded (corrupt or not an image)")
@@ -176,6 +182,9 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True,
         raise DatasetError(ann_path, "info", "must be an object (with a string image_root, if any)")
     image_root = root / info["image_root"] if info.get("image_root") else root  # absolute root wins in '/'
     cat_names = _categories(ann_path, doc["categories"])
+    if info.get("masks", True) not in (True, False):
+        raise DatasetError(ann_path, "info.masks", f"must be true or false, got {info['masks']!r}")
+    box_only = info.get("masks", True) is False
     skipped: list[Skip] = []
 
     def fail(file, field, msg):
@@ -219,7 +228,7 @@ def load(path: str | Path, strict: bool = True, check_images: bool = True,
         if a["image_id"] not in kept:
             continue  # its image was skipped (and reported) above
         try:
-            _check_annotation(ann_path, where, a, kept[a["image_id"]], cat_names)
+            _check_annotation(ann_path, where, a, kept[a["image_id"]], cat_names, box_only)
         except DatasetError as e:
             fail(e.file, e.field, e.message)
             continue
@@ -280,6 +289,8 @@ def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_
     for key in ("file_name", "depth_file"):
         if key in rec and not (isinstance(rec[key], str) and rec[key]):
             raise DatasetError(ann_path, f"{where}.{key}", f"must be a non-empty string, got {rec[key]!r}")
+        if key in rec and any(ord(c) < 32 for c in rec[key]):
+            raise DatasetError(ann_path, f"{where}.{key}", f"{rec[key]!r} holds a NUL or control character")
         if key in rec and not allow_outside:
             _check_confined(ann_path, f"{where}.{key}", rec[key], image_root)
     if "depth_file" in rec or "intrinsics" in rec:
@@ -307,9 +318,23 @@ def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_
         _check_png(image_root / rec["depth_file"], "depth_file", (w, h), depth=True)
 
 
+def check_regular_file(path: Path, field: str, what: str = "file") -> None:
+    """DatasetError unless ``path`` is a regular file: says 'not found', 'a symbolic link loop', 'a folder' or
+    'not a regular file (a FIFO, socket or device)' instead of opening it (a FIFO would block)."""
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        raise DatasetError(path, field, f"{what} not found") from None
+    except OSError as e:  # ELOOP, ENAMETOOLONG, EACCES...
+        raise DatasetError(path, field, f"{what} cannot be read ({e.strerror})") from None
+    if stat.S_ISDIR(st.st_mode):
+        raise DatasetError(path, field, f"is a folder, not an image {what}")
+    if not stat.S_ISREG(st.st_mode):
+        raise DatasetError(path, field, f"is not a regular file (a FIFO, socket or device), not an image {what}")
+
+
 def _check_png(path: Path, field: str, size: tuple[int, int], depth: bool) -> None:
-    if not path.is_file():
-        raise DatasetError(path, field, "file not found")
+    check_regular_file(path, field)
     try:
         with Image.open(path) as im:
             im.verify()
@@ -325,7 +350,8 @@ def _check_png(path: Path, field: str, size: tuple[int, int], depth: bool) -> No
         raise DatasetError(path, field, f"depth must be single-channel uint16 PNG, got PIL mode {mode!r}")
 
 
-def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names: dict[int, str]) -> None:
+def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names: dict[int, str],
+                      box_only: bool = False) -> None:
     from pycocotools import mask as mask_utils
 
     if not _is_int(a.get("category_id")) or a["category_id"] not in cat_names:
@@ -372,8 +398,12 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
             if (pts < -tol).any() or (pts[:, 0] > w + tol).any() or (pts[:, 1] > h + tol).any():
                 raise DatasetError(ann_path, f"{where}.segmentation", f"polygon lies outside the {w}x{h} image")
         rle = mask_utils.merge(mask_utils.frPyObjects(seg, h, w))
+    elif seg is None and "segmentation" not in a and box_only:  # a box-only dataset (info.masks false)
+        rle = mask_utils.frPyObjects(np.array([[x, y, bw, bh]], np.float64), h, w)[0]
+        a["_mask_from_box"] = True
     else:
-        raise DatasetError(ann_path, f"{where}.segmentation", "missing (RLE dict or polygon list needed)")
+        raise DatasetError(ann_path, f"{where}.segmentation", "missing (RLE dict or polygon list needed; a "
+                                                              "box-only dataset says so with info.masks false)")
     rle = stored_rle(rle)
     a["_rle"] = rle
     if "area" not in a:  # COCO's area ranges (small / medium / large) read it: the mask's, never the box's

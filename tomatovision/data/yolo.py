@@ -1,9 +1,10 @@
-"""Ultralytics YOLO segmentation layout <-> tomatovision format.
+"""Ultralytics YOLO segmentation (or detection) layout <-> tomatovision format.
 
 Layout: ``data.yaml`` (``names``, split paths), ``images/<split>/*.png|jpg`` and ``labels/<split>/<stem>.txt``
 with one instance per line, ``cls x1 y1 x2 y2 ...`` (polygon vertices normalised by width and height).
 Images directly under ``images/`` (no split folder) have no split. Polygon vertices are pixel centres
-(the convention of ultralytics' ``cv2.findContours`` export and ``cv2.fillPoly`` rasterisation).
+(the convention of ultralytics' ``cv2.findContours`` export and ``cv2.fillPoly`` rasterisation). Detection
+labels (``cls cx cy w h``, normalised) import as a box-only dataset (``info.masks: false``).
 """
 from __future__ import annotations
 
@@ -190,6 +191,7 @@ def import_yolo_seg(root: str | Path, out_dir: str | Path, category_map: dict | 
     doc = new_doc(root, {"type": "yolo-seg", "file": str(yml.resolve()),
                          "categories": {n: list(classes[i] or (None, {})) for i, n in names.items()}})
     no_label = 0
+    kinds: dict[str, Path] = {}  # "box" / "polygon" -> first label file with one
     for split, path in files:
         rel = path.relative_to(root).as_posix()
         try:
@@ -208,23 +210,37 @@ def import_yolo_seg(root: str | Path, out_dir: str | Path, category_map: dict | 
             rec["split"] = split
         doc["images"].append(rec)
         for cls, attrs, mask in anns:
-            rle = encode_mask(mask)
-            bbox, area = rle_record(rle)
-            ann = {"id": len(doc["annotations"]) + 1, "image_id": image_id, "category_id": CATEGORY_ID[cls],
-                   "segmentation": rle, "bbox": bbox, "area": area, "iscrowd": 0}
+            kind = "box" if isinstance(mask, list) else "polygon"
+            kinds.setdefault(kind, label)
+            if len(kinds) > 1:
+                raise DatasetError(label, "labels", f"mixes boxes (e.g. {kinds['box']}) and polygons (e.g. "
+                                   f"{kinds['polygon']}): import boxes and polygons as two datasets")
+            if kind == "box":
+                ann = {"id": len(doc["annotations"]) + 1, "image_id": image_id, "category_id": CATEGORY_ID[cls],
+                       "bbox": mask, "area": mask[2] * mask[3], "iscrowd": 0}
+            else:
+                rle = encode_mask(mask)
+                bbox, area = rle_record(rle)
+                ann = {"id": len(doc["annotations"]) + 1, "image_id": image_id, "category_id": CATEGORY_ID[cls],
+                       "segmentation": rle, "bbox": bbox, "area": area, "iscrowd": 0}
             if attrs:
                 ann["attributes"] = attrs
             doc["annotations"].append(ann)
     if no_label:
         report.notes.append(f"{no_label} images have no label file (background images)")
+    if "box" in kinds:  # detection labels: a box-only dataset
+        doc["info"]["masks"] = False
+        doc["info"]["source"]["type"] = "yolo-detect"
+        report.notes.append("detection labels (boxes): a box-only dataset (no mask metric)")
     doc["info"]["import_skipped"] = [str(s) for s in report.skipped]
     report.images, report.annotations = len(doc["images"]), len(doc["annotations"])
     report.path = write_annotations(out_dir, doc, overwrite)
     return report
 
 
-def _read_label(path: Path, classes: dict, h: int, w: int) -> list[tuple[str, dict, np.ndarray]]:
-    """(class, attributes, mask) per line of a YOLO segmentation label file."""
+def _read_label(path: Path, classes: dict, h: int, w: int) -> list[tuple[str, dict, np.ndarray | list]]:
+    """(class, attributes, mask) per line of a YOLO segmentation label file; for a detection line
+    (``cls cx cy w h``) the third item is the pixel-edge box [x, y, w, h] instead of a mask."""
     out = []
     for n, line in enumerate(path.read_text().splitlines(), start=1):
         tok = line.split()
@@ -237,8 +253,16 @@ def _read_label(path: Path, classes: dict, h: int, w: int) -> list[tuple[str, di
             raise DatasetError(path, fld, f"not 'cls x1 y1 x2 y2 ...' numbers: {line[:60]!r}") from None
         if cls not in classes:
             raise DatasetError(path, f"{fld}.class", f"class index {cls} not in data.yaml names {sorted(classes)}")
-        if len(xy) == 4:
-            raise DatasetError(path, fld, "a box (cls x y w h), not a polygon: detection labels are not supported")
+        if len(xy) == 4:  # a detection label: cx cy w h, normalised
+            if not np.isfinite(xy).all() or (xy < -1e-6).any() or (xy > 1 + 1e-6).any() or (xy[2:] <= 0).any():
+                raise DatasetError(path, fld, "box 'cls cx cy w h' must be normalised to [0, 1] with w, h > 0")
+            cx, cy, bw, bh = xy * [w, h, w, h]
+            x0, y0, x1, y1 = max(cx - bw / 2, 0.0), max(cy - bh / 2, 0.0), min(cx + bw / 2, w), min(cy + bh / 2, h)
+            if x1 <= x0 or y1 <= y0:
+                raise DatasetError(path, fld, f"box {list(xy)} has no area inside the image")
+            if classes[cls] is not None:
+                out.append((classes[cls][0], classes[cls][1], [float(x0), float(y0), float(x1 - x0), float(y1 - y0)]))
+            continue
         if len(xy) < 6 or len(xy) % 2:
             raise DatasetError(path, fld, f"polygon needs an even count of >= 6 coordinates, got {len(xy)}")
         if not np.isfinite(xy).all() or (xy < -1e-6).any() or (xy > 1 + 1e-6).any():

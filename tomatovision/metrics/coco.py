@@ -161,3 +161,13 @@ def coco_evaluate(gt: dict, results: list[dict], iou_type: str = "bbox", cat_ids
     out["n_dt"] = len(res)
     out["backend"] = backend
     return out
+
+
+def not_scored(reason: str, classes) -> dict:
+    """The shape of ``coco_evaluate``'s result with every figure None and ``not_scored`` giving the reason
+    (e.g. mask metrics on a box-only dataset): readers see 'undefined', never a 0."""
+    out = {k: None for k in STATS}
+    out["per_class"] = {c: {"AP": None, "AP50": None, "AP75": None, "n_gt": None} for c in classes}
+    out["per_size"] = {s: {"AP": None, "AR": None} for s in SIZES}
+    out.update(n_images=None, n_gt=None, n_dt=None, backend=None, not_scored=reason)
+    return out

@@ -11,13 +11,14 @@ import numpy as np
 
 from ..data import DatasetError
 from ..engine import Evaluator, Result
-from .coco import coco_evaluate, results_from_instances
+from .coco import coco_evaluate, not_scored, results_from_instances
 from .confusion import confusion_matrix, plot_confusion
 from ..matching import Matches, match_image
 from .precision_recall import (confidence_curves, plot_confidence, plot_pr, pr_curve, precision_recall,
                                recall_by_attribute)
 
 TASKS = {"segmentation": "segm", "detection": "bbox"}  # task -> IoU type of the operating point
+NO_MASKS = "the dataset has boxes only (info.masks false): no mask metric; the operating point is on box IoU"
 METRICS = "metrics.json"
 PREDICTIONS = "predictions.json"
 PR_PNG = "pr_curves.png"
@@ -36,11 +37,12 @@ def visibility_bin(fraction: float) -> str:
 
 
 def _gt_items(sample) -> list[dict]:
-    """Ground-truth items for matching; a fruit with a 3D label gets its visibility bin as ``visible``."""
+    """Ground-truth items for matching; a fruit with a 3D label gets its visibility bin as ``visible``; a VOC
+    ``difficult`` object is a crowd region (neither hit nor miss), as in the COCO scoring."""
     vis = {f.fruit_id: visibility_bin(f.visible_fraction) for f in sample.fruits}
     return [{"class_name": i.class_name, "bbox": list(i.bbox), "segmentation": i.rle,
              "attributes": {**(i.attributes or {}), **({"visible": vis[i.fruit_id]} if i.fruit_id in vis else {})},
-             "iscrowd": 0} for i in sample.instances]
+             "iscrowd": int(bool((i.attributes or {}).get("difficult")))} for i in sample.instances]
 
 
 def _dt_items(records: list[dict], names: dict[int, str]) -> list[dict]:
@@ -98,6 +100,9 @@ class CocoEvaluator(Evaluator):
             raise DatasetError(ds.annotations_path, "categories", f"none of the model's classes "
                                f"{list(model.classes)} is a category of the dataset {sorted(self.cat_ids)}")
         self.names = {self.cat_ids[c]: c for c in self.classes}
+        self.has_masks = getattr(ds, "has_masks", True)
+        if not self.has_masks:  # box-only ground truth: the operating point on box IoU, no mask metric
+            self.iou_type = "bbox"
         self.model_name, self.model_info = model.name, model.describe()
         self.device = str(getattr(model, "device", "cpu"))
         self.threshold = float(self.threshold if self.threshold is not None else
@@ -135,7 +140,8 @@ class CocoEvaluator(Evaluator):
             "provenance": ctx.get("provenance"),
         }
         for t in ("bbox", "segm"):
-            metrics[t] = coco_evaluate(gt, records, t, cat_ids=eval_ids)
+            metrics[t] = (coco_evaluate(gt, records, t, cat_ids=eval_ids) if t == "bbox" or self.has_masks else
+                          not_scored(NO_MASKS, classes))
         if "fruit" in classes and any((a.get("attributes") or {}).get("ripeness") for a in gt["annotations"]):
             values = sorted({a["attributes"]["ripeness"] for a in gt["annotations"]
                              if a["category_id"] == cat_ids["fruit"] and (a.get("attributes") or {}).get("ripeness")})
@@ -245,6 +251,9 @@ def summary_lines(m: dict) -> list[str]:
     with recall by ripeness and visibility, latency with what it depends on."""
     lines = []
     for t in ("bbox", "segm"):
+        if m[t].get("not_scored"):
+            lines.append(f"{t}: not scored: {m[t]['not_scored']}")
+            continue
         lines.append(f"{t}: AP {_fmt(m[t]['AP'])}  AP50 {_fmt(m[t]['AP50'])}  AP75 {_fmt(m[t]['AP75'])}")
         for c, v in m[t]["per_class"].items():
             lines.append(f"  {c:<10} AP {_fmt(v['AP'])}  AP50 {_fmt(v['AP50'])}  (n_gt {v['n_gt']})")

@@ -22,7 +22,8 @@ from .torchvision_model import TorchvisionModel
 
 CLASSES = ("fruit",)
 ARCHITECTURES = {"mobilenet_v3_large_fpn": "fasterrcnn_mobilenet_v3_large_fpn",
-                 "resnet50_fpn": "fasterrcnn_resnet50_fpn"}
+                 "resnet50_fpn": "fasterrcnn_resnet50_fpn",
+                 "efficientnet_lite0_fpn": "fasterrcnn_efficientnet_lite0_fpn"}
 COCO_NUM_CLASSES = 91
 # Hyper-parameters that change the network's behaviour (kept in every checkpoint's meta); the RoI and
 # proposal counts are below torchvision's defaults because an image holds ~5 fruits and the CPU is slow.
@@ -41,7 +42,7 @@ def arch_name(arch: str) -> str:
 
 # Width of the two-layer box head: torchvision's 1024 for resnet50_fpn (COCO-compatible); 256 for the CPU
 # variant, whose 1024-wide head alone (12.8 M parameters) would make its fp16 checkpoint exceed 25 MB.
-BOX_HEAD_DIM = {"resnet50_fpn": 1024, "mobilenet_v3_large_fpn": 256}
+BOX_HEAD_DIM = {"resnet50_fpn": 1024, "mobilenet_v3_large_fpn": 256, "efficientnet_lite0_fpn": 256}
 # The CPU variant's FPN: MobileNetV3-Large's stride-16 (features[12], 112 ch) and stride-32 (features[16],
 # 960 ch) outputs + a max-pool level, 128 channels, anchors 16..256 px. torchvision's own builder feeds the
 # FPN two stride-32 maps only: a 20-px fruit then falls inside one feature cell, and a from-scratch box head
@@ -71,8 +72,41 @@ def _mobilenet_model(num_classes: int, fpn_channels: int, dim: int, **cfg):
                         **cfg)
 
 
+# The pretrained variant (issue 21): ImageNet EfficientNet-Lite0 (models/backbones.py) with an FPN on its
+# stride-8 / 16 / 32 maps + a max-pool level (stride 64), two anchor sizes per level from 16 px (a 20-px fruit
+# at stride 8 spans 2-3 cells) to 192 px, with regression reaching 300+ px.
+LITE_ANCHORS = ((16, 24), (32, 48), (64, 96), (128, 192))
+
+
+def _efficientnet_model(num_classes: int, fpn_channels: int, dim: int, pretrained: bool = True, **cfg):
+    import torch
+    from torchvision.models.detection import FasterRCNN as TVFasterRCNN
+    from torchvision.models.detection.anchor_utils import AnchorGenerator
+    from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
+    from torchvision.ops import MultiScaleRoIAlign
+    from torchvision.ops.feature_pyramid_network import FeaturePyramidNetwork, LastLevelMaxPool
+
+    from .backbones import RETURN, efficientnet_body
+
+    class Backbone(torch.nn.Module):
+        def __init__(self):
+            super().__init__()
+            self.body = efficientnet_body("lite0", pretrained)
+            self.fpn = FeaturePyramidNetwork(list(RETURN["lite0"][1]), fpn_channels, extra_blocks=LastLevelMaxPool())
+            self.out_channels = fpn_channels
+
+        def forward(self, x):
+            return self.fpn(self.body(x))
+
+    anchors = AnchorGenerator(LITE_ANCHORS, ((0.5, 1.0, 2.0),) * len(LITE_ANCHORS))
+    return TVFasterRCNN(Backbone(), None, rpn_anchor_generator=anchors,
+                        box_roi_pool=MultiScaleRoIAlign(["0", "1", "2"], 7, 2),
+                        box_head=TwoMLPHead(fpn_channels * 49, dim), box_predictor=FastRCNNPredictor(dim, num_classes),
+                        **cfg)
+
+
 def build(arch: str = "mobilenet_v3_large_fpn", num_classes: int = len(CLASSES) + 1, score_min: float = 0.05,
-          box_head_dim: int | None = None, fpn_channels: int | None = None, **config):
+          box_head_dim: int | None = None, fpn_channels: int | None = None, pretrained: bool = True, **config):
     """A randomly initialised Faster R-CNN (no download: no weights, no backbone weights): torchvision's
     ``fasterrcnn_resnet50_fpn`` (box head ``box_head_dim`` wide, default 1024), or the CPU variant on
     MobileNetV3-Large described at ``MOBILENET_RETURN``."""
@@ -84,6 +118,8 @@ def build(arch: str = "mobilenet_v3_large_fpn", num_classes: int = len(CLASSES) 
     dim = int(box_head_dim or BOX_HEAD_DIM[a])
     if a == "mobilenet_v3_large_fpn":
         return _mobilenet_model(num_classes, int(fpn_channels or MOBILENET_FPN_CHANNELS), dim, **cfg)
+    if a == "efficientnet_lite0_fpn":  # ImageNet weights for a new network; a checkpoint overwrites them
+        return _efficientnet_model(num_classes, int(fpn_channels or MOBILENET_FPN_CHANNELS), dim, pretrained, **cfg)
     model = D.fasterrcnn_resnet50_fpn(weights=None, weights_backbone=None, num_classes=num_classes, **cfg)
     if dim != model.roi_heads.box_head.fc7.out_features:
         model.roi_heads.box_head = TwoMLPHead(model.backbone.out_channels * 49, dim)
@@ -98,6 +134,8 @@ def infer_architecture(state_dict: dict) -> str:
         return "resnet50_fpn"
     if any(k.startswith("backbone.body.0.") for k in keys):
         return "mobilenet_v3_large_fpn"
+    if any(k.startswith("backbone.body.blocks.") for k in keys):
+        return "efficientnet_lite0_fpn"
     raise ModelError("state dict has neither a ResNet-50 nor a MobileNetV3 backbone (backbone.body.*)")
 
 
@@ -162,8 +200,10 @@ class FasterRCNN(TorchvisionModel):
                 W.check_classes(path, entry["classes"], CLASSES)
             cfg = {**{k: meta[k] for k in DEFAULT_CONFIG if k in meta}, **config}
             cfg["box_head_dim"] = _dim(sd, "roi_heads.box_head.fc7.weight", path)
-            if self.arch == "mobilenet_v3_large_fpn":
+            if self.arch in ("mobilenet_v3_large_fpn", "efficientnet_lite0_fpn"):
                 cfg["fpn_channels"] = _dim(sd, "backbone.fpn.inner_blocks.0.0.weight", path)
+            if self.arch == "efficientnet_lite0_fpn":
+                cfg["pretrained"] = False  # the checkpoint holds every weight
             if n_cls == COCO_NUM_CLASSES and not meta:
                 self.net = build(self.arch, num_classes=COCO_NUM_CLASSES, score_min=score_min, **cfg)
                 self._load(path, sd)

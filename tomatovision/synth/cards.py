@@ -16,6 +16,11 @@ def build_card(name: str, force: bool = False, progress: bool = True) -> tuple[P
     out = cache_dir() / card["name"]
     if (out / ANNOTATIONS).is_file() and not force:
         return out, False
+    if "source" in card:  # real photos: imported, not generated
+        from ..data.real_cards import build_real_card
+
+        build_real_card(card, out, progress)
+        return out, True
     gen = card["generator"]
     generate(out, int(card["frames"]), int(card["seed"]), gen.get("camera", "d405"), splits=card["splits"],
              z_range=tuple(gen.get("z_range", (0.15, 0.8))), noise_scale=float(gen.get("noise_scale", 1.0)),

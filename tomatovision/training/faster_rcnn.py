@@ -29,14 +29,16 @@ FINAL = "model.pt"
 
 def load_boxes(data, split: str = "train", max_frames: int | None = None, classes=CLASSES):
     """(rgb uint8 list, targets, dataset path) of one split; a target is ``{boxes: xyxy float32 (N, 4),
-    labels: int64 (N,) (1 + index in classes), rles: [RLE]}`` (masks decoded per batch, to keep memory low)."""
+    labels: int64 (N,) (1 + index in classes), rles: [RLE]}`` (masks decoded per batch, to keep memory low).
+    Crowd regions (VOC's ``difficult``) are left out of the targets."""
     path = resolve(data)
     ds = load(path).split(split)
     images, targets = [], []
     for k, s in enumerate(ds):
         if max_frames is not None and k >= max_frames:
             break
-        keep = [i for i in s.instances if i.class_name in classes and i.bbox[2] >= 1 and i.bbox[3] >= 1]
+        keep = [i for i in s.instances if i.class_name in classes and i.bbox[2] >= 1 and i.bbox[3] >= 1
+                and not (i.attributes or {}).get("difficult")]
         images.append(s.frame.rgb)
         targets.append({"boxes": np.asarray([(x, y, x + w, y + h) for x, y, w, h in (i.bbox for i in keep)],
                                             np.float32).reshape(-1, 4),
@@ -47,26 +49,81 @@ def load_boxes(data, split: str = "train", max_frames: int | None = None, classe
     return images, targets, path
 
 
-def _batch(images, targets, idx, rng, device, masks: bool = False):
-    """Tensors of one batch with a random horizontal flip and brightness / contrast jitter."""
+def parse_data(spec) -> list[tuple[str, int | None]]:
+    """``"A,B@300"`` -> [("A", None), ("B", 300)]: datasets trained on together; ``@K`` draws K of that
+    dataset's frames per epoch (a fresh draw each epoch), else every frame every epoch."""
+    out = []
+    for part in (spec if isinstance(spec, (list, tuple)) else str(spec).split(",")):
+        name, _, k = str(part).strip().partition("@")
+        if not name:
+            raise ValueError(f"--data: empty dataset name in {spec!r}")
+        if k and not (k.isdigit() and int(k) > 0):
+            raise ValueError(f"--data: {part!r}: the frames per epoch after '@' must be a positive integer")
+        out.append((name, int(k) if k else None))
+    return out
+
+
+def epoch_order(sizes: list[int], per_epoch: list[int | None], rng) -> np.ndarray:
+    """Indices into the concatenated datasets for one epoch: all of a dataset without a quota, a random
+    ``per_epoch`` draw (without replacement) of one with, shuffled together."""
+    idx, start = [], 0
+    for n, k in zip(sizes, per_epoch):
+        idx.append(start + (rng.permutation(n) if k is None or k >= n else rng.choice(n, k, replace=False)))
+        start += n
+    return rng.permutation(np.concatenate(idx))
+
+
+def mosaic(images, targets, idx, rng):
+    """A 2 x 2 mosaic (YOLOv4's augmentation) of four images in the first one's size: each scaled to fit its
+    quarter (aspect kept, grey padding), its boxes with it; boxes under 2 px are dropped. It halves the fruits'
+    pixel size and doubles their count per image, as in photos taken from farther away."""
+    import cv2
+
+    h, w = images[idx[0]].shape[:2]
+    th, tw = h // 2, w // 2
+    canvas = np.full((h, w, 3), 114, np.uint8)
+    boxes, labels = [], []
+    for q, i in enumerate(idx):
+        img = images[i]
+        s = min(th / img.shape[0], tw / img.shape[1])
+        nh, nw = max(1, int(round(img.shape[0] * s))), max(1, int(round(img.shape[1] * s)))
+        oy, ox = (q // 2) * th, (q % 2) * tw
+        canvas[oy:oy + nh, ox:ox + nw] = cv2.resize(img, (nw, nh), interpolation=cv2.INTER_AREA)
+        b = targets[i]["boxes"] * np.float32(s) + np.array([ox, oy, ox, oy], np.float32)
+        ok = ((b[:, 2] - b[:, 0]) >= 2) & ((b[:, 3] - b[:, 1]) >= 2)
+        boxes.append(b[ok])
+        labels.append(targets[i]["labels"][ok])
+    return canvas, {"boxes": np.concatenate(boxes).reshape(-1, 4).astype(np.float32),
+                    "labels": np.concatenate(labels).astype(np.int64), "rles": []}
+
+
+def _batch(images, targets, idx, rng, device, masks: bool = False, mosaic_p: float = 0.0, pools=None):
+    """Tensors of one batch: with probability ``mosaic_p`` an image becomes a mosaic of it and three others
+    of its dataset (``pools``: index ranges of the datasets), then a random horizontal flip, brightness /
+    contrast and per-channel gain (white balance) jitter."""
     import torch
 
     from ..instances import decode_mask
 
     xs, ts = [], []
     for i in idx:
-        img = images[i].astype(np.float32) / 255.0
-        b = targets[i]["boxes"].copy()
+        img0, tgt = images[i], targets[i]
+        if mosaic_p > 0 and not masks and rng.random() < mosaic_p:
+            lo, hi = next((a, b) for a, b in (pools or [(0, len(images))]) if a <= i < b)
+            img0, tgt = mosaic(images, targets, [i, *rng.integers(lo, hi, 3)], rng)
+        img = img0.astype(np.float32) / 255.0
+        b = tgt["boxes"].copy()
         flip = rng.random() < 0.5
         if flip:
             img = img[:, ::-1]
             w = img.shape[1]
             b[:, [0, 2]] = w - b[:, [2, 0]]
-        img = np.clip((img - 0.5) * rng.uniform(0.8, 1.2) + 0.5 + rng.uniform(-0.1, 0.1), 0, 1)
+        gain = rng.uniform(0.92, 1.08, 3).astype(np.float32)
+        img = np.clip(((img - 0.5) * rng.uniform(0.8, 1.2) + 0.5 + rng.uniform(-0.1, 0.1)) * gain, 0, 1)
         xs.append(torch.from_numpy(np.ascontiguousarray(img)).permute(2, 0, 1).to(device))
-        t = {"boxes": torch.from_numpy(b).to(device), "labels": torch.from_numpy(targets[i]["labels"]).to(device)}
+        t = {"boxes": torch.from_numpy(b).to(device), "labels": torch.from_numpy(tgt["labels"]).to(device)}
         if masks:
-            m = np.stack([decode_mask(r) for r in targets[i]["rles"]]) if targets[i]["rles"] else \
+            m = np.stack([decode_mask(r) for r in tgt["rles"]]) if tgt["rles"] else \
                 np.zeros((0,) + img.shape[:2], bool)
             t["masks"] = torch.from_numpy(np.ascontiguousarray(m[:, :, ::-1] if flip else m)).to(device)
         ts.append(t)
@@ -112,8 +169,11 @@ def precise_bn(net, images, n_images: int = 64, batch: int = 4, device: str = "c
 def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: float = 1e-3,
           arch: str = "mobilenet_v3_large_fpn", weights=None, device: str | None = None, resume: bool = False,
           seed: int = 0, threads: int | None = 2, split: str = "train", max_frames: int | None = None,
-          progress: bool = True, command: str = "", kind: str = "faster-rcnn") -> Path:
-    """Train and return the path of ``<out>/model.pt``; ``imgsz`` is torchvision's ``min_size`` (short side);
+          progress: bool = True, command: str = "", kind: str = "faster-rcnn", scales=None,
+          mosaic_p: float = 0.0, max_size: int | None = None) -> Path:
+    """Train and return the path of ``<out>/model.pt``; ``imgsz`` is torchvision's ``min_size`` (short side)
+    at inference, ``scales`` the short sides drawn per batch in training (multi-scale; default ``imgsz``);
+    ``data``: one dataset or several (``parse_data``: ``"tomato-real-v1,tomato-synth-v1@300"``);
     ``kind``: ``faster-rcnn`` (fruit boxes) or ``mask-rcnn`` (fruit / peduncle / main-stem masks)."""
     import torch
     from tqdm import tqdm
@@ -126,20 +186,34 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {sorted(KINDS)}, got {kind!r}")
     model_cls, classes, with_masks = KINDS[kind]
-    images, targets, data_path = load_boxes(data, split, max_frames, classes)
+    specs = parse_data(data)
+    images, targets, pools, data_paths = [], [], [], []
+    for name, _ in specs:
+        im, tg, p = load_boxes(name, split, max_frames, classes)
+        pools.append((len(images), len(images) + len(im)))
+        images += im
+        targets += tg
+        data_paths.append(p)
+    data_path = data_paths[0] if len(data_paths) == 1 else data_paths
+    sizes, per_epoch = [b - a for a, b in pools], [k for _, k in specs]
+    steps_images = sum(n if k is None else min(n, k) for n, k in zip(sizes, per_epoch))
+    extra = {} if max_size is None else {"max_size": max_size}
     model = model_cls(weights=weights, arch=None if weights else arch, device=dev, seed=seed,
-                      untrained=weights is None, min_size=imgsz)
+                      untrained=weights is None, min_size=imgsz, **extra)
     net = model.net
+    train_sizes = tuple(int(x) for x in (scales or (imgsz,)))
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)
-    steps = math.ceil(len(images) / batch)
+    steps = math.ceil(steps_images / batch)
     total, warmup = epochs * steps, min(200, max(1, epochs * steps // 10))
     sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda it: lr_factor(it, total, warmup))
     meta = {"model": kind, "architecture": f"{kind.replace('-', '')}_{model.arch}", "classes": list(classes),
-            **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz,
+            **{k: v for k, v in DEFAULT_CONFIG.items()}, "min_size": imgsz, **extra,
+            "train_scales": list(train_sizes), "mosaic": mosaic_p, "data_spec": [f"{n}@{k}" if k else n for n, k in specs],
             **({"box_head_dim": net.roi_heads.box_head.fc7.out_features} if kind == "faster-rcnn" else {}),
             "fpn_channels": net.backbone.out_channels, "dataset": str(data),
-            "dataset_path": str(data_path), "split": split, "epochs": epochs, "batch": batch, "lr": lr,
+            "dataset_path": str(data_path) if not isinstance(data_path, list) else [str(p) for p in data_path],
+            "split": split, "epochs": epochs, "batch": batch, "lr": lr,
             "seed": seed, "command": command, "init_weights": None if weights is None else str(weights)}
     start = 0
     if resume and (out / LAST).is_file():
@@ -159,14 +233,15 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     t0 = time.time()
     for epoch in range(start, epochs):
         net.train()
+        net.transform.min_size = train_sizes  # torchvision draws one per batch in training
         t_epoch = time.time()
         rng = np.random.default_rng([seed, epoch])
-        order = rng.permutation(len(images))
+        order = epoch_order(sizes, per_epoch, rng)
         sums: dict[str, float] = {}
         bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, file=sys.stderr,
                    mininterval=5)
         for k in bar:
-            xs, ts = _batch(images, targets, order[k * batch:(k + 1) * batch], rng, dev, with_masks)
+            xs, ts = _batch(images, targets, order[k * batch:(k + 1) * batch], rng, dev, with_masks, mosaic_p, pools)
             losses = net(xs, ts)
             loss = sum(losses.values())
             if not torch.isfinite(loss):
@@ -188,6 +263,7 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
         torch.save({"model": net.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
                     "epoch": epoch, "meta": meta}, out / f"{LAST}.tmp")
         (out / f"{LAST}.tmp").replace(out / LAST)
+    net.transform.min_size = (imgsz,)
     if start >= epochs:
         print(f"{out / LAST} already holds all {epochs} epochs: finalising it", file=sys.stderr)
     n_bn = precise_bn(net, images, device=dev)
