@@ -38,6 +38,7 @@ $(STAMP): pyproject.toml $(LOCK)
 
 evaluate: install
 	$(BIN)/tomatovision dataset build tomato-synth-v1
+	$(BIN)/tomatovision dataset build tomato-real-v1
 	$(BIN)/tomatovision dataset info tomato-synth-v1
 	$(BIN)/tomatovision evaluate all
 

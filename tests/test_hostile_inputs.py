@@ -30,6 +30,7 @@ class Case:
     edit: Callable[[dict], None] | None = None  # mutates annotations.json
     files: Callable[[Path, Path], None] | None = None  # (dataset, case folder): other set-up
     out_may_exist: bool = False
+    env: dict | None = None  # environment for the command ({tmp}: the case folder)
 
 
 def _img(d, k=0):
@@ -260,11 +261,11 @@ CASES = [
     Case("eval-out-inside-dataset", [*EVAL[:7], "{ds}/report", *EVAL[8:]], 2, ("overlaps the input",)),
     Case("eval-out-is-the-dataset", [*EVAL[:7], "{ds}", *EVAL[8:], "--overwrite"], 2, ("overlaps the input",)),
     Case("eval-unknown-data", ["evaluate", "pose", "--data", "{tmp}/none", "--out", "{out}"], 1,
-         ("no dataset card named",)),
+         ("is not a dataset folder (no such folder)",)),
     Case("show-out-no-extension", ["dataset", "show", "{ds}", "--frame", "0", "--out", "{tmp}/x"], 2, ("--out", ".png")),
     Case("show-frame-out-of-range", ["dataset", "show", "{ds}", "--frame", "5", "--out", "{out}.png"], 2, ("0..1",)),
     Case("build-unknown-card", ["dataset", "build", "no-such-card"], 1, ("no dataset card named",)),
-    Case("build-card-path-traversal", ["dataset", "build", "../../etc/passwd"], 1, ("no dataset card named",)),
+    Case("build-card-path-traversal", ["dataset", "build", "../../etc/passwd"], 1, ("is not a dataset folder",)),
     Case("synth-out-not-empty", ["synth", "--out", "{ds}", "--frames", "1"], 2, ("not empty",)),
     Case("synth-noise-nan", ["synth", "--out", "{out}", "--frames", "1", "--noise-scale", "nan"], 2,
          ("--noise-scale",)),
@@ -325,6 +326,261 @@ CASES = [
 ]
 
 
+# ---- issue 22: publish, train, cards, Ray, predictions files, checkpoints, the loader's new checks, VOC -----
+_CKPT: list[Path] = []
+
+
+def _valid_checkpoint() -> Path:
+    """A small valid faster-rcnn checkpoint (untrained MobileNetV3 network, fp16), made once per session."""
+    if not _CKPT:
+        import tempfile
+
+        from tomatovision.models import weights as W
+        from tomatovision.models.faster_rcnn import FasterRCNN
+
+        m = FasterRCNN(untrained=True, device="cpu", fpn_channels=32, box_head_dim=32, min_size=64)
+        p = Path(tempfile.mkdtemp(prefix="tv-ckpt-")) / "ck.pt"
+        W.save_checkpoint(p, m.net.state_dict(), {"model": "faster-rcnn", "classes": ["fruit"], "min_size": 64})
+        _CKPT.append(p)
+    return _CKPT[0]
+
+
+def _weights_dir(tmp: Path) -> None:
+    """A shipped faster-rcnn in {tmp}/weights (its manifest names it): what a bad publish must not touch."""
+    from tomatovision.models import weights as W
+
+    w = tmp / "weights"
+    w.mkdir()
+    shutil.copy(_valid_checkpoint(), w / "shipped.pt")
+    (w / "manifest.json").write_text(json.dumps({"weights": [{
+        "name": "shipped", "model": "faster-rcnn", "file": "shipped.pt", "sha256": W.sha256(w / "shipped.pt"),
+        "classes": ["fruit"], "default": True, "score_threshold": 0.5, "architecture": "fasterrcnn_mobilenet",
+        "input_size": 64, "dataset": {"card": "x"}, "command": "", "metrics": {}}]}))
+
+
+def _ckpt(kind: str) -> Callable[[Path, Path], None]:
+    """{tmp}/ck.pt: ``valid``, ``flipped`` (one bit of a tensor changed: the zip CRC fails), ``garbage``,
+    ``empty`` or ``yolo`` (a pickle naming ultralytics classes, as an ultralytics checkpoint); and weights/."""
+    def files(ds, tmp):
+        import zipfile
+
+        _weights_dir(tmp)
+        dst = tmp / "ck.pt"
+        if kind in ("valid", "flipped"):
+            shutil.copy(_valid_checkpoint(), dst)
+            if kind == "flipped":
+                with zipfile.ZipFile(dst) as z:
+                    info = max(z.infolist(), key=lambda i: i.file_size)
+                raw = bytearray(dst.read_bytes())
+                raw[info.header_offset + 30 + len(info.filename) + len(info.extra) + info.file_size // 2] ^= 0x10
+                dst.write_bytes(bytes(raw))
+        elif kind == "garbage":
+            dst.write_bytes(b"not a checkpoint" * 64)
+        elif kind == "empty":
+            dst.write_bytes(b"")
+        elif kind == "yolo":
+            with zipfile.ZipFile(dst, "w") as z:
+                z.writestr("ck/data.pkl", b"\x80\x02cultralytics.nn.tasks\nSegmentationModel\nq\x00)\x81q\x01.")
+                z.writestr("ck/version", "3\n")
+    return files
+
+
+_WENV = {"TOMATOVISION_WEIGHTS": "{tmp}/weights"}
+PUB = ["models", "publish", "faster-rcnn", "{tmp}/ck.pt", "--data", "{ds}"]
+
+
+def _card(body: str) -> Callable[[Path, Path], None]:
+    def files(ds, tmp):
+        (tmp / "c.yaml").write_text(body)
+    return files
+
+
+def _preds(recs) -> Callable[[Path, Path], None]:
+    def files(ds, tmp):
+        (tmp / "p.json").write_text(recs if isinstance(recs, str) else json.dumps(recs))
+    return files
+
+
+def _p(image_id=1, bbox=(10, 10, 20, 20), score=0.9, category_id=1, **kw):
+    return {"image_id": image_id, "category_id": category_id, "bbox": list(bbox), "score": score, **kw}
+
+
+PRED = ["evaluate", "detection", "--data", "{ds}", "--split", "all", "--predictions", "{tmp}/p.json", "--out",
+        "{out}", "--no-plots", "--no-progress"]
+WEV = ["evaluate", "detection", "--data", "{ds}", "--split", "all", "--model", "faster-rcnn", "--weights",
+       "{tmp}/ck.pt", "--out", "{out}", "--no-plots", "--no-progress"]
+TRAIN = ["train", "faster-rcnn", "--data", "{ds}", "--epochs", "1", "--imgsz", "64", "--batch", "2", "--out", "{out}",
+         "--no-progress"]
+
+
+def _earlier_run(name: str) -> Callable[[Path, Path], None]:
+    def files(ds, tmp):
+        (tmp / "out").mkdir()
+        (tmp / "out" / name).write_bytes(b"an earlier run's " + name.encode())
+    return files
+
+
+def _voc(edit=None) -> Callable[[Path, Path], None]:
+    def files(ds, tmp):
+        import cv2
+        import numpy as np
+
+        v = tmp / "voc"
+        (v / "Annotations").mkdir(parents=True)
+        (v / "JPEGImages").mkdir()
+        cv2.imwrite(str(v / "JPEGImages" / "a.jpg"), np.zeros((20, 30, 3), np.uint8))
+        xml = ("<annotation><filename>a.jpg</filename><size><width>30</width><height>20</height></size><object>"
+               "<name>tomato</name><bndbox><xmin>1</xmin><ymin>1</ymin><xmax>10</xmax><ymax>10</ymax></bndbox>"
+               "</object></annotation>")
+        (v / "Annotations" / "a.xml").write_text(edit(xml) if edit else xml)
+    return files
+
+
+def _fifo(ds, tmp):
+    import os
+
+    (ds / "rgb" / "000001.png").unlink()
+    os.mkfifo(ds / "rgb" / "000001.png")
+
+
+def _loop(ds, tmp):
+    (ds / "rgb" / "000001.png").unlink()
+    (ds / "rgb" / "000001.png").symlink_to("loop2.png")
+    (ds / "rgb" / "loop2.png").symlink_to("000001.png")
+
+
+CASES += [
+    # ---- models publish: validate everything first, then write beside and rename
+    Case("publish-garbage-checkpoint", [*PUB, "--name", "shipped"], 1, ("ck.pt", "cannot read the checkpoint"),
+         files=_ckpt("garbage"), env=_WENV),
+    Case("publish-empty-checkpoint", [*PUB, "--name", "shipped"], 1, ("ck.pt",), files=_ckpt("empty"), env=_WENV),
+    Case("publish-flipped-bit", [*PUB, "--name", "shipped"], 1, ("CRC-32",), files=_ckpt("flipped"), env=_WENV),
+    Case("publish-yolo-checkpoint-to-faster-rcnn", [*PUB, "--name", "shipped"], 1, ("ultralytics", "yolo-seg"),
+         files=_ckpt("yolo"), env=_WENV),
+    Case("publish-no-test-split", [*PUB, "--name", "shipped"], 1, ("no image in split 'test'",),
+         files=_ckpt("valid"), env=_WENV),
+    Case("publish-name-traversal", [*PUB, "--name", "../../x"], 1, ("--name", "no folder"), files=_ckpt("valid"),
+         env=_WENV),
+    Case("publish-name-slash", [*PUB, "--name", "a/b"], 1, ("--name",), files=_ckpt("valid"), env=_WENV),
+    Case("publish-name-dotdot", [*PUB, "--name", ".."], 1, ("--name",), files=_ckpt("valid"), env=_WENV),
+    Case("publish-name-empty", [*PUB, "--name", ""], 1, ("--name",), files=_ckpt("valid"), env=_WENV),
+    Case("publish-name-nul", [*PUB, "--name", "a\x00b"], 1, ("--name",), files=_ckpt("valid"), env=_WENV),
+    Case("publish-unknown-model", ["models", "publish", "detr", "{tmp}/ck.pt", "--name", "x", "--data", "{ds}"], 1,
+         ("unknown model",), files=_ckpt("valid"), env=_WENV),
+    Case("publish-missing-checkpoint", ["models", "publish", "faster-rcnn", "{tmp}/none.pt", "--name", "x"], 2,
+         ("none.pt",), files=lambda ds, tmp: _weights_dir(tmp), env=_WENV),
+    Case("publish-data-missing", ["models", "publish", "faster-rcnn", "{tmp}/ck.pt", "--name", "x", "--data",
+                                  "{tmp}/none"], 1, ("is not a dataset folder",), files=_ckpt("valid"), env=_WENV),
+    Case("publish-also-missing", [*PUB, "--name", "x", "--also", "{tmp}/none"], 1, ("is not a dataset folder",),
+         files=_ckpt("valid"), env=_WENV),
+    Case("publish-target-precision-2", [*PUB, "--name", "x", "--target-precision", "2"], 2,
+         ("--target-precision",), files=_ckpt("valid"), env=_WENV),
+    # ---- train: an earlier run is kept, --out is checked before any work, a refused run leaves nothing
+    Case("train-out-holds-model", TRAIN, 2, ("holds an earlier run", "model.pt", "--resume", "--overwrite"),
+         files=_earlier_run("model.pt"), out_may_exist=True),
+    Case("train-out-holds-last", TRAIN, 2, ("holds an earlier run", "last.pt"), files=_earlier_run("last.pt"),
+         out_may_exist=True),
+    Case("train-out-is-a-file", TRAIN, 2, ("is a file",), files=lambda ds, tmp: (tmp / "out").write_text("x"),
+         out_may_exist=True),
+    Case("train-out-under-a-file", [*TRAIN[:-3], "--out", "{tmp}/f/x", "--no-progress"], 2, ("cannot be written",),
+         files=lambda ds, tmp: (tmp / "f").write_text("x")),
+    Case("train-data-quota-not-int", [*TRAIN[:2], "--data", "{ds}@x", *TRAIN[4:]], 1, ("frames per epoch",)),
+    Case("train-data-empty-name", [*TRAIN[:2], "--data", ",{ds}", *TRAIN[4:]], 1, ("empty dataset name",)),
+    Case("train-data-missing", [*TRAIN[:2], "--data", "{tmp}/none", *TRAIN[4:]], 1, ("is not a dataset folder",)),
+    Case("train-split-missing", [*TRAIN, "--split", "test"], 1, ("no image in split 'test'",)),
+    Case("train-scales-not-int", [*TRAIN, "--scales", "320,abc"], 2, ("--scales",)),
+    Case("train-scales-too-small", [*TRAIN, "--scales", "32"], 2, ("--scales", ">= 64")),
+    Case("train-epochs-zero", [*TRAIN[:4], "--epochs", "0", *TRAIN[6:]], 2, ("--epochs",)),
+    Case("train-lr-negative", [*TRAIN, "--lr", "-1"], 2, ("--lr",)),
+    Case("train-mosaic-2", [*TRAIN, "--mosaic", "2"], 2, ("--mosaic",)),
+    Case("train-arch-unknown", [*TRAIN, "--arch", "vgg"], 2, ("--arch",)),
+    Case("train-weights-garbage", [*TRAIN, "--weights", "{tmp}/ck.pt"], 1, ("ck.pt", "cannot read"),
+         files=_ckpt("garbage"), env=_WENV),
+    Case("train-weights-flipped-bit", [*TRAIN, "--weights", "{tmp}/ck.pt"], 1, ("CRC-32",), files=_ckpt("flipped"),
+         env=_WENV),
+    # ---- cards: their files stay in the cards folder
+    Case("card-fingerprint-traversal", ["dataset", "build", "{tmp}/c.yaml"], 1, ("fingerprint", "plain file name"),
+         files=_card("name: x\ngenerator: {}\nseed: 1\nframes: 1\nsplits: {test: 1}\n"
+                     "fingerprint: ../../victim.json.gz\n")),
+    Case("card-fingerprint-absolute", ["dataset", "build", "{tmp}/c.yaml"], 1, ("fingerprint",),
+         files=_card("name: x\ngenerator: {}\nseed: 1\nframes: 1\nsplits: {test: 1}\nfingerprint: /etc/x.gz\n")),
+    Case("card-split-file-traversal", ["dataset", "build", "{tmp}/c.yaml"], 1, ("split_file",),
+         files=_card("name: x\nsource: {folder: nowhere}\nsplit_file: ../s.json\n")),
+    Case("card-test-copy-absolute", ["dataset", "build", "{tmp}/c.yaml"], 1, ("test_copy",),
+         files=_card("name: x\nsource: {folder: nowhere}\ntest_copy: /tmp\n")),
+    Case("card-source-not-mapping", ["dataset", "build", "{tmp}/c.yaml"], 1, ("source", "mapping"),
+         files=_card("name: x\nsource: ../shared\n")),
+    Case("card-name-traversal", ["dataset", "build", "{tmp}/c.yaml"], 1, ("name",),
+         files=_card("name: ../x\ngenerator: {}\nseed: 1\nframes: 1\nsplits: {test: 1}\n")),
+    Case("card-yaml-path-missing", ["dataset", "build", "{tmp}/none.yaml"], 1, ("is not a dataset folder",)),
+    Case("verify-folder-missing", ["dataset", "verify", "{tmp}/none"], 1, ("is not a dataset folder",)),
+    Case("info-folder-missing", ["dataset", "info", "{tmp}/none"], 1, ("is not a dataset folder",)),
+    # ---- Ray: a cluster that cannot be joined is a one-line error
+    Case("ray-address-unreachable", ["evaluate", "approach", "--data", "{ds}", "--split", "all", "--engine", "ray",
+                                     "--address", "127.0.0.1:1", "--out", "{out}", "--no-plots", "--no-progress",
+                                     "--resamples", "100"], 1, ("cannot join the Ray cluster", "--engine local")),
+    Case("ray-address-without-engine", [*EVAL, "--address", "127.0.0.1:1"], 2, ("--engine ray",)),
+    # ---- predictions files: every record checked, what is not scored counted, nothing matched is an error
+    Case("pred-ids-match-nothing", PRED, 1, ("p.json", "image_id", "no prediction names an image"),
+         files=_preds([_p(image_id=99)])),
+    Case("pred-ids-zero-based", PRED, 1, ("0-based",), files=_preds([_p(image_id=0)])),
+    Case("pred-box-outside-image", PRED, 1, ("p.json", "[0].bbox", "outside image 1"),
+         files=_preds([_p(bbox=(500, 10, 20, 20))])),
+    Case("pred-box-larger-than-image", PRED, 1, ("[0].bbox", "another image size"),
+         files=_preds([_p(bbox=(0, 0, 960, 720))])),
+    Case("pred-empty-list", PRED, 1, ("p.json", "empty list"), files=_preds([])),
+    Case("pred-classes-duplicate", [*PRED, "--classes", "1=fruit,1=peduncle"], 1, ("twice",),
+         files=_preds([_p()])),
+    Case("pred-classes-unknown-class", [*PRED, "--classes", "1=banana"], 1, ("--classes",), files=_preds([_p()])),
+    Case("pred-score-nan", PRED, 1, ("[0].score",), files=_preds('[{"image_id": 1, "category_id": 1, '
+                                                                 '"bbox": [1, 1, 5, 5], "score": NaN}]')),
+    Case("pred-score-above-one", PRED, 1, ("[0].score",), files=_preds([_p(score=2.0)])),
+    Case("pred-not-a-list", PRED, 1, ("p.json", "list"), files=_preds({"a": 1})),
+    Case("pred-category-unmapped", PRED, 1, ("category_id", "--classes"), files=_preds([_p(category_id=77)])),
+    Case("pred-bbox-negative-size", PRED, 1, ("[0].bbox",), files=_preds([_p(bbox=(1, 1, -5, 5))])),
+    Case("pred-segmentation-malformed", PRED, 1, ("[0].segmentation",), files=_preds([_p(segmentation=[1, 2])])),
+    Case("pred-image-id-string", PRED, 1, ("[0].image_id",), files=_preds([_p(image_id="1")])),
+    Case("pred-file-missing", PRED, 1, ("p.json", "not found")),
+    Case("pred-some-ids-unknown-counted", PRED, 0, ("ids the dataset does not have: 1", "[99]"),
+         files=_preds([_p(), _p(image_id=99)])),
+    # ---- a user's checkpoint: integrity and kind before it is scored
+    Case("weights-flipped-bit", WEV, 1, ("ck.pt", "CRC-32"), files=_ckpt("flipped"), env=_WENV),
+    Case("weights-garbage", WEV, 1, ("ck.pt", "cannot read"), files=_ckpt("garbage"), env=_WENV),
+    Case("weights-empty", WEV, 1, ("ck.pt",), files=_ckpt("empty"), env=_WENV),
+    Case("weights-yolo-to-faster-rcnn", WEV, 1, ("ultralytics", "yolo-seg"), files=_ckpt("yolo"), env=_WENV),
+    # ---- the loader: one validation of each input kind
+    Case("split-integer", INFO, 1, (ANN, "images[0].split", "not a split name"), edit=_set("images.0.split", 3)),
+    Case("split-path", INFO, 1, ("images[0].split", "not a split name"), edit=_set("images.0.split", "../x")),
+    Case("file-name-nul", INFO, 1, ("images[0].file_name", "NUL"), edit=_set("images.0.file_name", "rgb/a\x00.png")),
+    Case("depth-file-nul", INFO, 1, ("images[0].depth_file", "NUL"), edit=_set("images.0.depth_file", "d\x00.png")),
+    Case("file-name-newline", INFO, 1, ("images[0].file_name", "control character"),
+         edit=_set("images.0.file_name", "rgb/a\n.png")),
+    Case("file-name-fifo", INFO, 1, ("000001.png", "not a regular file"), files=_fifo),
+    Case("file-name-link-loop", INFO, 1, ("000001.png",), files=_loop),
+    Case("fruit3d-center-string", INFO, 1, ("fruit_3d.center", "list of 3 finite numbers"),
+         edit=lambda d: _fruit(d)["fruit_3d"].__setitem__("center", "123")),
+    Case("fruit3d-center-two", INFO, 1, ("fruit_3d.center",),
+         edit=lambda d: _fruit(d)["fruit_3d"].__setitem__("center", [0.1, 0.2])),
+    Case("fruit3d-a-number", INFO, 1, ("fruit_3d", "object"), edit=lambda d: _fruit(d).__setitem__("fruit_3d", 5)),
+    Case("attributes-null", INFO, 1, ("annotations[0]", "attributes"), edit=_set("annotations.0.attributes", None)),
+    Case("box-only-undeclared", INFO, 1, ("segmentation", "info.masks false"),
+         edit=_set("annotations.0.segmentation", DELETE)),
+    Case("info-masks-not-bool", INFO, 1, ("info.masks",), edit=_set("info.masks", "no")),
+    # ---- Pascal VOC and the importers' maps
+    Case("import-voc-no-annotations", ["dataset", "import", "voc", "{tmp}", "--out", "{out}"], 1, ("Annotations",)),
+    Case("import-voc-bad-xml", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}"], 1, ("a.xml", "<xml>"),
+         files=_voc(lambda x: x[:-5])),
+    Case("import-voc-box-outside", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}"], 1,
+         ("a.xml", "bndbox", "outside"), files=_voc(lambda x: x.replace("<xmax>10", "<xmax>99"))),
+    Case("import-voc-bad-split", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}", "--split", "x"], 2,
+         ("--split",), files=_voc()),
+    Case("import-voc-ok", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}"], 0, ("1 images",),
+         files=_voc()),
+    Case("import-map-twice", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}", "--map", "tomato=fruit",
+                              "--map", "tomato=none"], 2, ("mapped twice",), files=_voc()),
+]
+
+
 def tree(root: Path, skip: Path | None = None) -> dict[str, str]:
     """relative path -> sha256 of the content (or the link target) of everything below root, skip excluded."""
     out = {}
@@ -363,6 +619,8 @@ def test_hostile_input(case: Case, tiny, tmp_path, monkeypatch):
         (ds / ANN).write_text(json.dumps(doc))
     if case.files is not None:
         case.files(ds, tmp_path)
+    for k, v in (case.env or {}).items():
+        monkeypatch.setenv(k, v.format(tmp=tmp_path))
     out = tmp_path / "out"
     before = tree(tmp_path, skip=None if case.out_may_exist else out)
     args = [a.format(ds=ds, out=out, tmp=tmp_path) for a in case.args]

@@ -36,6 +36,17 @@ class ModelsConfig(_Strict):
     detection: ModelNames = []
 
 
+class RealConfig(_Strict):
+    """Fruit models on real photos (a box-only card; box IoU): AP50 with a 95 % interval over resampled photos,
+    recall at precision 0.90, PR curves and a gallery of misses (tomatovision.evaluation.real)."""
+
+    data: str = "tomato-real-v1"
+    split: str = "test"
+    models: ModelNames = []
+    resamples: int = Field(200, ge=10)
+    gallery: int = Field(6, ge=0)
+
+
 class ApproachConfig(_Strict):
     methods: _names("approach method", "evaluation.approach", "METHODS") = ["ellipse", "sweep-3d"]
 
@@ -79,6 +90,7 @@ class RunConfig(_Strict):
     seed: int = 0
     resamples: int = Field(1000, ge=10)
     models: ModelsConfig | None = None
+    real: RealConfig | None = None
     estimators: EstimatorsConfig | None = None
     control: ControlConfig | None = None
     _path: str | None = PrivateAttr(None)  # the file it was read from
@@ -95,6 +107,8 @@ class RunConfig(_Strict):
         out = []
         if self.models and (self.models.segmentation or self.models.detection):
             out.append("models")
+        if self.real and self.real.models:
+            out.append("real")
         if self.estimators and self.estimators.masks:
             out.append("estimators")
         if self.control and self.control.controllers:

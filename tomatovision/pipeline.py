@@ -25,7 +25,7 @@ from .config import RunConfig, validation_message
 from .paths import REPO
 
 DEFAULT_CONFIG = REPO / "eval" / "configs" / "all.toml"
-STAGE_KEYS = ("models", "estimators", "control")
+STAGE_KEYS = ("models", "real", "estimators", "control")
 
 
 class ConfigError(ValueError):
@@ -122,6 +122,7 @@ class RunResult:
     ``estimators[source][task]`` (EvaluationResult), ``control[controller][perception]`` (ControlResult)."""
 
     models: dict = field(default_factory=dict)
+    real: dict = field(default_factory=dict)
     estimators: dict = field(default_factory=dict)
     control: dict = field(default_factory=dict)
     skipped_mask_sources: list = field(default_factory=list)
@@ -134,6 +135,10 @@ class RunResult:
             out["models"] = {t: {n: r if isinstance(r, dict) else {**r.metrics, "timing": r.timing}
                                  for n, r in per.items()} for t, per in self.models.items()}
             out["models"]["seconds"] = self.seconds.get("models", 0.0)
+        if self.real or "real" in self.seconds:
+            out["real"] = {n: r if isinstance(r, dict) else {**r.metrics, "timing": r.timing}
+                           for n, r in self.real.items()}
+            out["real"]["seconds"] = self.seconds.get("real", 0.0)
         if self.estimators or "estimators" in self.seconds:
             out["estimators"] = {s: {t: {**r.metrics, "timing": r.timing} for t, r in per.items()}
                                  for s, per in self.estimators.items()}
@@ -186,6 +191,35 @@ def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: 
             res.seconds[s] = round(res.seconds[s] + time.perf_counter() - t0, 2)
 
 
+def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: RunResult) -> None:
+    """Each fruit model on the real card's split (box IoU): ``res.real[name]`` (tomatovision.evaluation.real)."""
+    from .data import load
+    from .evaluation import run
+    from .evaluation.real import add_real_metrics
+    from .metrics.model_eval import CocoEvaluator
+    from .models import get
+
+    rc = cfg.real
+    path = resolve(rc.data).resolve()
+    ds = load(path).split(rc.split)  # opened once: the scoring reads the frames, the gallery draws them
+    for name in rc.models:
+        why = _ready(name)
+        if why:
+            res.real[name] = {"skipped": why}
+            continue
+        try:
+            (r,) = run([CocoEvaluator("detection", only=("fruit",))], path, split=rc.split, masks=get(name), progress=progress,
+                       workers=cfg.workers, engine=cfg.engine, address=cfg.address)
+            add_real_metrics(r, ds, out / name, rc.resamples, cfg.seed, rc.gallery)
+        except Exception as e:  # a failed model is reported and fails the run; the others still run
+            errors["real"] = (errors["real"] + "; " if "real" in errors else "") + f"{name}: {type(e).__name__}: {e}"
+            (out / name).mkdir(parents=True, exist_ok=True)
+            (out / name / "error.txt").write_text(traceback.format_exc())
+            continue
+        r.save(out / name)
+        res.real[name] = r
+
+
 def stage_control(cfg: RunConfig, data: Path, out: Path, progress: bool, res: RunResult) -> None:
     """Each controller with each perception: success rate, time, errors (tomatovision.control.evaluate)."""
     from .control.evaluate import run_control
@@ -212,6 +246,12 @@ def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False,
     with session(cfg.engine, cfg.address, cfg.workers):  # one Ray connection for the whole run
         if "models" in stages or "estimators" in stages:
             stage_frames(cfg, data, out_dir, progress, errors, res)
+            if fail_fast and errors:
+                raise RuntimeError("; ".join(errors.values()))
+        if "real" in stages:
+            t0 = time.perf_counter()
+            stage_real(cfg, out_dir / "real", progress, errors, res)
+            res.seconds["real"] = round(time.perf_counter() - t0, 2)
             if fail_fast and errors:
                 raise RuntimeError("; ".join(errors.values()))
         if "control" in stages:

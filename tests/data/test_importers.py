@@ -282,7 +282,7 @@ def test_import_yolo_names_list_and_background_image(tmp_path):
 
 
 @pytest.mark.parametrize("line,field,msg", [
-    ("0 0.1 0.1 0.2 0.2", "line 1", "box"),
+    ("0 0.1 0.1 0 0.2", "line 1", "box"),  # a detection box needs w, h > 0 (boxes import: test_voc.py)
     ("0 0.1 0.1 0.2 0.2 0.3", "line 1", "even"),
     ("0 0.1 0.1 1.2 0.2 0.3 0.3", "line 1", "normalised"),
     ("5 0.1 0.1 0.2 0.2 0.3 0.3", "line 1.class", "class index 5"),

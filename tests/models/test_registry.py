@@ -80,8 +80,12 @@ def test_train_cli_then_publish(split_ds, tmp_path, monkeypatch):
     m = get("faster-rcnn")
     assert m.score_threshold == e["score_threshold"]
     assert info("faster-rcnn")["status"] == "ready" and info("faster-rcnn")["weights"] == "t1.pt"
-    r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(tmp_path / "nope"), "--out", str(out)])
-    assert r.exit_code != 0 and "no dataset card named" in r.output
+    r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(tmp_path / "nope"), "--out",
+                                 str(tmp_path / "new")])
+    assert r.exit_code != 0 and "is not a dataset folder (no such folder)" in r.output
+    before = W.sha256(out / "model.pt")  # an earlier run is kept unless --resume / --overwrite
+    r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(split_ds), "--epochs", "1", "--out", str(out)])
+    assert r.exit_code == 2 and "holds an earlier run" in r.output and W.sha256(out / "model.pt") == before
 
 
 def test_init_stage_reads_a_recorded_file_dict(tmp_path):

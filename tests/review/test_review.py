@@ -392,3 +392,17 @@ def _screenshot(page, out: Path) -> None:
         Path(os.environ["TOMATOVISION_REVIEW_SCREENSHOT_RAW"]).write_bytes(raw)
     im = Image.open(io.BytesIO(raw)).convert("RGB")
     im.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(out, optimize=True)
+
+
+@pytest.mark.parametrize("query, field", [
+    ("x=nan&y=10", "x"), ("x=inf&y=10", "x"), ("x=-inf&y=10", "x"), ("x=1e400&y=10", "x"), ("x=10&y=nan", "y"),
+    ("x=10&y=1e9", "y"), ("x=abc&y=10", "x"), ("y=10", "x"),
+])
+def test_pixel_query_rejects_non_finite_coordinates_with_422(ds, query, field):
+    """The review API's parameters: a 422 naming the field, never an HTTP 500 (issue 22); the file is untouched."""
+    before = (ds / "annotations.json").read_bytes()
+    r = _client(ds).get(f"/api/frames/1/at?{query}")
+    assert r.status_code == 422, r.text
+    assert r.json()["detail"][0]["loc"] == ["query", field]
+    assert (ds / "annotations.json").read_bytes() == before
+    assert _client(ds).get("/api/frames/1/at?x=10&y=10").status_code == 200

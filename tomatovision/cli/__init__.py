@@ -6,7 +6,36 @@ import click
 from .. import __version__
 
 
-@click.group()
+def _interrupted(e: BaseException) -> bool:
+    """A Ctrl+C, or an error raised while one was being handled (open3d's import turns a Ctrl+C into an
+    ImportError)."""
+    while e is not None:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        e = e.__context__ or e.__cause__
+    return False
+
+
+class _Main(click.Group):
+    """The root group: Ctrl+C at any moment is "Aborted" with exit code 130 (outputs are built beside their
+    target and renamed, so nothing half-written stays); a Ray cluster that cannot be joined is a one-line
+    error (exit 1)."""
+
+    def invoke(self, ctx: click.Context):
+        from ..engine.ray_engine import RayUnavailable
+
+        try:
+            return super().invoke(ctx)
+        except RayUnavailable as e:
+            raise click.ClickException(str(e)) from None
+        except (KeyboardInterrupt, ImportError) as e:
+            if not _interrupted(e):
+                raise
+            click.echo("Aborted (Ctrl+C); nothing half-written was kept", err=True)
+            raise click.exceptions.Exit(130) from None
+
+
+@click.group(cls=_Main)
 @click.version_option(__version__, prog_name="tomatovision")
 @click.option("--allow-outside", is_flag=True,
               help="Read image files outside a dataset's folder (absolute names, '..', links leading out).")

@@ -34,10 +34,10 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
             try:
                 if predictions is not None:
                     from ..data import load
-                    from ..models.predictions import PredictionsFile, parse_classes
+                    from ..engine.frames import predictions_model
 
-                    m = PredictionsFile(predictions, load(source, check_images=False).cat_names,
-                                        parse_classes(classes), threshold)
+                    whole = load(source, check_images=False)
+                    m = predictions_model(predictions, whole.split(split), classes, threshold, whole.images)
                 else:
                     m = get(model, weights=weights, **({"classes": classes} if classes else {}))
                 meta = click.get_current_context().meta

@@ -22,10 +22,42 @@ def _command() -> str:
     return " ".join(parts)
 
 
-def _run(fn, **kw):
+RUN_FILES = ("model.pt", "last.pt", "run")  # what a training run leaves in --out (run/: ultralytics')
+
+
+def check_run_dir(out, resume: bool, overwrite: bool) -> None:
+    """Before any work: ``--out`` must be writable, and an earlier run in it is kept unless ``--resume``
+    (go on from it) or ``--overwrite`` (a fresh run replaces its files)."""
+    import os
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise click.UsageError(f"--out {out} is a file, not a folder")
+    found = [f for f in RUN_FILES if (out / f).exists()]
+    if found and not (resume or overwrite):
+        raise click.UsageError(f"--out {out} holds an earlier run ({', '.join(found)}): pass --resume to go on "
+                               f"from it or --overwrite to replace it with a fresh run")
+    first_new = next((p for p in [out, *out.parents][::-1] if not p.exists()), None)  # made here, removed again
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=out)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise click.UsageError(f"--out {out} cannot be written ({e.strerror}); nothing was trained") from None
+    finally:
+        if first_new is not None and first_new.is_dir():
+            shutil.rmtree(first_new, ignore_errors=True)  # the run makes it: a refused run leaves nothing
+
+
+def _run(fn, overwrite: bool = False, **kw):
+    check_run_dir(kw["out"], kw.get("resume", False), overwrite)
     try:
         path = fn(**kw)
-    except (DatasetError, ModelError, FloatingPointError) as e:
+    except (DatasetError, ModelError, FloatingPointError, ValueError) as e:
         raise click.ClickException(str(e)) from None
     click.echo(f"wrote {path}")
 
@@ -69,6 +101,7 @@ def _detector_options(archs: list[str], arch_help: str):
         click.option("--threads", default=2, show_default=True, type=click.IntRange(1), help="CPU threads"),
         click.option("--seed", default=0, show_default=True, help="seed of the initialisation and the data order"),
         click.option("--resume", is_flag=True, help="go on from <out>/last.pt"),
+        click.option("--overwrite", is_flag=True, help="replace an earlier run in --out with a fresh one"),
         click.option("--no-progress", is_flag=True, help="no progress bar"),
         click.option("--scales", default=None, callback=_int_list, metavar="S1,S2,...",
                      help="short sides drawn per batch in training (multi-scale) [default: --imgsz]"),
@@ -125,14 +158,15 @@ def mask_rcnn(**kw):
 @click.option("--warmup-epochs", default=3.0, show_default=True, type=click.FloatRange(0),
               help="learning-rate warm-up (ultralytics' default 3)")
 @click.option("--resume", is_flag=True, help="go on from <out>/run/weights/last.pt")
+@click.option("--overwrite", is_flag=True, help="replace an earlier run in --out with a fresh one")
 @click.option("--no-progress", is_flag=True, help="no progress bar")
 def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_data, weights, warmup_epochs,
-             resume, no_progress):
+             resume, overwrite, no_progress):
     """Train YOLOv8-seg (fruit / peduncle / main_stem) from scratch or --weights, offline (needs 'make yolo')."""
     from ..training.yolo_seg import train as run
 
-    _run(run, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, size=size, device=device,
-         resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command(),
+    _run(run, overwrite=overwrite, data=data, out=out, epochs=epochs, imgsz=imgsz, batch=batch, size=size,
+         device=device, resume=resume, seed=seed, threads=threads, progress=not no_progress, command=_command(),
          val_data=val_data, weights=weights, warmup_epochs=warmup_epochs)
 
 
@@ -165,6 +199,7 @@ def yolo_seg(data, epochs, imgsz, out, size, batch, device, threads, seed, val_d
               help="zoom range LO HI of the crops (log-uniform; e.g. 0.5 1.6 for photos of any scale)")
 @click.option("--photo-aug", is_flag=True, help="camera-like augmentation: blur, hue / saturation, JPEG")
 @click.option("--resume", is_flag=True, help="go on from <out>/last.pt")
+@click.option("--overwrite", is_flag=True, help="replace an earlier run in --out with a fresh one")
 @click.option("--no-progress", is_flag=True, help="no per-epoch lines")
 def stem_seg(no_progress, **kw):
     """Train stem-seg (peduncle / main stem per pixel at full resolution, RGB-D U-Net); with --fruit-instances,

@@ -25,6 +25,12 @@ def card_path(name: str) -> Path:
     p = Path(name)
     if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
+    if "/" in str(name) or "\\" in str(name) or str(name).startswith(".") or p.suffix in (".yaml", ".yml"):
+        # a path, not a card name: say what is wrong with the path
+        what = "is not a dataset folder (no such folder)" if not p.exists() else \
+            "is not a dataset folder (it exists, but holds no annotations.json) nor a card (.yaml)"
+        raise DatasetError(p, "<path>", f"{what}; give a dataset folder with annotations.json or a card name "
+                                        f"(known: {sorted(q.stem for q in CARDS_DIR.glob('*.yaml'))})")
     p = CARDS_DIR / f"{name}.yaml"
     if not p.is_file():
         known = sorted(q.stem for q in CARDS_DIR.glob("*.yaml"))

@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import stat
 from collections import Counter, defaultdict
 from pathlib import Path
@@ -154,6 +155,7 @@ def read_coco_json(path: Path, what: str) -> dict:
 
 
 ALLOW_OUTSIDE_ENV = "TOMATOVISION_ALLOW_OUTSIDE"  # set by ``tomatovision --allow-outside``
+SPLIT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")  # what dataset export accepts: a word, never a path
 
 
 def load(path: str | Path, strict: bool = True, check_images: bool = True,
@@ -286,6 +288,10 @@ def _check_image(ann_path: Path, where: str, rec: dict, image_root: Path, check_
     w, h = rec["width"], rec["height"]
     if not (isinstance(w, int) and isinstance(h, int) and w > 0 and h > 0):
         raise DatasetError(ann_path, f"{where}.width/height", f"must be positive integers, got {w!r} x {h!r}")
+    if "split" in rec and rec["split"] is not None and not (isinstance(rec["split"], str)
+                                                             and SPLIT_NAME.fullmatch(rec["split"])):
+        raise DatasetError(ann_path, f"{where}.split", f"{rec['split']!r} is not a split name (train, val, test or "
+                                                       f"another word of letters, digits, '_' and '-')")
     for key in ("file_name", "depth_file"):
         if key in rec and not (isinstance(rec[key], str) and rec[key]):
             raise DatasetError(ann_path, f"{where}.{key}", f"must be a non-empty string, got {rec[key]!r}")
@@ -360,6 +366,8 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
         raise DatasetError(ann_path, f"{where}.fruit_id", f"must be an integer, got {a['fruit_id']!r}")
     if a.get("score") is not None and not (_is_num(a["score"]) and math.isfinite(a["score"])):
         raise DatasetError(ann_path, f"{where}.score", f"must be a finite number, got {a['score']!r}")
+    if "attributes" in a and not isinstance(a["attributes"], dict):
+        raise DatasetError(ann_path, f"{where}.attributes", f"must be an object, got {a['attributes']!r}")
     w, h = rec["width"], rec["height"]
     bbox = a.get("bbox")
     if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(b, (int, float)) for b in bbox)):
@@ -411,6 +419,13 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
     elif not (_is_num(a["area"]) and math.isfinite(a["area"]) and a["area"] >= 0):
         raise DatasetError(ann_path, f"{where}.area", f"must be a finite number >= 0, got {a['area']!r}")
     if "fruit_3d" in a:
+        raw = a["fruit_3d"]
+        if not isinstance(raw, dict):
+            raise DatasetError(ann_path, f"{where}.fruit_3d", f"must be an object, got {type(raw).__name__}")
+        for key in ("center", "semi_axes", "growth_axis"):  # before from_dict, which would read "123" as 1, 2, 3
+            v = raw.get(key)
+            if not (isinstance(v, list) and len(v) == 3 and all(_is_num(x) and math.isfinite(x) for x in v)):
+                raise DatasetError(ann_path, f"{where}.fruit_3d.{key}", f"must be a list of 3 finite numbers, got {v!r}")
         try:
             lab = FruitLabel.from_dict(a["fruit_3d"])
         except (KeyError, TypeError, ValueError) as e:

@@ -126,19 +126,16 @@ def load_model(name: str, weights=None, classes=None):
         raise MasksUnavailable(f"--masks {name!r}: cannot load the model: {type(e).__name__}: {e}") from None
 
 
-def predictions_model(path, ds: Dataset, classes=None, score_threshold: float | None = None):
-    """A COCO results file (``--masks FILE.json``) as a model over ``ds``; its image ids must be the dataset's."""
+def predictions_model(path, ds: Dataset, classes=None, score_threshold: float | None = None,
+                      all_images: list[dict] | None = None):
+    """A COCO results file (``--masks FILE.json``) as a model over the split ``ds``, checked against it
+    (``PredictionsFile.check_against``; ``all_images``: the whole dataset's image records)."""
     from ..models.predictions import PredictionsFile, parse_classes
 
     if isinstance(classes, str):
         classes = parse_classes(classes)
     m = PredictionsFile(path, ds.cat_names, classes, score_threshold)
-    known = {int(r["id"]) for r in ds.images}
-    unknown = sorted(m.image_ids() - known)
-    if unknown and not (m.image_ids() & known):
-        raise DatasetError(Path(path), "image_id", f"no prediction names an image of this dataset/split "
-                           f"(e.g. {unknown[:5]}; the dataset's ids are {min(known)}..{max(known)})")
-    m.foreign_images = len(unknown)  # other splits' images: not scored
+    m.check_against(ds, all_images)
     return m
 
 

@@ -12,6 +12,10 @@ import math
 from contextlib import contextmanager
 
 
+class RayUnavailable(RuntimeError):
+    """Ray is not installed, or the cluster at ``--address`` cannot be joined (a clear message, no traceback)."""
+
+
 def _ray():
     import os
 
@@ -19,7 +23,7 @@ def _ray():
     try:
         import ray
     except ImportError:
-        raise RuntimeError("--engine ray needs Ray: pip install 'tomatovision[ray]' (or use --engine local)") from None
+        raise RayUnavailable("--engine ray needs Ray: pip install 'tomatovision[ray]' (or use --engine local)") from None
     return ray
 
 
@@ -31,7 +35,15 @@ def connect(address: str | None = None, workers: int = 1) -> bool:
         return False
     kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
     if address:
-        ray.init(address=address, **kw)
+        try:
+            ray.init(address=address, **kw)
+        except KeyboardInterrupt:
+            raise
+        except Exception as e:  # ConnectionError, TimeoutError, AuthenticationError, ValueError...
+            first = (str(e).strip().splitlines() or [type(e).__name__])[0][:300]
+            raise RayUnavailable(f"--address {address}: cannot join the Ray cluster ({type(e).__name__}: {first}); "
+                                 f"check the address with 'ray status' on the head node, or run with --engine "
+                                 f"local") from None
     else:
         ray.init(num_cpus=max(1, int(workers)), **kw)
     return True

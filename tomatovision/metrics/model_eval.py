@@ -69,14 +69,17 @@ class CocoEvaluator(Evaluator):
     box and mask AP, the operating point, confusion, PR and confidence curves, per-ripeness AP, latency.
 
     task: "segmentation" (operating point on mask IoU) or "detection" (box IoU); threshold: the operating
-    score threshold (default: the runner's, i.e. the model's ``score_threshold``)."""
+    score threshold (default: the runner's, i.e. the model's ``score_threshold``); only: the classes scored
+    (default: every model class that is a dataset category)."""
 
     local_only = ("_gt",)  # the dataset's COCO dict: needed by result() only, never shipped to a worker
 
-    def __init__(self, task: str = "segmentation", threshold: float | None = None):
+    def __init__(self, task: str = "segmentation", threshold: float | None = None,
+                 only: tuple[str, ...] | None = None):
         if task not in TASKS:
             raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
         self.task, self.iou_type, self.threshold = task, TASKS[task], threshold
+        self.only = only  # score only these classes (e.g. ("fruit",) on a fruit-only real set)
         self.classes: list[str] = []
         self._gt: dict | None = None
         super().__init__()
@@ -95,7 +98,7 @@ class CocoEvaluator(Evaluator):
         if model is None:
             raise ValueError("COCO scoring needs a model's predictions, not the ground-truth masks")
         self.cat_ids = {name: cid for cid, name in ds.cat_names.items()}
-        self.classes = [c for c in model.classes if c in self.cat_ids]
+        self.classes = [c for c in model.classes if c in self.cat_ids and (self.only is None or c in self.only)]
         if not self.classes:
             raise DatasetError(ds.annotations_path, "categories", f"none of the model's classes "
                                f"{list(model.classes)} is a category of the dataset {sorted(self.cat_ids)}")
@@ -250,6 +253,14 @@ def summary_lines(m: dict) -> list[str]:
     """The text summary of a model's metrics: AP per IoU type and class, per ripeness, the operating point
     with recall by ripeness and visibility, latency with what it depends on."""
     lines = []
+    info = m.get("model") or {}
+    if "records" in info:  # a predictions file: what of it was not scored, said once
+        unknown = info.get("unknown_image_ids") or []
+        lines.append(f"predictions file: {info['records']} records; images of other splits (not scored): "
+                     f"{info.get('images_not_in_split') or 0}; ids the dataset does not have: {len(unknown)}"
+                     + (f" (e.g. {unknown[:5]})" if unknown else "")
+                     + (f"; left out by category: {info['skipped_by_category']}" if info.get("skipped_by_category")
+                        else ""))
     for t in ("bbox", "segm"):
         if m[t].get("not_scored"):
             lines.append(f"{t}: not scored: {m[t]['not_scored']}")

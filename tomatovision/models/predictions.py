@@ -37,6 +37,8 @@ def parse_classes(spec: str | None) -> dict[str, str] | None:
         k, v = (t.strip() for t in part.split("=", 1))
         if not k or (v != "-" and v not in CLASSES):
             raise ValueError(f"--classes entry {part!r}: the class must be one of {list(CLASSES)} or '-'")
+        if k in out:
+            raise ValueError(f"--classes maps {k!r} twice ({k}={out[k]} and {k}={v}): give each file category once")
         out[k] = v
     return out
 
@@ -61,6 +63,8 @@ class PredictionsFile(Model):
                 skipped[int(r["category_id"])] += 1
                 continue
             self.by_image[int(r["image_id"])].append((i, {**r, "_class": cls}))
+        if not recs:
+            raise DatasetError(self.path, "<json>", "holds no prediction (an empty list): nothing to score")
         if not any(self.by_image.values()):
             raise DatasetError(self.path, "category_id", f"no prediction maps to a class: the file's categories "
                                f"{sorted(skipped)} are not mapped ({self._map_text(mapping)}); use --classes")
@@ -138,6 +142,33 @@ class PredictionsFile(Model):
             raise DatasetError(self.path, f"{where}.segmentation", "must be an RLE {size, counts} or a list of "
                                "polygons [x1, y1, x2, y2, ...] (3 points or more)")
 
+    def check_against(self, ds, all_images: list[dict] | None = None) -> None:
+        """Bind the file to the split ``ds`` scored (``all_images``: every image record of the dataset): at
+        least one prediction must name one of its images (else an error that says what the ids look like);
+        predictions of other splits' images and of ids the dataset does not have are counted
+        (``foreign_images``, ``unknown_images``); a box past its image by more than 1 px is an error naming
+        the record and the image size (predictions made at another resolution, or normalised)."""
+        split_ids = {int(r["id"]): r for r in ds.images}
+        every = {int(r["id"]) for r in (all_images or ds.images)} | set(split_ids)
+        mine = self.image_ids()
+        if not mine & set(split_ids):
+            hint = ""
+            if mine and min(mine) == 0 and {i + 1 for i in mine} & set(split_ids):
+                hint = "; the file's ids start at 0 (0-based?) while the dataset's start at 1"
+            raise DatasetError(self.path, "image_id", f"no prediction names an image of this dataset/split "
+                               f"(the file's ids: {sorted(mine)[:5]}...; the split's: {min(split_ids)}..."
+                               f"{max(split_ids)}){hint}")
+        self.foreign_images = len(mine - set(split_ids))
+        self.unknown_images = sorted(mine - every)
+        for img_id in sorted(mine & set(split_ids)):
+            rec = split_ids[img_id]
+            w, h = rec["width"], rec["height"]
+            for i, r in self.by_image[img_id]:
+                b = r.get("bbox")
+                if b is not None and (b[0] < -1 or b[1] < -1 or b[0] + b[2] > w + 1 or b[1] + b[3] > h + 1):
+                    raise DatasetError(self.path, f"[{i}].bbox", f"{b} lies outside image {img_id}'s {w}x{h} "
+                                       f"pixels (predictions made at another image size, or normalised?)")
+
     # --- the model interface -------------------------------------------------------------------------------
     def image_ids(self) -> set[int]:
         return {k for k, v in self.by_image.items() if v}
@@ -165,4 +196,5 @@ class PredictionsFile(Model):
         return {**super().describe(), "name": f"predictions:{self.path.name}", "file": str(self.path),
                 "records": self.n_records, "category_map": {str(k): v for k, v in sorted(self.mapping.items())},
                 "skipped_by_category": self.skipped,
-                "images_not_in_split": getattr(self, "foreign_images", None)}  # predictions of other images
+                "images_not_in_split": getattr(self, "foreign_images", None),  # predictions of other images
+                "unknown_image_ids": getattr(self, "unknown_images", None)}  # ids the dataset does not have

@@ -65,8 +65,14 @@ def write_entry(entry: dict, root: Path | None = None) -> Path:
     entries.sort(key=lambda e: (e["model"], e["name"]))
     p = manifest_path(root)
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps({"weights": entries}, indent=2) + "\n")
+    _write_manifest(p, entries)
     return p
+
+
+def _write_manifest(p: Path, entries: list[dict]) -> None:
+    from ..outputs import write_atomic
+
+    write_atomic(p, (json.dumps({"weights": entries}, indent=2) + "\n").encode())
 
 
 def remove_entry(name: str, root: Path | None = None) -> bool:
@@ -75,7 +81,7 @@ def remove_entry(name: str, root: Path | None = None) -> bool:
     kept = [e for e in entries if e["name"] != name]
     if len(kept) == len(entries):
         return False
-    manifest_path(root).write_text(json.dumps({"weights": kept}, indent=2) + "\n")
+    _write_manifest(manifest_path(root), kept)
     return True
 
 
@@ -152,15 +158,57 @@ def check_classes(path: Path, got, expected) -> None:
         raise WeightsError(f"{path}: checkpoint classes {list(got)} differ from the expected {list(expected)}")
 
 
+def check_integrity(path: Path) -> None:
+    """A torch checkpoint is a zip: every member's CRC-32 must match (a flipped bit in a tensor would
+    otherwise load as a silently different network). WeightsError naming the member; legacy non-zip files
+    are left to ``torch.load``."""
+    import zipfile
+
+    if not zipfile.is_zipfile(path):
+        return
+    try:
+        with zipfile.ZipFile(path) as z:
+            bad = z.testzip()
+    except (zipfile.BadZipFile, OSError, EOFError) as e:
+        raise WeightsError(f"{path}: corrupt checkpoint (its zip structure cannot be read: {e})") from None
+    if bad is not None:
+        raise WeightsError(f"{path}: corrupt checkpoint: the CRC-32 of its member {bad!r} does not match (the "
+                           f"file was damaged after it was written); re-download or retrain it")
+
+
+def checkpoint_kind(path: Path) -> str | None:
+    """What a checkpoint that is not a plain state dict holds, from its pickle's module names:
+    'ultralytics (yolo-seg)' or None."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            pkl = next((n for n in z.namelist() if n.endswith("data.pkl")), None)
+            raw = z.read(pkl) if pkl else b""
+    except (zipfile.BadZipFile, OSError):
+        return None
+    if b"ultralytics" in raw:
+        return "an ultralytics YOLO checkpoint (model yolo-seg)"
+    return None
+
+
 def load_torch(path: Path):
-    """``torch.load`` on the CPU with ``weights_only``; WeightsError for a corrupt or non-checkpoint file."""
+    """``torch.load`` on the CPU with ``weights_only`` after the zip CRC check; WeightsError for a corrupt
+    file, or one of another kind (named: e.g. an ultralytics checkpoint given to faster-rcnn)."""
     import torch
 
+    check_integrity(path)
+    if Path(path).is_file() and Path(path).stat().st_size == 0:
+        raise WeightsError(f"{path}: cannot read the checkpoint: the file is empty")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # torch raises RuntimeError / UnpicklingError / EOFError / zipfile errors
+        kind = checkpoint_kind(path)
+        if kind is not None:
+            raise WeightsError(f"{path}: this is {kind}, not a state dict or tomatovision checkpoint of this "
+                               f"model: give it to that model") from None
         raise WeightsError(f"{path}: cannot read the checkpoint (corrupt or not a torch file): "
-                           f"{type(e).__name__}: {e}") from None
+                           f"{type(e).__name__}: {(str(e).splitlines() or ['empty or truncated file'])[0][:200]}") from None
 
 
 def save_checkpoint(path: Path, state_dict: dict, meta: dict, half: bool = True) -> Path:

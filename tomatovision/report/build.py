@@ -72,6 +72,40 @@ def models_section(models_by_task: dict, root: Path) -> Section:
     return sec
 
 
+REAL_TARGET = 0.85  # issue 21: box AP50 on the real card's (de-duplicated) test split
+
+
+def real_section(real: dict, root: Path) -> Section:
+    """``real[name]``: a CocoResult with ``metrics["real"]`` (tomatovision.evaluation.real), or {"skipped": why}."""
+    sec = Section("real", "Real photos: fruit boxes (box IoU 0.5)")
+    rows = []
+    for name, r in real.items():
+        if isinstance(r, dict):
+            sec.rows.append(Row(f"{name}: skipped", None, paper=r.get("skipped", "")[:60]))
+            continue
+        x = r.metrics["real"]
+        ap = x["box_ap50"]
+        sec.rows.append(Row(f"{name}: fruit box AP50 ({x['data']}/{x['split']})", ap["value"], ci=_ci(ap, "ci95"),
+                            n=ap["n_images"], target=f">= {REAL_TARGET}",
+                            met=None if ap["value"] is None else ap["value"] >= REAL_TARGET))
+        rp = x["recall_at_precision"]
+        sec.rows.append(Row(f"{name}: recall at precision >= {rp['precision']:.2f} (score >= {rp['threshold']})",
+                            rp["recall"], n=r.metrics["bbox"]["n_gt"]))
+        op = r.operating_point.get("all", {})
+        rows.append({"model": name, "box AP50": ap["value"], "AP50 95% CI": ap["ci95"], "AP": r.metrics["bbox"]["AP"],
+                     "APs": r.metrics["bbox"]["APs"], "threshold": r.operating_point.get("threshold"),
+                     "precision": op.get("precision"), "recall": op.get("recall"), "images": ap["n_images"],
+                     "fruits": r.metrics["bbox"]["n_gt"]})
+    if rows:
+        sec.tables.append(("Fruit models on real photos (operating point: the model's own threshold)",
+                           pd.DataFrame(rows)))
+    sec.text = ("Boxes only: the real card has no masks, so every model is scored on box IoU (a segmentation "
+                "model's boxes are its masks' boxes). Interval: percentile, photos resampled. Gallery: the photos "
+                "with the most missed fruit (red: missed, green: found, yellow: false).")
+    sec.images = _pngs(root / "real", ("pr_curves", "misses"))
+    return sec
+
+
 def approach_section(masks: str, r, root: Path) -> Section:
     """``r``: an ApproachEvaluation."""
     sec = Section(f"approach-{masks}", f"Approach direction (masks: {masks})")
@@ -186,6 +220,8 @@ def build_sections(run: dict, results, root: Path) -> list[Section]:
     secs: list[Section] = []
     if results.models:
         secs.append(models_section(results.models, root))
+    if getattr(results, "real", None):
+        secs.append(real_section(results.real, root))
     makers = {"approach": approach_section, "pose": pose_section, "position": position_section}
     for masks, per in results.estimators.items():
         for task in ("approach", "pose", "position"):

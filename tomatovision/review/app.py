@@ -11,7 +11,7 @@ import socket
 import threading
 from collections import OrderedDict
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Annotated, Literal, Optional
 
 from fastapi import Body, FastAPI, HTTPException, Query, Request
 from fastapi.responses import FileResponse, JSONResponse, Response
@@ -275,8 +275,10 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
                         headers={"Cache-Control": "no-cache"})
 
     @app.get("/api/frames/{image_id}/at")
-    def at(image_id: int, x: float, y: float):
-        """The fruit under pixel (x, y): the smallest mask holding it, else the smallest box."""
+    def at(image_id: int, x: Annotated[float, Query(allow_inf_nan=False, ge=-1e6, le=1e6)],
+           y: Annotated[float, Query(allow_inf_nan=False, ge=-1e6, le=1e6)]):
+        """The fruit under pixel (x, y): the smallest mask holding it, else the smallest box (x, y: finite
+        pixel coordinates; nan / inf / 1e400 get a 422 naming the parameter)."""
         from ..instances import decode_mask
 
         rec = rv.rec(image_id)

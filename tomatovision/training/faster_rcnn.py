@@ -181,7 +181,6 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     if threads:
         torch.set_num_threads(threads)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     dev = resolve_device(device)
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {sorted(KINDS)}, got {kind!r}")
@@ -201,6 +200,7 @@ def train(data, out, epochs: int = 30, imgsz: int = 416, batch: int = 4, lr: flo
     model = model_cls(weights=weights, arch=None if weights else arch, device=dev, seed=seed,
                       untrained=weights is None, min_size=imgsz, **extra)
     net = model.net
+    out.mkdir(parents=True, exist_ok=True)  # after the data and the model are read: a refused run leaves nothing
     train_sizes = tuple(int(x) for x in (scales or (imgsz,)))
     params = [p for p in net.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=1e-4)

@@ -4,16 +4,21 @@ reports 96 %), score it on the test split, and write its manifest entry (sha256,
 from __future__ import annotations
 
 import json
-import shutil
+import re
 from pathlib import Path
 
+from ..data import load
 from ..data.cards import resolve
 from ..metrics.model_eval import evaluate_model
 from ..models import get, model_class
 from ..models import weights as W
+from ..outputs import write_atomic
 from ..paths import REPO, file_sha256
 from . import PACK_SUFFIX, annotations_sha256
 from .yolo_seg import TRAIN_META
+
+
+NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
 
 
 def threshold_from_curve(curve: dict, target: float, default: float = 0.5) -> float:
@@ -116,17 +121,23 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     was trained on (default: the checkpoint's own record, else ``data``; several joined by commas); ``also``:
     more datasets whose test split is scored at the same threshold (``metrics_also``)."""
     model_class(model)  # validates the name
+    if not isinstance(name, str) or not NAME.fullmatch(name) or ".." in name:
+        raise W.WeightsError(f"--name {name!r}: a weights name is letters, digits, '.', '_' and '-' (it names "
+                             f"the file weights/<name>.pt; no folder, no '..')")
     src = Path(checkpoint)
     if not src.is_file():
         raise W.WeightsError(f"{src}: checkpoint not found")
+    # everything is read and checked before anything in weights/ changes: the datasets and their splits,
+    # then the checkpoint itself (integrity, kind, classes) by loading it from where it is
+    m = get(model, weights=src)  # integrity (zip CRCs), kind, classes
+    paths = [resolve(d) for d in (data, *also)]  # every dataset is there...
+    for d, p in zip((data, *also), paths):  # ...with the splits it is scored on
+        ds = load(p)
+        for sp in (("val", "test") if d == data else ("test",)):
+            ds.split(sp)  # DatasetError naming the missing split
     wdir = W.weights_dir()
-    wdir.mkdir(parents=True, exist_ok=True)
-    W.remove_entry(name)  # a re-publish replaces the entry (and must not be checked against the old sha256)
     dst = wdir / f"{name}.pt"
-    if src.resolve() != dst.resolve():
-        shutil.copyfile(src, dst)
     eval_dir = Path(eval_dir or REPO / ".cache" / "eval" / name)
-    m = get(model, weights=dst)
     val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress, workers=workers)
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
@@ -143,6 +154,10 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
         train_time = ultralytics_train_time(src.parent)
     trained_on = str(train_data or rec["dataset"] or data)
     init = rec["init_weights"]
+    wdir.mkdir(parents=True, exist_ok=True)
+    digest = file_sha256(src)
+    if src.resolve() != dst.resolve():  # written beside, then renamed: never a half-copied checkpoint
+        write_atomic(dst, src.read_bytes())
     entry = {"name": name, "model": model, "file": dst.name,
              "architecture": meta.get("architecture") or f"yolov8{getattr(m, 'size', 'n')}-seg",
              "classes": list(m.classes), "input_size": int(input_size or meta.get("min_size") or getattr(m, "imgsz", 0)),
@@ -152,14 +167,14 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
              "evaluated_on": {"card": str(data), "threshold_split": "val", "metrics_split": "test",
                               "annotations_sha256": file_sha256(resolve(data) / "annotations.json")},
              "init_weights": init,
-             "command": command, "sha256": file_sha256(dst), "size_bytes": dst.stat().st_size,
+             "command": command, "sha256": digest, "size_bytes": dst.stat().st_size,
              "score_threshold": thr, "threshold_rule": f"lowest val {cls} score with precision >= {target_precision}",
              "train_time_s": train_time, "train_time_total_s": total_time(train_time, init),
              "trained_with": {"device": meta.get("device"), "threads": meta.get("threads")},
              "metrics": {"test": summary(test), "val": summary(val)},
              **({"metrics_also": {k: {"test": v} for k, v in more.items()}} if more else {}),
              "default": default}
-    (wdir / f"{name}.metrics.json").write_text(json.dumps({k: v for k, v in test.items() if k != "pr_curves"},
-                                                          indent=1))
-    W.write_entry(entry)
+    write_atomic(wdir / f"{name}.metrics.json",
+                 json.dumps({k: v for k, v in test.items() if k != "pr_curves"}, indent=1).encode())
+    W.write_entry(entry)  # replaces an entry of the same name (atomically)
     return entry

@@ -147,12 +147,12 @@ def train(data, out, *, epochs: int = 30, steps_per_epoch: int = 60, batch: int 
     from torch import nn
 
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     torch.set_num_threads(int(threads))
     dev = resolve_device(device)
     torch.manual_seed(seed)
     fruit = fruit or fruit_instances
     x, y, paths = load_frames(data, split, max_frames, fruit, fruit_instances)
+    out.mkdir(parents=True, exist_ok=True)  # after the data is read: a refused run leaves nothing
     net = build_net(width, fruit, fruit_instances, levels)
     if init is not None and not (resume and (out / LAST).is_file()):  # a resumed run has its own weights
         _init_from(net, init)
