@@ -75,8 +75,10 @@ lock:
 	    $$(echo $${extras%%:*} | tr , '\n' | sed 's/^/--extra /') -o $${extras##*:} || exit 1; done
 
 # retrain the shipped checkpoints and publish them to weights/ (threshold on tomato-synth-v1 val, metrics on its
-# test split). faster-rcnn: from scratch on the benchmark's train split, then fine-tuned on tomato-synth-train
-# (CPU, 2 cores: about 35 + 55 minutes); stem-seg: the benchmark's train split (CPU, 2 cores: 11 minutes);
+# test split). faster-rcnn (the default, issue 21): ImageNet EfficientNet-Lite0 FPN on tomato-real-v1's train
+# photos with 250 tomato-synth-v1 train frames per epoch, threshold on tomato-real-v1 val (CPU, 2 cores: see
+# docs/models.md); the earlier from-scratch MobileNetV3 one, kept for comparison: the benchmark's train split,
+# then tomato-synth-train (CPU, 2 cores: about 35 + 55 minutes); stem-seg: the benchmark's train split (CPU, 2 cores: 11 minutes);
 # unet-seg: stem-seg's network with fruit edge / core outputs on the benchmark's train split, then with two more
 # levels on it and tomato-synth-photo's (sim-to-real; CPU, 2 cores: about 20 + 30 minutes). On a lent
 # accelerator: tools/device_train.sh (docs/models.md "Training on an accelerator")
@@ -85,7 +87,10 @@ weights: install
 	$(BIN)/tomatovision dataset build tomato-synth-train
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-v1 --epochs 26 --imgsz 384 --batch 4 --out .cache/train/faster-rcnn-mnv3 --resume
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-train --epochs 7 --imgsz 384 --batch 4 --lr 0.0005 --weights .cache/train/faster-rcnn-mnv3/model.pt --out .cache/train/faster-rcnn-ft --resume
-	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1
+	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1 --no-default
+	$(BIN)/tomatovision dataset build tomato-real-v1
+	$(BIN)/tomatovision train faster-rcnn --data tomato-real-v1,tomato-synth-v1@250 --arch efficientnet_lite0_fpn --epochs 7 --imgsz 576 --scales 384,448,512,576,640 --mosaic 0.5 --batch 4 --lr 0.0005 --out .cache/train/frcnn-lite0-real --resume --no-progress
+	$(BIN)/tomatovision models publish faster-rcnn .cache/train/frcnn-lite0-real/model.pt --name faster-rcnn-lite0-real-synth-v1 --data tomato-real-v1 --also tomato-synth-v1
 	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 16 --steps 30 --batch 8 --out .cache/train/stem-seg-f
 	$(BIN)/tomatovision models publish stem-seg .cache/train/stem-seg-f/model.pt --name stem-seg-unet16f-synth-v1 --data tomato-synth-v1 --task segmentation --target-precision 0.8
 	$(BIN)/tomatovision dataset build tomato-synth-photo

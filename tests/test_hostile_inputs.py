@@ -576,6 +576,10 @@ CASES += [
          ("--split",), files=_voc()),
     Case("import-voc-ok", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}"], 0, ("1 images",),
          files=_voc()),
+    Case("eval-out-under-a-file", [*EVAL[:7], "{tmp}/f/out", *EVAL[8:]], 2, ("is a file, not a folder",),
+         files=lambda ds, tmp: (tmp / "f").write_text("x")),
+    Case("import-voc-out-under-a-file", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{tmp}/f/o"], 2,
+         ("is a file, not a folder",), files=lambda ds, tmp: (_voc()(ds, tmp), (tmp / "f").write_text("x"))),
     Case("import-map-twice", ["dataset", "import", "voc", "{tmp}/voc", "--out", "{out}", "--map", "tomato=fruit",
                               "--map", "tomato=none"], 2, ("mapped twice",), files=_voc()),
 ]

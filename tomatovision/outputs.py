@@ -40,10 +40,18 @@ def check_out_dir(out: str | Path, overwrite: bool = False, inputs: tuple = ()) 
         raise OutputExists(f"{out}: folder exists and is not empty; refusing to write into it "
                           f"(--overwrite replaces it whole)")
     parent = out.parent
-    while not parent.exists():
+    while not parent.exists() and not parent.is_symlink():
         parent = parent.parent
+    if not parent.is_dir():
+        raise OutputError(f"{out}: {parent} is a file, not a folder: the output cannot be made under it")
     if not os.access(parent, os.W_OK | os.X_OK):
         raise OutputError(f"{out}: cannot write in {parent} (permission denied)")
+    try:  # a real write: a read-only file system (or root's bypassed permission bits) shows here, before any work
+        fd, probe = tempfile.mkstemp(prefix=".tomatovision-write-test-", dir=parent)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise OutputError(f"{out}: cannot write in {parent} ({e.strerror})") from None
     return out
 
 

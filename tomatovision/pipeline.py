@@ -199,8 +199,10 @@ def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: Run
     from .metrics.model_eval import CocoEvaluator
     from .models import get
 
+    from .synth.cards import build_card
+
     rc = cfg.real
-    path = resolve(rc.data).resolve()
+    path = (Path(rc.data) if Path(rc.data).is_dir() else build_card(rc.data, progress=False)[0]).resolve()
     ds = load(path).split(rc.split)  # opened once: the scoring reads the frames, the gallery draws them
     for name in rc.models:
         why = _ready(name)

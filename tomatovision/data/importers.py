@@ -131,6 +131,18 @@ def new_doc(image_root: Path, source: dict) -> dict:
             "licenses": [], "images": [], "annotations": [], "categories": CATEGORIES}
 
 
+def check_import_out(out_dir: str | Path, overwrite: bool = False) -> Path:
+    """``out_dir/annotations.json``, checked before an import reads anything: an existing one needs
+    ``overwrite``; the folder must be makeable and writable (OutputError)."""
+    from ..outputs import check_out_dir
+
+    path = Path(out_dir) / ANNOTATIONS
+    if path.exists() and not overwrite:
+        raise FileExistsError(f"{path} exists; refusing to overwrite (pass overwrite=True / --overwrite)")
+    check_out_dir(out_dir, overwrite=True)  # a file on the way, a read-only parent: said now, not after the work
+    return path
+
+
 def write_annotations(out_dir: str | Path, doc: dict, overwrite: bool = False, protect: tuple = ()) -> Path:
     """Validate ``doc`` with the loader and write ``out_dir/annotations.json`` atomically.
 
@@ -139,11 +151,9 @@ def write_annotations(out_dir: str | Path, doc: dict, overwrite: bool = False, p
     """
 
     out_dir = Path(out_dir)
-    path = out_dir / ANNOTATIONS
+    path = check_import_out(out_dir, overwrite)
     if any(path.resolve() == Path(p).resolve() for p in protect):
         raise FileExistsError(f"{path} is the source annotation file; choose another output folder")
-    if path.exists() and not overwrite:
-        raise FileExistsError(f"{path} exists; refusing to overwrite (pass overwrite=True / --overwrite)")
     out_dir.mkdir(parents=True, exist_ok=True)
     tmp = out_dir / ".annotations.import.json"
     tmp.write_text(json.dumps(doc, separators=(",", ":")))
@@ -164,6 +174,7 @@ def import_coco(json_path: str | Path, image_dir: str | Path, out_dir: str | Pat
     every image. strict=False skips (and reports) bad images and annotations instead of raising.
     """
     json_path, image_dir = Path(json_path), Path(image_dir)
+    check_import_out(out_dir, overwrite)
     if json_path.is_file() and not image_dir.is_dir():
         raise DatasetError(image_dir, "<image_dir>", "image folder not found")
     src = read_coco_json(json_path, "COCO annotation file")

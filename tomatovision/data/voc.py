@@ -15,7 +15,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from .errors import DatasetError, Skip
-from .importers import IMAGE_SUFFIXES, ImportReport, image_size, map_category, new_doc, write_annotations
+from .importers import (IMAGE_SUFFIXES, ImportReport, check_import_out, image_size, map_category, new_doc,
+                        write_annotations)
 from .schema import CATEGORY_ID
 
 SPLITS = ("train", "val", "test")
@@ -117,6 +118,7 @@ def import_voc(root: str | Path, out_dir: str | Path, category_map: dict | None 
     ``ImageSets/Main``; an image in none of them has no split. VOC class names map like COCO's
     (``tomato`` -> ``fruit``; ``category_map`` overrides). strict=False skips and reports bad files."""
     root = Path(root)
+    check_import_out(out_dir, overwrite)
     ann_dir, img_dir = root / "Annotations", root / "JPEGImages"
     for d, what in ((ann_dir, "Annotations"), (img_dir, "JPEGImages")):
         if not d.is_dir():

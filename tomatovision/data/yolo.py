@@ -23,7 +23,8 @@ from scipy.spatial import cKDTree
 from ..instances import CORE_CLASSES, decode_mask, encode_mask
 from ..outputs import atomic_dir
 from .errors import DatasetError, Skip
-from .importers import IMAGE_SUFFIXES, ImportReport, image_size, map_category, new_doc, rle_record, write_annotations
+from .importers import (IMAGE_SUFFIXES, ImportReport, check_import_out, image_size, map_category, new_doc,
+                        rle_record, write_annotations)
 from .schema import CATEGORY_ID
 
 DATA_YAML = "data.yaml"
@@ -166,6 +167,7 @@ def import_yolo_seg(root: str | Path, out_dir: str | Path, category_map: dict | 
     a background image (noted in the report). Class names map as in ``importers.map_category``.
     """
     root = Path(root)
+    check_import_out(out_dir, overwrite)
     yml = root / DATA_YAML
     if not yml.is_file():
         raise DatasetError(yml, "<file>", "data.yaml not found")
