@@ -89,7 +89,7 @@ weights: install
 	$(BIN)/tomatovision train faster-rcnn --data tomato-synth-train --epochs 7 --imgsz 384 --batch 4 --lr 0.0005 --weights .cache/train/faster-rcnn-mnv3/model.pt --out .cache/train/faster-rcnn-ft --resume
 	$(BIN)/tomatovision models publish faster-rcnn .cache/train/faster-rcnn-ft/model.pt --name faster-rcnn-mnv3-synth-v1 --data tomato-synth-v1 --no-default
 	$(BIN)/tomatovision dataset build tomato-real-v1
-	$(BIN)/tomatovision train faster-rcnn --data tomato-real-v1,tomato-synth-v1@250 --arch efficientnet_lite0_fpn --epochs 7 --imgsz 576 --scales 384,448,512,576,640 --mosaic 0.5 --batch 4 --lr 0.0005 --out .cache/train/frcnn-lite0-real --resume --no-progress
+	$(BIN)/tomatovision train faster-rcnn --data tomato-real-v1,tomato-synth-v1@250 --arch efficientnet_lite0_fpn --epochs 6 --imgsz 576 --scales 384,448,512,576,640 --mosaic 0.5 --batch 4 --lr 0.0005 --out .cache/train/frcnn-lite0-real --resume --no-progress
 	$(BIN)/tomatovision models publish faster-rcnn .cache/train/frcnn-lite0-real/model.pt --name faster-rcnn-lite0-real-synth-v1 --data tomato-real-v1 --also tomato-synth-v1
 	$(BIN)/tomatovision train stem-seg --data tomato-synth-v1 --epochs 16 --steps 30 --batch 8 --out .cache/train/stem-seg-f
 	$(BIN)/tomatovision models publish stem-seg .cache/train/stem-seg-f/model.pt --name stem-seg-unet16f-synth-v1 --data tomato-synth-v1 --task segmentation --target-precision 0.8

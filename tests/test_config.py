@@ -11,7 +11,8 @@ from tomatovision.pipeline import ConfigError, load_config
 def test_default_config_is_valid_and_typed():
     cfg = load_config()
     assert isinstance(cfg, RunConfig) and cfg.engine == "local" and cfg.workers >= 1
-    assert cfg.stages() == ["models", "estimators", "control"]
+    assert cfg.stages() == ["models", "real", "estimators", "control"]
+    assert cfg.real.data == "tomato-real-v1" and "faster-rcnn" in cfg.real.models
     assert "sweep-3d" in cfg.estimators.approach.methods and cfg.control.trials >= 1
 
 
@@ -24,6 +25,8 @@ def test_default_config_is_valid_and_typed():
     ('workers = 0\n', "workers", "greater than or equal to 1"),
     ('engine = "spark"\n', "engine", "'local' or 'ray'"),
     ('[control]\ncontrollers = ["pbvs"]\nmode = "slow"\n', "control.mode", "'fast' or 'render'"),
+    ('[real]\nmodels = ["faster-rcnnn"]\n', "real.models", "unknown model 'faster-rcnnn'"),
+    ('[real]\nmodels = ["faster-rcnn"]\nresamples = 1\n', "real.resamples", "greater than or equal to 10"),
 ])
 def test_bad_config_names_the_file_and_the_field(tmp_path, text, field, what):
     bad = tmp_path / "c.toml"

@@ -209,9 +209,13 @@ def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: Run
         if why:
             res.real[name] = {"skipped": why}
             continue
+        model = get(name)
+        if "fruit" not in model.classes:
+            res.real[name] = {"skipped": f"{name} has no fruit class ({', '.join(model.classes)})"}
+            continue
         try:
-            (r,) = run([CocoEvaluator("detection", only=("fruit",))], path, split=rc.split, masks=get(name), progress=progress,
-                       workers=cfg.workers, engine=cfg.engine, address=cfg.address)
+            (r,) = run([CocoEvaluator("detection", only=("fruit",))], path, split=rc.split, masks=model,
+                       progress=progress, workers=cfg.workers, engine=cfg.engine, address=cfg.address)
             add_real_metrics(r, ds, out / name, rc.resamples, cfg.seed, rc.gallery)
         except Exception as e:  # a failed model is reported and fails the run; the others still run
             errors["real"] = (errors["real"] + "; " if "real" in errors else "") + f"{name}: {type(e).__name__}: {e}"

@@ -18,7 +18,8 @@ import click
 @click.option("--run-id", default=None, help="Name of the run's folder (default: the start time).")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show progress bars.")
 def evaluate_all_cmd(config, workers, engine, address, reports, run_id, progress) -> None:
-    """Every stage on the default benchmark: models, estimators (ground-truth and model masks), control."""
+    """Every stage on the default benchmark: models, real photos, estimators (ground-truth and model masks),
+    control."""
     from ..pipeline import ConfigError, evaluate_all, load_config
 
     try:
