@@ -65,7 +65,7 @@ def test_evaluate_all_on_ray_equals_serial(local_ray, tmp_path):
         estimators={"masks": ["gt", "cr-threshold"], "approach": {"methods": ["ellipse", "sweep-3d"]},
                     "pose": {"theta_modes": ["conjugate"]},
                     "position": {"methods": ["bbox-mean", "cap-mean"], "regions": ["mask", "box"]}},
-        control={"controllers": ["hvsc-fuzzy", "l2va"], "perception": ["oracle"], "trials": 8})
+        control={"controllers": ["hvsc-fuzzy", "l2va"], "perception": ["oracle"], "trials": 8}, real=None)
     _, serial, e1 = evaluate_all(cfg, tmp_path, "serial", progress=False)
     _, on_ray, e2 = evaluate_all(cfg.updated(engine="ray", workers=2), tmp_path, "ray", progress=False)
     assert e1 == e2 == {}

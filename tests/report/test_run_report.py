@@ -24,7 +24,8 @@ def run(tmp_path_factory):
                estimators={"masks": ["gt", "cr-threshold"], "approach": {"methods": ["ellipse", "sweep-3d"]},
                            "pose": {"theta_modes": ["metric", "conjugate"]},
                            "position": {"methods": ["bbox-mean", "cap-mean"], "regions": ["mask"]}},
-               control={"controllers": ["hvsc-fuzzy"], "perception": ["oracle"], "trials": 6})
+               control={"controllers": ["hvsc-fuzzy"], "perception": ["oracle"], "trials": 6},
+               real={"data": "tomato-real-v1", "models": ["cr-threshold"], "resamples": 20, "gallery": 3})
     path, doc, errors = evaluate_all(cfg, root / "reports", "r1", progress=False)
     return root, path, doc, errors
 
@@ -40,7 +41,11 @@ def test_report_folder_is_complete_and_moved_into_place(run):
     assert m["run"]["dataset"]["sha256"] and len(m["run"]["dataset"]["sha256"]) == 64
     assert m["run"]["config"]["workers"] == 2 and m["run"]["version"]
     assert "error" not in m["run"]["weights"]  # name -> sha256 of every shipped checkpoint ({} when none)
-    assert {"models", "estimators", "control"} <= set(m)
+    assert {"models", "real", "estimators", "control"} <= set(m)
+    real = m["real"]["cr-threshold"]["real"]  # real photos: box AP50 with an interval, recall at precision
+    assert real["box_ap50"]["n_images"] == 139 and 0 <= real["box_ap50"]["value"] <= 1
+    assert real["box_ap50"]["ci95"][0] <= real["box_ap50"]["value"] <= real["box_ap50"]["ci95"][1]
+    assert (path / "real" / "cr-threshold" / "misses.png").is_file()
     assert 0 <= m["estimators"]["gt"]["approach"]["methods"]["sweep-3d"]["accuracy"]["overall"] <= 1
     assert m["control"]["hvsc-fuzzy"]["oracle"]["n"] == 6
 
@@ -50,6 +55,7 @@ def test_index_html_is_self_contained(run):
     assert "data:image/png;base64," in html
     assert not re.search(r"""(src|href)=["']?(https?:|//|file:)""", html)  # nothing fetched from anywhere
     assert "Approach direction (masks: gt)" in html and "0.777" in html  # the paper's figure beside ours
+    assert "Real photos: fruit boxes" in html and "cr-threshold: fruit box AP50 (tomato-real-v1/test)" in html
 
 
 def test_an_existing_run_is_never_overwritten(run):
