@@ -18,6 +18,7 @@ def _command() -> str:
             if v:
                 parts.append(p.opts[0])
         elif v is not None:
+            v = ",".join(map(str, v)) if isinstance(v, (tuple, list)) else v  # --scales 384,448: as typed
             parts += [p.opts[0], shlex.quote(str(v))]
     return " ".join(parts)
 

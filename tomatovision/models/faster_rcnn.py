@@ -79,27 +79,16 @@ LITE_ANCHORS = ((16, 24), (32, 48), (64, 96), (128, 192))
 
 
 def _efficientnet_model(num_classes: int, fpn_channels: int, dim: int, pretrained: bool = True, **cfg):
-    import torch
     from torchvision.models.detection import FasterRCNN as TVFasterRCNN
     from torchvision.models.detection.anchor_utils import AnchorGenerator
     from torchvision.models.detection.faster_rcnn import FastRCNNPredictor, TwoMLPHead
     from torchvision.ops import MultiScaleRoIAlign
-    from torchvision.ops.feature_pyramid_network import FeaturePyramidNetwork, LastLevelMaxPool
 
-    from .backbones import RETURN, efficientnet_body
+    from .backbones import RETURN, BodyWithFPN, efficientnet_body
 
-    class Backbone(torch.nn.Module):
-        def __init__(self):
-            super().__init__()
-            self.body = efficientnet_body("lite0", pretrained)
-            self.fpn = FeaturePyramidNetwork(list(RETURN["lite0"][1]), fpn_channels, extra_blocks=LastLevelMaxPool())
-            self.out_channels = fpn_channels
-
-        def forward(self, x):
-            return self.fpn(self.body(x))
-
+    backbone = BodyWithFPN(efficientnet_body("lite0", pretrained), RETURN["lite0"][1], fpn_channels)
     anchors = AnchorGenerator(LITE_ANCHORS, ((0.5, 1.0, 2.0),) * len(LITE_ANCHORS))
-    return TVFasterRCNN(Backbone(), None, rpn_anchor_generator=anchors,
+    return TVFasterRCNN(backbone, None, rpn_anchor_generator=anchors,
                         box_roi_pool=MultiScaleRoIAlign(["0", "1", "2"], 7, 2),
                         box_head=TwoMLPHead(fpn_channels * 49, dim), box_predictor=FastRCNNPredictor(dim, num_classes),
                         **cfg)
