@@ -518,7 +518,7 @@ CASES += [
     # ---- Ray: a cluster that cannot be joined is a one-line error
     Case("ray-address-unreachable", ["evaluate", "approach", "--data", "{ds}", "--split", "all", "--engine", "ray",
                                      "--address", "127.0.0.1:1", "--out", "{out}", "--no-plots", "--no-progress",
-                                     "--resamples", "100"], 1, ("cannot join the Ray cluster", "--engine local")),
+                                     "--resamples", "100"], 1, ("--address 127.0.0.1:1", "nothing answers", "--engine local")),
     Case("ray-address-without-engine", [*EVAL, "--address", "127.0.0.1:1"], 2, ("--engine ray",)),
     # ---- predictions files: every record checked, what is not scored counted, nothing matched is an error
     Case("pred-ids-match-nothing", PRED, 1, ("p.json", "image_id", "no prediction names an image"),

@@ -27,6 +27,24 @@ def _ray():
     return ray
 
 
+def reachable(address: str, timeout_s: float = 3.0) -> None:
+    """A ``host:port`` or ``ray://host:port`` address must accept a TCP connection within ``timeout_s``
+    (RayUnavailable otherwise): Ray's own connection retries can wait minutes on an address that is wrong.
+    ``auto`` and other forms are left to Ray."""
+    import socket
+
+    hostport = address.removeprefix("ray://")
+    host, sep, port = hostport.rpartition(":")
+    if not sep or not port.isdigit() or not host:
+        return
+    try:
+        with socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s):
+            pass
+    except OSError as e:
+        raise RayUnavailable(f"--address {address}: nothing answers at {host}:{port} ({e.strerror or e}); start the "
+                             f"cluster ('ray start --head') or check the address, or run with --engine local") from None
+
+
 def connect(address: str | None = None, workers: int = 1) -> bool:
     """Initialise Ray unless it already is: ``address`` ("auto", "ray://host:10001", "host:6379") joins a cluster,
     None starts a local one with ``workers`` CPUs. Returns whether this call started it (and should stop it)."""
@@ -35,6 +53,7 @@ def connect(address: str | None = None, workers: int = 1) -> bool:
         return False
     kw = dict(include_dashboard=False, log_to_driver=False, configure_logging=False)
     if address:
+        reachable(address)
         try:
             ray.init(address=address, **kw)
         except KeyboardInterrupt:
