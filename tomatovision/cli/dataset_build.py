@@ -78,6 +78,9 @@ def build(card: str, force: bool, progress: bool) -> None:
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     click.echo(f"{card}: {path} ({'built' if built else 'already built; --force rebuilds'})")
+    if "source" in read_card(card):  # real photos: verified by their bytes, not by a fingerprint
+        click.echo(f"{card}: real photos; every file's sha256 was checked against its split file when built")
+        return
     ref = fingerprint_path(card)
     if not ref.is_file():
         click.echo(f"{card}: no fingerprint ({ref}); not verified. Write one with "
