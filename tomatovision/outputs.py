@@ -39,7 +39,7 @@ def check_out_dir(out: str | Path, overwrite: bool = False, inputs: tuple = ()) 
     if out.is_dir() and any(out.iterdir()) and not overwrite:
         raise OutputExists(f"{out}: folder exists and is not empty; refusing to write into it "
                           f"(--overwrite replaces it whole)")
-    parent = out.parent
+    parent = out if out.is_dir() else out.parent
     while not parent.exists() and not parent.is_symlink():
         parent = parent.parent
     if not parent.is_dir():

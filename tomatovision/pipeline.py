@@ -203,20 +203,21 @@ def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: Run
 
     rc = cfg.real
     path = (Path(rc.data) if Path(rc.data).is_dir() else build_card(rc.data, progress=False)[0]).resolve()
-    ds = load(path).split(rc.split)  # opened once: the scoring reads the frames, the gallery draws them
+    ds = load(path, check_images=False)  # opened once: every model's scoring and gallery read it
+    split = ds.split(rc.split)
     for name in rc.models:
         why = _ready(name)
         if why:
             res.real[name] = {"skipped": why}
             continue
-        model = get(name)
-        if "fruit" not in model.classes:
-            res.real[name] = {"skipped": f"{name} has no fruit class ({', '.join(model.classes)})"}
-            continue
         try:
-            (r,) = run([CocoEvaluator("detection", only=("fruit",))], path, split=rc.split, masks=model,
+            model = get(name)
+            if "fruit" not in model.classes:
+                res.real[name] = {"skipped": f"{name} has no fruit class ({', '.join(model.classes)})"}
+                continue
+            (r,) = run([CocoEvaluator("detection", only=("fruit",))], ds, split=rc.split, masks=model,
                        progress=progress, workers=cfg.workers, engine=cfg.engine, address=cfg.address)
-            add_real_metrics(r, ds, out / name, rc.resamples, cfg.seed, rc.gallery)
+            add_real_metrics(r, split, out / name, rc.resamples, cfg.seed, rc.gallery)
         except Exception as e:  # a failed model is reported and fails the run; the others still run
             errors["real"] = (errors["real"] + "; " if "real" in errors else "") + f"{name}: {type(e).__name__}: {e}"
             (out / name).mkdir(parents=True, exist_ok=True)

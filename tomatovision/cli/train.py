@@ -29,29 +29,21 @@ RUN_FILES = ("model.pt", "last.pt", "run")  # what a training run leaves in --ou
 def check_run_dir(out, resume: bool, overwrite: bool) -> None:
     """Before any work: ``--out`` must be writable, and an earlier run in it is kept unless ``--resume``
     (go on from it) or ``--overwrite`` (a fresh run replaces its files)."""
-    import os
-    import shutil
-    import tempfile
     from pathlib import Path
+
+    from ..outputs import OutputError, check_out_dir
 
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise click.UsageError(f"--out {out} is a file, not a folder")
-    found = [f for f in RUN_FILES if (out / f).exists()]
+    found = [f for f in RUN_FILES if (out / f).exists()] if out.is_dir() else []
     if found and not (resume or overwrite):
         raise click.UsageError(f"--out {out} holds an earlier run ({', '.join(found)}): pass --resume to go on "
                                f"from it or --overwrite to replace it with a fresh run")
-    first_new = next((p for p in [out, *out.parents][::-1] if not p.exists()), None)  # made here, removed again
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=out)
-        os.close(fd)
-        os.unlink(probe)
-    except OSError as e:
-        raise click.UsageError(f"--out {out} cannot be written ({e.strerror}); nothing was trained") from None
-    finally:
-        if first_new is not None and first_new.is_dir():
-            shutil.rmtree(first_new, ignore_errors=True)  # the run makes it: a refused run leaves nothing
+    try:  # a file on the way, a folder that cannot be written: said before any work, nothing made
+        check_out_dir(out, overwrite=True)
+    except OutputError as e:
+        raise click.UsageError(f"--out {out} cannot be written ({e}); nothing was trained") from None
 
 
 def _run(fn, overwrite: bool = False, **kw):

@@ -4,12 +4,11 @@ only: building a card is tomatovision.synth.cards.build_card (data never imports
 from __future__ import annotations
 
 import os
-import re
 from pathlib import Path
 
 import yaml
 
-from ..paths import REPO
+from ..paths import REPO, is_plain_name
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 
@@ -54,10 +53,9 @@ def read_card(name: str) -> dict:
         raise DatasetError(p, "source", "must be a mapping with folder (and url, licence)")
     for key in ("fingerprint", "split_file", "test_copy"):  # files of the card: they stay in its folder
         v = card.get(key)
-        if v is not None and (not isinstance(v, str) or Path(v).name != v or v in (".", "..") or "\x00" in v):
+        if v is not None and not is_plain_name(v):
             raise DatasetError(p, key, f"{v!r} must be a plain file name in the cards folder {p.parent}")
-    if not isinstance(card["name"], str) or not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.-]*", card["name"]) \
-            or ".." in card["name"]:
+    if not is_plain_name(card["name"]):
         raise DatasetError(p, "name", f"{card['name']!r} is not a dataset name (it names the cache folder)")
     card["_path"] = str(p)
     return card

@@ -34,10 +34,6 @@ def phash(path: str | Path) -> int:
     return int("".join("1" if b else "0" for b in bits), 2)
 
 
-def hamming(a: int, b: int) -> int:
-    return (a ^ b).bit_count()
-
-
 def embed(paths: list[str | Path]) -> np.ndarray:
     """(N, 320) L2-normalised ImageNet EfficientNet-Lite0 features of the images (224 x 224, ImageNet mean /
     std), for near-duplicate search."""
@@ -90,7 +86,7 @@ def groups(hashes: list[int], max_distance: int = DEFAULT_MAX_DISTANCE, features
     return out
 
 
-def group_split(group_of: list[int], preferred: list[str], weights: dict[str, int] | None = None) -> list[str]:
+def group_split(group_of: list[int], preferred: list[str]) -> list[str]:
     """A split per item such that every group lies in one split.
 
     Each group takes the split most of its members had in ``preferred`` (the source's split; ties: the rarer

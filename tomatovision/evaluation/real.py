@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics.coco import coco_evaluate
-from ..metrics.model_eval import CocoResult, _gt_items, _dt_items
+from ..metrics.model_eval import CocoResult, _dt_items
+from ..metrics.precision_recall import curve_threshold
 
 RECALL_AT_PRECISION = 0.90
 GALLERY_PNG = "misses.png"
@@ -48,12 +49,9 @@ def ap50_interval(gt: dict, records: list[dict], cat_id: int, n_resamples: int =
 
 def recall_at_precision(curve: dict, precision: float = RECALL_AT_PRECISION) -> dict:
     """The most recall a score threshold gives at precision >= ``precision`` (``pr_curve`` dict), and it."""
-    best = None
-    for s, p, r in zip(curve["score"], curve["precision"], curve["recall"]):
-        if p >= precision and (best is None or r > best[1]):
-            best = (s, r)
-    return {"precision": precision, "recall": None if best is None else best[1],
-            "threshold": None if best is None else best[0]}
+    thr = curve_threshold(curve, precision)
+    recall = None if thr is None else max(r for s, r in zip(curve["score"], curve["recall"]) if s == thr)
+    return {"precision": precision, "recall": recall, "threshold": thr}
 
 
 def miss_gallery(ds, records: list[dict], threshold: float, path: Path, k: int = 6, tile: int = 320) -> Path | None:
@@ -62,24 +60,25 @@ def miss_gallery(ds, records: list[dict], threshold: float, path: Path, k: int =
 
     from ..matching import match_image
 
-    names = {cid: n for cid, n in ds.cat_names.items()}
+    fruit = next(c for c, n in ds.cat_names.items() if n == "fruit")
     by_img: dict[int, list] = {}
     for r in records:
         if r["score"] >= threshold:
             by_img.setdefault(r["image_id"], []).append(r)
-    scored = []
+    scored = []  # matched on the annotations (box IoU needs no pixels); only the photos drawn are decoded
     for rec in ds.images:
-        s = ds.sample(rec)
-        gts = [g for g in _gt_items(s) if g["class_name"] == "fruit"]
-        dts = _dt_items(by_img.get(rec["id"], []), names)
+        gts = [{"class_name": "fruit", "bbox": a["bbox"], "segmentation": a["_rle"], "iscrowd": a.get("iscrowd", 0)}
+               for a in ds.anns.get(rec["id"], []) if a["category_id"] == fruit]
+        dts = _dt_items(by_img.get(rec["id"], []), ds.cat_names)
         m = match_image(gts, dts, "bbox")
         missed = [g for g, sc in zip(gts, m.gt_score) if sc is None and not g["iscrowd"]]
-        scored.append((len(missed), rec["id"], s, missed, dts, m))
+        scored.append((len(missed), rec["id"], rec, missed, dts, m))
     scored.sort(key=lambda t: (-t[0], t[1]))
     tiles = []
-    for n_miss, _, s, missed, dts, m in scored[:k]:
+    for n_miss, _, rec, missed, dts, m in scored[:k]:
         if n_miss == 0:
             break
+        s = ds.sample(rec)
         img = cv2.cvtColor(s.frame.rgb, cv2.COLOR_RGB2BGR).copy()
         for d, hit in zip(dts, m.dt_hit):
             x, y, w, h = (int(round(v)) for v in d["bbox"])

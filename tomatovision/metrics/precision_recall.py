@@ -58,11 +58,16 @@ def pr_curve(m: Matches, cls: str | None = None) -> dict:
             "recall": np.asarray(rec)[last].round(6).tolist(), "n_gt": n_gt}
 
 
+def curve_threshold(curve: dict, target: float) -> float | None:
+    """On a ``pr_curve`` dict, the lowest score threshold whose precision is >= ``target`` (recall only grows
+    as the threshold falls, so this is the most recall at that precision); None when no threshold reaches it."""
+    ok = [s for s, p in zip(curve["score"], curve["precision"]) if p >= target]
+    return min(ok) if ok else None
+
+
 def threshold_for_precision(m: Matches, target: float, cls: str | None = None) -> float | None:
     """The lowest score threshold whose precision is >= ``target`` (the most recall at that precision)."""
-    c = pr_curve(m, cls)
-    ok = [s for s, p in zip(c["score"], c["precision"]) if p >= target]
-    return min(ok) if ok else None
+    return curve_threshold(pr_curve(m, cls), target)
 
 
 def plot_pr(curves: dict[str, dict], path: str | Path, title: str = "", marks: dict | None = None) -> Path:

@@ -4,27 +4,24 @@ reports 96 %), score it on the test split, and write its manifest entry (sha256,
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 
 from ..data import load
 from ..data.cards import resolve
 from ..metrics.model_eval import evaluate_model
+from ..metrics.precision_recall import curve_threshold
 from ..models import get, model_class
 from ..models import weights as W
 from ..outputs import write_atomic
-from ..paths import REPO, file_sha256
+from ..paths import REPO, file_sha256, is_plain_name
 from . import PACK_SUFFIX, annotations_sha256
 from .yolo_seg import TRAIN_META
 
 
-NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
-
-
 def threshold_from_curve(curve: dict, target: float, default: float = 0.5) -> float:
     """The lowest score whose precision is >= ``target`` on a ``pr_curve`` dict (``default`` if none)."""
-    ok = [s for s, p in zip(curve["score"], curve["precision"]) if p >= target]
-    return float(min(ok)) if ok else default
+    thr = curve_threshold(curve, target)
+    return default if thr is None else float(thr)
 
 
 def summary(m: dict) -> dict:
@@ -144,18 +141,18 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     was trained on (default: the checkpoint's own record, else ``data``; several joined by commas); ``also``:
     more datasets whose test split is scored at the same threshold (``metrics_also``)."""
     model_class(model)  # validates the name
-    if not isinstance(name, str) or not NAME.fullmatch(name) or ".." in name:
+    if not is_plain_name(name):
         raise W.WeightsError(f"--name {name!r}: a weights name is letters, digits, '.', '_' and '-' (it names "
                              f"the file weights/<name>.pt; no folder, no '..')")
     src = Path(checkpoint)
     if not src.is_file():
         raise W.WeightsError(f"{src}: checkpoint not found")
-    # everything is read and checked before anything in weights/ changes: the datasets and their splits,
-    # then the checkpoint itself (integrity, kind, classes) by loading it from where it is
-    m = get(model, weights=src)  # integrity (zip CRCs), kind, classes
+    # everything is read and checked before anything in weights/ changes: the checkpoint itself (loaded from
+    # where it is: zip CRCs, kind, classes), then the datasets and their splits
+    m = get(model, weights=src)
     paths = [resolve(d) for d in (data, *also)]  # every dataset is there...
     for d, p in zip((data, *also), paths):  # ...with the splits it is scored on
-        ds = load(p)
+        ds = load(p, check_images=False)  # the scoring below reads (and checks) the images
         for sp in (("val", "test") if d == data else ("test",)):
             ds.split(sp)  # DatasetError naming the missing split
     wdir = W.weights_dir()
