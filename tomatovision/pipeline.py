@@ -22,9 +22,9 @@ from .data.cards import resolve
 from .data.provenance import provenance
 from .outputs import atomic_dir
 from .config import RunConfig, validation_message
-from .paths import REPO
+from .paths import resource
 
-DEFAULT_CONFIG = REPO / "eval" / "configs" / "all.toml"
+DEFAULT_CONFIG = resource("eval", "configs", "all.toml")  # the checkout's, or the installed wheel's copy
 STAGE_KEYS = ("models", "real", "estimators", "control")
 
 

@@ -8,16 +8,17 @@ from pathlib import Path
 
 import yaml
 
-from ..paths import REPO, is_plain_name
+from ..paths import cache_root, is_plain_name, resource
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 
-CARDS_DIR = REPO / "datasets"
+CARDS_DIR = resource("datasets")  # the checkout's datasets/, or the installed wheel's copy
 
 
 def cache_dir() -> Path:
-    """Where built datasets live (git-ignored): $TOMATOVISION_CACHE or <repo>/.cache/datasets."""
-    return Path(os.environ.get("TOMATOVISION_CACHE") or REPO / ".cache" / "datasets")
+    """Where built datasets live: $TOMATOVISION_CACHE, else <checkout>/.cache/datasets (git-ignored) or, for an
+    installed wheel, ~/.cache/tomatovision/datasets (tomatovision.paths.cache_root)."""
+    return Path(os.environ.get("TOMATOVISION_CACHE") or cache_root() / "datasets")
 
 
 def card_path(name: str) -> Path:

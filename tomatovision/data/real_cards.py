@@ -1,6 +1,6 @@
 """Cards of real labelled photos (``source:`` instead of ``generator:``), e.g. ``tomato-real-v1``.
 
-A real card names where the photos come from (a folder relative to the repository, the public download), the
+A real card names where the photos come from (a folder relative to the checkout, the public download), the
 committed split file (``<name>.split.json``: per photo its file, sha256, near-duplicate group and split, made
 by ``make_split``) and an in-repository copy of the test split (``test_copy``), so that a fresh clone without
 the source folder still scores every model on the real test photos. ``build_real_card`` imports the source
@@ -12,7 +12,7 @@ import json
 import shutil
 from pathlib import Path
 
-from ..paths import REPO, file_sha256 as _sha256
+from ..paths import checkout, file_sha256 as _sha256
 from .errors import DatasetError
 from .schema import ANNOTATIONS
 
@@ -20,9 +20,9 @@ SPLIT_FORMAT = "tomatovision-split/1"
 
 
 def source_folder(card: dict) -> Path:
-    src = card["source"]
-    p = Path(src["folder"])
-    return p if p.is_absolute() else REPO / p
+    """The card's source folder: relative to the checkout (to the current folder for an installed wheel)."""
+    p = Path(card["source"]["folder"])
+    return p if p.is_absolute() else (checkout() or Path.cwd()) / p
 
 
 def split_file(card: dict) -> Path:

@@ -10,7 +10,7 @@ import json
 import os
 from pathlib import Path
 
-from ..paths import REPO
+from ..paths import checkout, resource
 from ..paths import file_sha256 as sha256  # noqa: F401  (W.sha256: the file digest)
 from .base import ModelError
 
@@ -24,8 +24,25 @@ class WeightsError(ModelError):
 
 
 def weights_dir() -> Path:
-    """$TOMATOVISION_WEIGHTS or <repo>/weights."""
-    return Path(os.environ.get("TOMATOVISION_WEIGHTS", REPO / "weights"))
+    """$TOMATOVISION_WEIGHTS, else the checkout's weights/ or the installed wheel's copy of it."""
+    return Path(os.environ.get("TOMATOVISION_WEIGHTS") or resource("weights"))
+
+
+def restore_hint() -> str:
+    """How to get the shipped checkpoints back: retrain them in a checkout, else reinstall or point elsewhere."""
+    if checkout() is not None:
+        return "run 'make weights' to retrain it"
+    return ("reinstall tomatovision (its wheel ships the checkpoints), or set TOMATOVISION_WEIGHTS to a folder "
+            "with manifest.json and the .pt files (a checkout's weights/)")
+
+
+def writable_dir() -> Path:
+    """Where ``models publish`` may write: $TOMATOVISION_WEIGHTS or the checkout's weights/, never the installed
+    package's copy (WeightsError saying what to do)."""
+    if os.environ.get("TOMATOVISION_WEIGHTS") or checkout() is not None:
+        return weights_dir()
+    raise WeightsError(f"{weights_dir()}: the installed package's weights are read-only; copy the folder "
+                       f"(cp -r {weights_dir()} DIR) and set TOMATOVISION_WEIGHTS=DIR to publish into it")
 
 
 def manifest_path(root: Path | None = None) -> Path:
@@ -143,13 +160,13 @@ def operating_threshold(path: Path | None, entry: dict | None, meta: dict, given
 def verify(path: Path, entry: dict | None) -> None:
     """Refuse a missing file or one whose sha256 differs from its manifest entry."""
     if not Path(path).is_file():
-        raise WeightsError(f"{path}: weights file not found")
+        raise WeightsError(f"{path}: weights file not found" + (f"; {restore_hint()}" if entry else ""))
     if entry is not None:
         got = sha256(path)
         if got != entry["sha256"]:
             raise WeightsError(f"{path}: sha256 {got} differs from the manifest's {entry['sha256']} "
                                f"(entry {entry['name']!r}): the file is corrupt or was replaced; "
-                               f"run 'make weights' to retrain it")
+                               f"{restore_hint()}")
 
 
 def check_classes(path: Path, got, expected) -> None:

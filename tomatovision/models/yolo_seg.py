@@ -19,7 +19,7 @@ import numpy as np
 from ..frame import RGBDFrame
 from ..instances import CLASSES as ALL_CLASSES
 from ..instances import Instance, Instances
-from ..paths import REPO
+from ..paths import cache_root
 from . import weights as W
 from .base import Model, ModelError, as_rgb, map_classes
 
@@ -32,8 +32,8 @@ FONTS = ("Arial.ttf", "Arial.Unicode.ttf")
 
 
 def config_dir() -> Path:
-    """$YOLO_CONFIG_DIR, or the project-local <repo>/.cache/ultralytics."""
-    return Path(os.environ.get("YOLO_CONFIG_DIR") or REPO / ".cache" / "ultralytics")
+    """$YOLO_CONFIG_DIR, or <checkout>/.cache/ultralytics (the user's cache for an installed wheel)."""
+    return Path(os.environ.get("YOLO_CONFIG_DIR") or cache_root() / "ultralytics")
 
 
 def configure_offline() -> Path:

@@ -13,7 +13,7 @@ from ..metrics.precision_recall import curve_threshold
 from ..models import get, model_class
 from ..models import weights as W
 from ..outputs import write_atomic
-from ..paths import REPO, file_sha256, is_plain_name
+from ..paths import cache_root, file_sha256, is_plain_name
 from . import PACK_SUFFIX, annotations_sha256
 from .yolo_seg import TRAIN_META
 
@@ -155,9 +155,9 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
         ds = load(p, check_images=False)  # the scoring below reads (and checks) the images
         for sp in (("val", "test") if d == data else ("test",)):
             ds.split(sp)  # DatasetError naming the missing split
-    wdir = W.weights_dir()
+    wdir = W.writable_dir()
     dst = wdir / f"{name}.pt"
-    eval_dir = Path(eval_dir or REPO / ".cache" / "eval" / name)
+    eval_dir = Path(eval_dir or cache_root() / "eval" / name)
     val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress, workers=workers)
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
