@@ -56,7 +56,7 @@ def main(ctx: click.Context, allow_outside: bool) -> None:
 
 
 def _register() -> None:
-    from . import control, dataset, dataset_build, evaluate, evaluate_models, models, run, synth, train
+    from . import control, dataset, dataset_build, evaluate, evaluate_models, models, predict, run, synth, train
     from . import review
 
     main.add_command(synth.synth)
@@ -69,6 +69,7 @@ def _register() -> None:
         evaluate.evaluate.add_command(cmd)
     main.add_command(evaluate.evaluate)
     main.add_command(models.models)
+    main.add_command(predict.predict)
     main.add_command(train.train)
     main.add_command(run.regress_cmd)
     main.add_command(review.review)
