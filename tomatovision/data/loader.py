@@ -368,6 +368,7 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
         raise DatasetError(ann_path, f"{where}.score", f"must be a finite number, got {a['score']!r}")
     if "attributes" in a and not isinstance(a["attributes"], dict):
         raise DatasetError(ann_path, f"{where}.attributes", f"must be an object, got {a['attributes']!r}")
+    _check_label_fields(ann_path, where, a)
     w, h = rec["width"], rec["height"]
     bbox = a.get("bbox")
     if not (isinstance(bbox, list) and len(bbox) == 4 and all(isinstance(b, (int, float)) for b in bbox)):
@@ -442,6 +443,25 @@ def _check_annotation(ann_path: Path, where: str, a: dict, rec: dict, cat_names:
         if lab.fruit_id != a.get("fruit_id"):
             raise DatasetError(ann_path, f"{where}.fruit_3d.fruit_id",
                                f"{lab.fruit_id!r} differs from the annotation's fruit_id {a.get('fruit_id')!r}")
+
+
+# where a fruit annotation came from (the review page, docs/review.md); absent: the dataset's own label
+LABEL_SOURCES = ("human", "prediction", "prediction-corrected")
+
+
+def _check_label_fields(ann_path: Path, where: str, a: dict) -> None:
+    """``label_source`` (a known string), ``prediction`` and ``estimated_3d`` (objects; the estimators' output,
+    never read as the geometry label ``fruit_3d``) of an annotation accepted from a prediction."""
+    if "label_source" in a and a["label_source"] not in LABEL_SOURCES:
+        raise DatasetError(ann_path, f"{where}.label_source", f"must be one of {list(LABEL_SOURCES)}, "
+                           f"got {a['label_source']!r}")
+    for key in ("prediction", "estimated_3d", "human_label"):
+        if key in a and not isinstance(a[key], dict):
+            raise DatasetError(ann_path, f"{where}.{key}", f"must be an object, got {a[key]!r}")
+    est = a.get("estimated_3d")
+    if est is not None and est.get("label_source", "estimated") != "estimated":
+        raise DatasetError(ann_path, f"{where}.estimated_3d.label_source",
+                           f"must be 'estimated', got {est.get('label_source')!r}")
 
 
 def _is_int(x) -> bool:

@@ -8,7 +8,6 @@ a miss; a prediction left unmatched is a false positive. Classes the file never 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -39,13 +38,12 @@ def gt_instance(a: dict, cat_names: dict[int, str]) -> Instance:
                     a["id"], a.get("attributes", {}))
 
 
-def match_frame(rec: dict, anns: list[dict], cat_names: dict[int, str], predictions, intrinsics,
-                score_threshold: float) -> FrameMatch:
-    """Match the predictions file's instances of one image to its ground truth (module doc)."""
-    stub = SimpleNamespace(frame_id=rec["id"], intrinsics=intrinsics)  # PredictionsFile reads only these
-    preds = [p for p in predictions.predict(stub) if (1.0 if p.score is None else p.score) >= score_threshold]
+def match_frame(anns: list[dict], cat_names: dict[int, str], instances, classes, score_threshold: float) -> FrameMatch:
+    """Match one image's predicted instances (of a file or a model predicting ``classes``) to its ground truth
+    (module doc)."""
+    preds = [p for p in instances if (1.0 if p.score is None else p.score) >= score_threshold]
     out = FrameMatch(preds)
-    scored = set(predictions.classes)
+    scored = set(classes)
     for cls in scored:
         gt = [a for a in anns if cat_names[a["category_id"]] == cls]
         pi = [i for i, p in enumerate(preds) if p.class_name == cls]
@@ -110,9 +108,31 @@ def render_predictions(sample, gt_anns: list[dict], cat_names: dict[int, str], m
     return img
 
 
+def depth_range(sample) -> tuple[float, float] | None:
+    """(near, far) metres of the depth colour map (1st / 99th percentile of the valid depth); None: no depth."""
+    d = sample.frame.depth
+    valid = np.isfinite(d) & (d > 0)
+    if not valid.any():
+        return None
+    lo, hi = np.percentile(d[valid], [1, 99])
+    return float(lo), float(hi)
+
+
 def render_depth(sample) -> np.ndarray:
-    return depth_colour(sample.frame.depth)
+    return depth_colour(sample.frame.depth, depth_range(sample))
+
+
+def colour_bar(width: int = 256, height: int = 12) -> np.ndarray:
+    """The depth colour map from near (left) to far (right), as ``render_depth`` draws it."""
+    ramp = np.tile(np.linspace(1.0, 2.0, width, dtype=np.float32), (height, 1))
+    return depth_colour(ramp, (1.0, 2.0))
+
+
+def depth_mm(sample) -> bytes:
+    """The frame's depth as little-endian uint16 millimetres, row-major (0: no reading), for the cursor readout."""
+    d = np.nan_to_num(sample.frame.depth, nan=0.0, posinf=0.0, neginf=0.0)
+    return np.clip(np.rint(d * 1000.0), 0, 65535).astype("<u2").tobytes()
 
 
 __all__ = ["CLASS_COLOURS", "FALSE_POSITIVE_COLOUR", "FrameMatch", "LAYERS", "MATCHED_COLOUR", "MISSED_COLOUR",
-           "match_frame", "render_depth", "render_gt", "render_predictions"]
+           "colour_bar", "depth_mm", "depth_range", "match_frame", "render_depth", "render_gt", "render_predictions"]

@@ -15,6 +15,9 @@ is fsynced and renamed over ``annotations.json`` (``os.replace``); before the fi
 copied to ``annotations.json.bak``. The store remembers the sha256 of the bytes it read (or last wrote); a write
 when the file on disk has other bytes (another tool, another review server) raises :class:`StaleFile` and
 writes nothing.
+
+Fruits accepted from predictions (:meth:`LabelStore.add_fruit`) are new annotations; rejected predictions are
+recorded under ``info.review.rejected`` (:meth:`LabelStore.reject`); both are undone like a label change.
 """
 from __future__ import annotations
 
@@ -72,12 +75,25 @@ def human_labels(doc: dict) -> dict[int, dict]:
 
 @dataclass
 class Change:
-    """One write, for the undo stack: the annotation and its human_label before it (None: it had none)."""
+    """One write, for the undo stack. kind "label": the annotation's human_label before and after it (None: it
+    had none); "accept": ``after`` is the added annotation; "reject": ``after`` is the rejection record."""
 
     image_id: int
-    ann_id: int
+    ann_id: int | None
     before: dict | None
     after: dict | None
+    kind: str = "label"
+
+
+def rejected_list(doc: dict, path=None) -> list[dict]:
+    """``info.review.rejected`` of a COCO dict (the predictions a person rejected); DatasetError when malformed."""
+    from ..data.errors import DatasetError
+
+    rej = ((doc.get("info") or {}).get("review") or {}).get("rejected", [])
+    if not isinstance(rej, list) or not all(isinstance(r, dict) and isinstance(r.get("image_id"), int)
+                                            and isinstance(r.get("key"), str) for r in rej):
+        raise DatasetError(path, "info.review.rejected", "must be a list of {image_id: int, key: str, ...}")
+    return rej
 
 
 class LabelStore:
@@ -104,6 +120,7 @@ class LabelStore:
             self._indent = 2 if data[:2] in (b"{\n", b"[\n") else None
             self._by_id = {a["id"]: a for a in self.doc.get("annotations", [])
                            if isinstance(a, dict) and isinstance(a.get("id"), int)}
+            rejected_list(self.doc, self.path)
             self.undo_stack.clear()
 
     @property
@@ -131,7 +148,65 @@ class LabelStore:
             raise NotFound(f"image {image_id} has no fruit annotation with id {ann_id}")
         return a
 
+    def accepted_keys(self, image_id: int) -> dict[str, int]:
+        """{prediction key: annotation id} of the fruits of an image accepted from predictions."""
+        return {a["prediction"]["key"]: a["id"] for a in self._by_id.values()
+                if a.get("image_id") == image_id and isinstance(a.get("prediction"), dict)
+                and isinstance(a["prediction"].get("key"), str)}
+
+    def rejected_keys(self, image_id: int) -> set[str]:
+        return {r["key"] for r in rejected_list(self.doc, self.path) if r["image_id"] == image_id}
+
+    def next_id(self) -> int:
+        return max((i for i in self._by_id if isinstance(i, int)), default=0) + 1
+
     # --- writing ------------------------------------------------------------------------------------------
+    def add_fruit(self, ann: dict, version: str | None = None) -> dict:
+        """Append a fruit annotation (accepted from a prediction; its id is assigned here); the annotation."""
+        with self._lock:
+            self._check_fresh(version)
+            ann = {"id": self.next_id(), **ann}
+            anns = self.doc.setdefault("annotations", [])
+
+            def revert():
+                anns.remove(ann)
+                self._by_id.pop(ann["id"], None)
+            anns.append(ann)
+            self._by_id[ann["id"]] = ann
+            self._commit(revert)
+            self.undo_stack.append(Change(ann["image_id"], ann["id"], None, ann, "accept"))
+            return ann
+
+    def reject(self, record: dict, version: str | None = None) -> dict:
+        """Record a rejected prediction (``{image_id, key, ...}``) under ``info.review.rejected``."""
+        with self._lock:
+            self._check_fresh(version)
+            record = {**record, "labeller": self.labeller, "time": now_iso()}
+            rej, made, drop = self._rejected_for_write()
+            rej.append(record)
+            self._commit(lambda: (rej.remove(record), drop()))
+            self.undo_stack.append(Change(record["image_id"], None, {"made": made}, record, "reject"))
+            return record
+
+    def _rejected_for_write(self):
+        """(info.review.rejected, the containers made for it here, a function removing them again)."""
+        made = []
+        if not isinstance(self.doc.get("info"), dict):
+            self.doc["info"] = {}
+            made.append((self.doc, "info"))
+        info = self.doc["info"]
+        if not isinstance(info.get("review"), dict):
+            info["review"] = {}
+            made.append((info, "review"))
+        if "rejected" not in info["review"]:
+            info["review"]["rejected"] = []
+            made.append((info["review"], "rejected"))
+
+        def drop():
+            for d, k in reversed(made):
+                d.pop(k, None)
+        return info["review"]["rejected"], [k for _, k in made], drop
+
     def set_label(self, image_id: int, ann_id: int, values: dict, version: str | None = None,
                   labeller: str | None = None) -> dict:
         """Set some of approach / category / ripeness of one fruit (None clears a field); the new human_label.
@@ -159,9 +234,47 @@ class LabelStore:
                 raise NothingToUndo("nothing to undo in this session")
             self._check_fresh(version)
             ch = self.undo_stack[-1]
-            self._write(self._by_id[ch.ann_id], ch.before)
+            if ch.kind == "accept":
+                self._undo_accept(ch.after)
+            elif ch.kind == "reject":
+                self._undo_reject(ch.after, ch.before["made"])
+            else:
+                self._write(self._by_id[ch.ann_id], ch.before)
             self.undo_stack.pop()
             return ch
+
+    def _undo_accept(self, ann: dict) -> None:
+        anns = self.doc["annotations"]
+        k = next(i for i, a in enumerate(anns) if a is ann)
+        anns.pop(k)
+        self._by_id.pop(ann["id"], None)
+
+        def revert():
+            anns.insert(k, ann)
+            self._by_id[ann["id"]] = ann
+        self._commit(revert)
+
+    def _undo_reject(self, record: dict, made: list[str]) -> None:
+        info = self.doc["info"]
+        rej = info["review"]["rejected"]
+        k = next(i for i, r in enumerate(rej) if r is record)
+        rej.pop(k)
+        saved = {"info": self.doc["info"], "review": info["review"], "rejected": rej}
+        if not rej:  # the containers the rejection made go again (the file comes back byte for byte)
+            for d, key in (((info["review"], "rejected"), (info, "review"), (self.doc, "info"))):
+                if key in made and not (key != "rejected" and d[key]):
+                    d.pop(key)
+
+        def revert():
+            self.doc["info"] = saved["info"]
+            info["review"] = saved["review"]
+            saved["review"]["rejected"] = rej
+            rej.insert(k, record)
+        self._commit(revert)
+
+    def check_fresh(self, version: str | None) -> None:
+        """StaleFile when the client's version is old or the file changed on disk."""
+        self._check_fresh(version)
 
     def _check_fresh(self, version: str | None) -> None:
         if version is not None and version != self.sha256:
@@ -177,6 +290,17 @@ class LabelStore:
             ann.pop(HUMAN_KEY, None)
         else:
             ann[HUMAN_KEY] = label
+
+        def revert():
+            if old is _MISSING:
+                ann.pop(HUMAN_KEY, None)
+            else:
+                ann[HUMAN_KEY] = old
+        self._commit(revert)
+
+    def _commit(self, revert) -> None:
+        """Write the (already changed) document atomically; on failure ``revert()`` puts the memory copy back
+        to the file on disk, which was not replaced."""
         try:
             data = json.dumps(self.doc, separators=(",", ":") if self._indent is None else None,
                               indent=self._indent).encode("utf-8")
@@ -184,10 +308,7 @@ class LabelStore:
                 self._backup()
             write_atomic(self.path, data)
         except BaseException:
-            if old is _MISSING:  # the file was not replaced: the memory copy goes back to it
-                ann.pop(HUMAN_KEY, None)
-            else:
-                ann[HUMAN_KEY] = old
+            revert()
             raise
         self.sha256 = sha256_bytes(data)
         self.mtime_ns = self.path.stat().st_mtime_ns
