@@ -1,5 +1,5 @@
 """--engine ray: a local Ray started by the test (num_cpus=2) gives results identical to a serial run, for the
-frame evaluators, control trials, and ``evaluate all`` on a small card (metrics.json equal apart from timings)."""
+frame evaluators, ``predict``, control trials, and ``evaluate all`` on a small card (metrics.json equal apart from timings)."""
 import json
 import os
 
@@ -47,6 +47,16 @@ def test_ray_frames_equal_serial(local_ray, ds):
         pd.testing.assert_frame_equal(a.per_fruit, b.per_fruit)
         assert [(g["image_id"], g["fruit_id"]) for k in a.gallery for g in a.gallery[k]] == \
                [(g["image_id"], g["fruit_id"]) for k in b.gallery for g in b.gallery[k]]
+
+
+def test_ray_predict_equals_serial(local_ray, ds):
+    """``tomatovision predict --engine ray``: the same fruits, estimates and overlays as a serial run."""
+    from tomatovision.predict import Predictor
+
+    (serial,) = run([Predictor()], ds, split=None, masks="cr-threshold")
+    (on_ray,) = run([Predictor()], ds, split=None, masks="cr-threshold", engine="ray", chunk_size=2)
+    assert on_ray.timing["engine"]["chunks"] == 3 and serial.fruits and serial.fruits == on_ray.fruits
+    assert serial.coco == on_ray.coco and [n for n, _ in serial.overlays] == [n for n, _ in on_ray.overlays]
 
 
 def test_ray_control_trials_equal_serial(local_ray):
