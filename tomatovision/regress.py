@@ -4,7 +4,8 @@ A suite (``eval/suites/*.toml``) is a run config (tomatovision.pipeline: ``data`
 ``models`` / ``estimators`` / ``control`` tables) plus its ``name``, its ``baseline`` and, under ``[metrics]``, the
 metric paths it checks with their direction and allowance; a baseline
 (``eval/baselines/*.json``) gives, per metric path (``stage.key.key``), its ``expected`` value, its
-``direction`` (``higher`` or ``lower`` is better) and the ``allowed`` change in the bad direction.
+``direction`` (``higher`` or ``lower`` is better) and the ``allowed`` change in the bad direction. A shipped
+suite can be named without its path (``ci``: the checkout's eval/suites/ci.toml, or the installed wheel's copy).
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
+from .paths import PACKAGED, is_plain_name, resource
 from .pipeline import STAGE_KEYS, ConfigError, read_document
 
 
@@ -43,8 +45,15 @@ class Check:
         return "ok" if self.ok else "REGRESSED"
 
 
+def suite_path(name: str | Path) -> Path:
+    """``name`` itself, or for a plain name that is no file, the shipped suite ``eval/suites/<name>.toml``."""
+    p = Path(name)
+    shipped = resource("eval", "suites", f"{name}.toml")
+    return shipped if not p.exists() and is_plain_name(str(name)) and shipped.is_file() else p
+
+
 def read_suite(path: str | Path) -> dict:
-    path = Path(path)
+    path = suite_path(path)
     suite = read_document(path, "suite file", SuiteError)
     for key in ("name", "data", "baseline"):
         if key not in suite:
@@ -160,6 +169,9 @@ def run_suite(path: str | Path, update: bool = False, out_dir: str | Path | None
     from .pipeline import config_from, load_config, run_stages
 
     suite = read_suite(path)
+    if update and Path(suite["_baseline_path"]).resolve().is_relative_to(PACKAGED):
+        raise SuiteError(suite["_path"], "baseline", "is the installed package's copy (read-only): copy the suite "
+                                                    "and its baseline elsewhere and update that copy")
     old = None
     if Path(suite["_baseline_path"]).is_file() and not update:
         old = read_baseline(suite["_baseline_path"], suite)  # before any stage runs

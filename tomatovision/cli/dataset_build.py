@@ -153,7 +153,7 @@ def path(card: str) -> None:
     """Print where a card's dataset is (or will be) built."""
     from ..data.cards import built_path
 
-    click.echo(str(built_path(card)))
+    click.echo(str(_user_error(built_path, card)))  # an unknown card: the error, not a traceback
 
 
 __all__ = ["build", "fingerprint_cmd", "path", "verify_cmd"]

@@ -53,13 +53,17 @@ def evaluate_all_cmd(config, workers, engine, address, reports, run_id, progress
 @click.option("--update-baseline", is_flag=True, help="Write the current values as the new baseline.")
 @click.option("--out", default=None, type=click.Path(file_okay=False), help="Keep the stage outputs here.")
 def regress_cmd(suite, update_baseline, out) -> None:
-    """Run an accuracy-regression suite; exit 1 if any metric fell past its allowance."""
+    """Run an accuracy-regression suite (a file, or a shipped suite's name: ci, ci-d435, full); exit 1 if any
+    metric fell past its allowance."""
+    from ..data import DatasetError
     from ..regress import SuiteError, format_checks, run_suite
 
     try:
         checks, _ = run_suite(suite, update=update_baseline, out_dir=out)
     except SuiteError as e:
         raise click.UsageError(str(e)) from None
+    except DatasetError as e:  # the suite's dataset is not built, or is broken
+        raise click.ClickException(str(e)) from None
     click.echo(format_checks(checks))
     bad = [c for c in checks if not c.ok]
     if update_baseline:

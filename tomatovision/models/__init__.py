@@ -26,6 +26,17 @@ _REGISTRY: dict[str, tuple[str, str, tuple[str, ...], bool]] = {
     "unet-seg": ("tomatovision.models.unet_seg", "UNetSeg", ("fruit", "peduncle", "main_stem"), True),
 }
 _COMPOSED = {"two-stage": ("faster-rcnn", "stem-seg")}  # ready when each part is
+_MAKE_TARGET = {"faster-rcnn": "make weights", "stem-seg": "make weights", "unet-seg": "make weights",
+                "yolo-seg": "make weights-yolo"}  # the Makefile target that retrains a model's shipped weights
+
+
+def train_hint(name: str) -> str:
+    """How to get weights for ``name``: its make target where one trains it, else train and publish them."""
+    own = (f"'tomatovision train {name} --data DIR|CARD --out RUN', then 'tomatovision models publish {name} "
+           f"RUN/model.pt --name NAME'")
+    if name in _MAKE_TARGET:
+        return f"run '{_MAKE_TARGET[name]}', or {own}"
+    return f"no make target trains {name}: run {own}"
 
 
 def available() -> list[str]:
@@ -75,14 +86,14 @@ def info(name: str) -> dict:
     if e is None:
         out["weights"] = None
         if out["status"] == "ready":
-            out["status"] = f"no shipped weights: run 'tomatovision train {name} ...' or 'make weights'"
+            out["status"] = f"no shipped weights: {train_hint(name)}"
         return out
     out["weights"] = e["file"]
     path = weights_mod.weights_dir() / e["file"]
     if not path.is_file():
-        out["status"] = f"weights file missing: {path} (run 'make weights')"
+        out["status"] = f"weights file missing: {path} ({weights_mod.restore_hint()})"
     elif weights_mod.sha256(path) != e["sha256"]:
-        out["status"] = f"weights sha256 mismatch: {path} (corrupt or replaced; run 'make weights')"
+        out["status"] = f"weights sha256 mismatch: {path} (corrupt or replaced; {weights_mod.restore_hint()})"
     return out
 
 

@@ -19,15 +19,17 @@ import numpy as np
 from ..frame import RGBDFrame
 from ..instances import CLASSES as ALL_CLASSES
 from ..instances import Instance, Instances
-from ..paths import cache_root
+from ..paths import cache_root, checkout
 from . import weights as W
 from .base import Model, ModelError, as_rgb, map_classes
 
 CLASSES = ("fruit", "peduncle", "main_stem")
 SIZES = ("n", "s", "m", "l", "x")
-INSTALL_HINT = ("yolo-seg needs the optional extra tomatovision[yolo] (ultralytics, AGPL-3.0): run 'make yolo', "
-                "or \".venv/bin/pip install -e '.[yolo]' && .venv/bin/pip install --no-deps ultralytics==8.4.190\" "
-                "(--no-deps keeps opencv-python-headless the only OpenCV)")
+INSTALL_HINT = ("yolo-seg needs the optional extra tomatovision[yolo] (ultralytics, AGPL-3.0): " + (
+    "run 'make yolo', or \".venv/bin/pip install -e '.[yolo]' && .venv/bin/pip install --no-deps ultralytics==8.4.190\" "
+    if checkout() is not None else
+    "\"pip install 'tomatovision[yolo]' && pip install --no-deps ultralytics==8.4.190\" ") +
+    "(--no-deps keeps opencv-python-headless the only OpenCV)")
 FONTS = ("Arial.ttf", "Arial.Unicode.ttf")
 
 
