@@ -67,3 +67,71 @@ def test_the_engine_and_the_matcher_point_down_only():
     for m in ("tomatovision.evaluation", "tomatovision.metrics", "tomatovision.control", "tomatovision.engine"):
         offenders += _offenders(sorted((PKG / "report").rglob("*.py")), m)
     assert not offenders, "imports against the layering:\n" + "\n".join(offenders)
+
+
+def _module_graph() -> dict[str, set[str]]:
+    """Every module of the package (not the packages' ``__init__``) -> the modules it imports (at module level
+    or inside a function), by dotted name."""
+    mods, inits = {}, set()
+    for p in sorted(PKG.rglob("*.py")):
+        parts = list(p.relative_to(PKG.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            inits.add(".".join(parts[:-1]))
+        else:
+            mods[".".join(parts)] = p
+    graph = {}
+    for name, p in mods.items():
+        deps = set()
+        for m in _imports(p.read_text(), name.rpartition(".")[0]):
+            while m and m not in mods and m not in inits:
+                m = m.rpartition(".")[0]
+            if m in mods and m != name:
+                deps.add(m)
+        graph[name] = deps
+    return graph
+
+
+def _cycles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The strongly connected components of more than one module (Tarjan, iterative)."""
+    index, low, on, stack, out, n = {}, {}, set(), [], [], 0
+    for root in graph:
+        if root in index:
+            continue
+        work = [(root, iter(sorted(graph[root])))]
+        index[root] = low[root] = n
+        n += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            w = next(it, None)
+            if w is None:
+                work.pop()
+                if work:
+                    low[work[-1][0]] = min(low[work[-1][0]], low[v])
+                if low[v] == index[v]:
+                    comp = []
+                    while True:
+                        x = stack.pop()
+                        on.discard(x)
+                        comp.append(x)
+                        if x == v:
+                            break
+                    if len(comp) > 1:
+                        out.append(sorted(comp))
+            elif w not in index:
+                index[w] = low[w] = n
+                n += 1
+                stack.append(w)
+                on.add(w)
+                work.append((w, iter(sorted(graph[w]))))
+            elif w in on:
+                low[v] = min(low[v], index[w])
+    return out
+
+
+def test_no_import_circles():
+    """No two modules import each other, directly or round a longer circle, even lazily inside a function."""
+    assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+    circles = _cycles(_module_graph())
+    assert not circles, "import circles:\n" + "\n".join(" <-> ".join(c) for c in circles)

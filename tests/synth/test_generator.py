@@ -13,7 +13,7 @@ from tomatovision.data.fingerprint import verify
 from tomatovision.synth.generator import assign_splits, frame_rng, generate, make_frame
 from tomatovision.synth.noise import DepthNoiseModel
 from tomatovision.synth.render import render
-from tomatovision.synth.scene import sample_scene
+from tomatovision.synth.styles import sample_scene
 
 REFERENCE = Path(__file__).with_name("seed3_frames6.fingerprint.json.gz")  # tomatovision dataset fingerprint
 

@@ -1,4 +1,4 @@
-"""Scenario sets that mirror the papers' experiments, built on generated plants (synth.scene.sample_scene).
+"""Scenario sets that mirror the papers' experiments, built on generated plants (synth.styles.sample_scene).
 
 * ``growth-angle`` (hybrid-visual-servo paper, sec. 4.3, Figs. 15-17): a UR5 with a D435 camera; the target
   is made a cherry tomato (semi-axes b = 10-14 mm, a = 1.2-1.45 b) hanging from its calyx with growth angle
@@ -28,7 +28,8 @@ from ..camera import CameraIntrinsics
 from ..conventions import axis_from_phi_theta
 from ..geometry import quadric_matrix
 from ..synth import meshes
-from ..synth.scene import Fruit, Scene, sample_scene
+from ..synth.scene import Fruit, Scene
+from ..synth.styles import sample_scene
 from .arm import home_camera_pose
 from .pbvs import rot_x, rot_z, transl
 from .projection import outline

@@ -85,7 +85,7 @@ def map_chunks(job, n: int, *, workers: int = 1, address: str | None = None, chu
     EngineInfo."""
     from tqdm import tqdm
 
-    from .execute import EngineInfo, chunks, run_chunk
+    from .job import EngineInfo, chunks, run_chunk
 
     ray = _ray()
     with session("ray", address, workers):

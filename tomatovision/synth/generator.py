@@ -21,7 +21,7 @@ from ..data.schema import ANNOTATIONS
 from .labels import fruit_label
 from .noise import DepthNoiseModel
 from .render import render
-from .scene import sample_scene
+from .styles import sample_scene
 
 MIN_AREA_PX = 12  # instances with fewer visible pixels are not annotated
 

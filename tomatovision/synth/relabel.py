@@ -9,7 +9,7 @@ from __future__ import annotations
 from .. import sweep
 from .generator import frame_rng
 from .labels import approach_label
-from .scene import sample_scene
+from .styles import sample_scene
 
 
 def scene_of(info: dict, image_id: int):

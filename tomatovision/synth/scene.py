@@ -202,16 +202,9 @@ def leaves(sc: Scene, rng, focus, half_w: float, zc: float, r: LeafRecipe) -> No
             sc.parts.append(Part("leaf", v, fc, _jitter(alb, rng, 0.08)))
 
 
-def sample_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7), style: str = "v1") -> Scene:
-    """Sample a greenhouse view in the camera frame: 1-2 trusses on a main stem, leaves, background.
-    ``style="photo"``: :func:`tomatovision.synth.photo.sample_photo_scene` (trusses of 10-20 fruits, serrated
-    leaves, clutter)."""
-    if style == "photo":
-        from .photo import sample_photo_scene
-
-        return sample_photo_scene(rng, z_range)
-    if style != "v1":
-        raise ValueError(f"unknown scene style {style!r}; known: {list(STYLES)}")
+def sample_v1_scene(rng: np.random.Generator, z_range=(0.15, 0.8), n_fruit=(3, 7)) -> Scene:
+    """Sample a greenhouse view in the camera frame: 1-2 trusses on a main stem, leaves, background (the
+    benchmark's "v1" style; every style: :func:`tomatovision.synth.styles.sample_scene`)."""
     sc = Scene()
     sc.light["ripeness_p"] = rng.dirichlet([2, 1, 1.5])
     zc = rng.uniform(z_range[0] + 0.04, z_range[1] - 0.06)

@@ -3,7 +3,7 @@ accelerator (``tomatovision train pack``; the device machine takes at most 64 Mi
 
 A pack is a zip of ``meta.json`` and, per frame, ``NNNNNN.rgb.jpg`` (JPEG, quality ``QUALITY``),
 ``NNNNNN.depth.png`` (8-bit: depth / 1.5 m, the network's own input scale, steps of 5.9 mm) and
-``NNNNNN.label.png`` (the targets of :func:`tomatovision.training.stem_seg.load_frames`). ``load_pack`` gives
+``NNNNNN.label.png`` (the targets of :func:`tomatovision.training.targets.dataset_frames`). ``load_pack`` gives
 back what ``load_frames`` gives, so ``train stem-seg --data FILE.tvpack`` trains on it unchanged.
 """
 from __future__ import annotations
@@ -61,7 +61,7 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
     taking frames evenly spread over each dataset until ``budget_mb`` would be passed; returns its meta."""
     from ..outputs import write_atomic
     from . import annotations_sha256
-    from .stem_seg import load_frames
+    from .targets import dataset_frames
 
     out = Path(out)
     if out.suffix != SUFFIX:
@@ -69,8 +69,8 @@ def pack(data, out, split: str = "train", budget_mb: float = 30.0, fruit_instanc
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists; refusing to overwrite it (--overwrite replaces it)")
     names = [d.strip() for d in str(data).split(",") if d.strip()]
-    sets = [load_frames(n, split, fruit=True, fruit_instances=fruit_instances) for n in names]
-    paths = [ps[0] for _, _, ps in sets]
+    sets = [dataset_frames(n, split, fruit=True, fruit_instances=fruit_instances) for n in names]
+    paths = [p for _, _, p in sets]
     # each dataset's frames in a spread-out order (any prefix covers the whole split), the datasets interleaved by
     # the share taken of each, so that a budget cut keeps every dataset's share and its spread
     order = sorted(((r / len(xs), j, i) for j, (xs, _, _) in enumerate(sets) for r, i in enumerate(spread_order(len(xs)))))

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..data import DatasetError, load
-from ..data.cards import resolve
+from ..data import DatasetError
 from ..models import weights as W
-from ..models.stem_seg import CLASSES, FRUIT, build_net, inputs
+from ..models.stem_seg import CLASSES, build_net
 from . import PACK_SUFFIX, annotations_sha256, append_log, resolve_device
+from .targets import dataset_frames
 
 LAST = "last.pt"
 FINAL = "model.pt"
@@ -31,17 +31,14 @@ INSTANCE_WEIGHTS = (2.0, 1.5)  # fruit edge, fruit core (unet-seg)
 def load_frames(data, split: str = "train", max_frames: int | None = None, fruit: bool = False,
                 fruit_instances: bool = False):
     """(inputs [(4, H, W) float16], labels [(H, W) uint8], dataset paths) of one split of each dataset in
-    ``data`` (a folder or card, or several joined by commas; frame sizes may differ); label k = 1 + index in
-    CLASSES (with ``fruit``, fruit pixels len(CLASSES) + 1; with ``fruit_instances``, fruit edge
-    len(CLASSES) + 1 and fruit core len(CLASSES) + 2, :func:`tomatovision.models.unet_seg.core_mask`), 0
-    elsewhere (visible masks: no overlaps). ``max_frames`` is per dataset."""
-    from ..models.unet_seg import CORE, EDGE, core_mask
+    ``data`` (a folder or card, or a training pack ``.tvpack``, or several joined by commas; frame sizes may
+    differ): :func:`tomatovision.training.targets.dataset_frames` per dataset, :func:`.pack.load_pack` per pack.
+    ``max_frames`` is per dataset."""
+    from .pack import load_pack
 
     xs, ys, paths = [], [], []
     for one in [d.strip() for d in str(data).split(",") if d.strip()]:
         if one.endswith(PACK_SUFFIX):  # a training pack (training/pack.py): the targets are already in it
-            from .pack import load_pack
-
             px, py, meta = load_pack(one)
             if bool(meta["fruit_instances"]) != bool(fruit_instances):
                 raise DatasetError(Path(one), "meta.json:fruit_instances",
@@ -50,26 +47,10 @@ def load_frames(data, split: str = "train", max_frames: int | None = None, fruit
             ys += py[:max_frames] if max_frames else py
             paths.append(Path(one))
             continue
-        path = resolve(one)
+        x, y, path = dataset_frames(one, split, max_frames, fruit, fruit_instances)
+        xs += x
+        ys += y
         paths.append(path)
-        ds = load(path).split(split)
-        if not len(ds):
-            raise DatasetError(path, "images[].split", f"split {split!r} has no image")
-        for k, s in enumerate(ds):
-            if max_frames is not None and k >= max_frames:
-                break
-            y = np.zeros(s.frame.depth.shape, np.uint8)
-            for inst in s.instances:
-                if inst.class_name in CLASSES:
-                    y[inst.mask] = 1 + CLASSES.index(inst.class_name)
-                elif fruit_instances and inst.class_name == FRUIT:
-                    m = inst.mask
-                    y[m] = EDGE
-                    y[core_mask(m)] = CORE
-                elif fruit and inst.class_name == FRUIT:
-                    y[inst.mask] = 1 + len(CLASSES)
-            xs.append(inputs(s.frame.rgb, s.frame.depth).astype(np.float16))
-            ys.append(y)
     return xs, ys, paths
 
 
