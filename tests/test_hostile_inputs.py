@@ -261,7 +261,7 @@ CASES = [
     Case("eval-out-inside-dataset", [*EVAL[:7], "{ds}/report", *EVAL[8:]], 2, ("overlaps the input",)),
     Case("eval-out-is-the-dataset", [*EVAL[:7], "{ds}", *EVAL[8:], "--overwrite"], 2, ("overlaps the input",)),
     Case("eval-unknown-data", ["evaluate", "pose", "--data", "{tmp}/none", "--out", "{out}"], 1,
-         ("is not a dataset folder (no such folder)",)),
+         ("no such folder: ", "is not a dataset folder")),
     Case("show-out-no-extension", ["dataset", "show", "{ds}", "--frame", "0", "--out", "{tmp}/x"], 2, ("--out", ".png")),
     Case("show-frame-out-of-range", ["dataset", "show", "{ds}", "--frame", "5", "--out", "{out}.png"], 2, ("0..1",)),
     Case("build-unknown-card", ["dataset", "build", "no-such-card"], 1, ("no dataset card named",)),

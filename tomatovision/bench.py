@@ -1,6 +1,6 @@
 """``make bench``: throughput of each stage, written as a table and a JSON file (no timing assertions in tests).
 
-Run: ``python -m tomatovision.bench [--out reports/bench] [--frames N]``.
+Run: ``python -m tomatovision.bench [--out DIR] [--only STAGE ...]`` (default --out reports/bench).
 """
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ def raycast_floor(frames: int = 40, seed: int = 1) -> dict:
     from .camera import CameraIntrinsics
     from .synth import meshes
     from .synth.render import _rays
-    from .synth.scene import sample_scene
+    from .synth.styles import sample_scene
 
     rng = np.random.default_rng(seed)
     tris = []
@@ -310,9 +310,11 @@ def format_table(rows: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--out", default="reports/bench")
-    ap.add_argument("--only", nargs="*", choices=sorted(STAGES))
+    ap = argparse.ArgumentParser(prog="python -m tomatovision.bench",
+                                 description="Throughput of each stage (make bench), written as bench.txt and bench.json.")
+    ap.add_argument("--out", default="reports/bench", help="Output folder (default: %(default)s).")
+    ap.add_argument("--only", nargs="*", choices=sorted(STAGES), metavar="STAGE",
+                    help=f"Only these stages ({', '.join(sorted(STAGES))}; default: all).")
     args = ap.parse_args(argv)
     rows = []
     for name, fn in STAGES.items():

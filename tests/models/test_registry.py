@@ -82,7 +82,7 @@ def test_train_cli_then_publish(split_ds, tmp_path, monkeypatch):
     assert info("faster-rcnn")["status"] == "ready" and info("faster-rcnn")["weights"] == "t1.pt"
     r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(tmp_path / "nope"), "--out",
                                  str(tmp_path / "new")])
-    assert r.exit_code != 0 and "is not a dataset folder (no such folder)" in r.output
+    assert r.exit_code != 0 and "no such folder: " in r.output
     before = W.sha256(out / "model.pt")  # an earlier run is kept unless --resume / --overwrite
     r = CliRunner().invoke(grp, ["train", "faster-rcnn", "--data", str(split_ds), "--epochs", "1", "--out", str(out)])
     assert r.exit_code == 2 and "holds an earlier run" in r.output and W.sha256(out / "model.pt") == before

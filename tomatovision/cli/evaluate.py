@@ -34,6 +34,39 @@ def _store(name):
     return cb
 
 
+def match_by_option(f):
+    """--match-by id|file_name for a predictions file (kept on the click context: ``ctx.meta["match_by"]``)."""
+    from ..models.predictions import MATCH_BY
+
+    return click.option("--match-by", default="id", show_default=True, type=click.Choice(MATCH_BY),
+                        expose_value=False, callback=_store("match_by"),
+                        help="How a predictions file names images: the dataset's image ids, or file names "
+                             "(file_name, or image_id as a file name) for tools that keep no ids.")(f)
+
+
+def check_mask_source(masks: str | None, option: str, predictions: bool) -> None:
+    """Usage errors of a model name or predictions file option: an unknown model (naming ``option`` and the
+    known models) and --match-by without a predictions file."""
+    from ..engine.frames import unknown_model
+
+    meta = click.get_current_context().meta
+    if meta.get("match_by", "id") != "id" and not predictions:
+        raise click.UsageError("--match-by matches a predictions file's records to images: give it with a "
+                               "predictions file (FILE.json)")
+    err = None if masks is None or predictions or masks == "gt" else unknown_model(masks, option)
+    if err is not None:
+        raise click.UsageError(str(err))
+
+
+def print_predictions_note(info: dict | None) -> None:
+    """What of a predictions file was not scored (unknown ids / names / categories), said once."""
+    from ..models.predictions import summary_line
+
+    note = summary_line(info or {})
+    if note:
+        click.echo(note)
+
+
 def engine_options(f):
     """--workers / --engine / --address / --threads, kept on the click context (``ctx.meta``)."""
     opts = [
@@ -90,7 +123,7 @@ def _common(f):
     ]
     for o in reversed(opts):
         f = o(f)
-    return engine_options(f)
+    return match_by_option(engine_options(f))
 
 
 def _split_list(value: str, known: tuple[str, ...], name: str) -> tuple[str, ...]:
@@ -117,6 +150,7 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
     if address and engine != "ray":
         raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
     apply_threads(meta.get("threads"))
+    check_mask_source(masks, "--masks", is_predictions_file(masks))
     if weights is not None and (masks == "gt" or is_predictions_file(masks)):
         raise click.UsageError("--weights is for --masks MODEL (a model's checkpoint)")
     if classes is not None and not is_predictions_file(masks) and (weights is None or masks not in (
@@ -133,7 +167,8 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
             try:
                 (res,) = run([evaluator], data, split=None if split == "all" else split, masks=masks, limit=limit,
                              progress=progress, score_threshold=score_threshold, classes=classes,
-                             weights=weights, workers=meta.get("workers", 1), engine=engine, address=address)
+                             weights=weights, workers=meta.get("workers", 1), engine=engine, address=address,
+                             match_by=meta.get("match_by", "id"))
             except MasksUnavailable as e:
                 raise click.UsageError(str(e)) from None
             except DatasetError as e:
@@ -142,6 +177,7 @@ def _run(evaluator, data, split, masks, out, limit, score_threshold, plots, prog
     except OutputError as e:
         raise click.UsageError(str(e)) from None
     click.echo(str(res))
+    print_predictions_note(res.metrics.get("model"))
     t = res.timing
     if t.get("frames"):
         click.echo(f"\ntime per frame: PNG decoding {t['decode_ms_per_frame']:.1f} ms, {res.task} estimators "

@@ -13,7 +13,7 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
 
     from ..data.cards import resolve
     from ..metrics.model_eval import evaluate_model, summary_lines
-    from .evaluate import apply_threads
+    from .evaluate import apply_threads, check_mask_source
     from ..models import get
     from ..outputs import OutputError, atomic_dir
 
@@ -24,6 +24,8 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
                                f"classes; {model} has one class")
     if weights is not None and predictions is not None:
         raise click.UsageError("--weights is for --model; a predictions file has no weights")
+    check_mask_source(model, "--model", predictions is not None)
+    meta = click.get_current_context().meta
     try:
         source = resolve(data)
     except DatasetError as e:
@@ -32,15 +34,16 @@ def _run(task: str, data, split, model, weights, out, threshold, max_images, pro
     try:
         with atomic_dir(out, overwrite, inputs=inputs) as tmp:  # checked first; renamed into place when whole
             try:
-                if predictions is not None:
-                    from ..data import load
-                    from ..engine.frames import predictions_model
+                from ..data import load
+                from ..engine.frames import predictions_model, require_labels
 
-                    whole = load(source, check_images=False)
-                    m = predictions_model(predictions, whole.split(split), classes, threshold, whole.images)
+                whole = load(source, check_images=False)
+                require_labels(whole)  # before a model loads or a file is matched: an unlabelled dataset's error
+                if predictions is not None:
+                    m = predictions_model(predictions, whole.split(split), classes,
+                                          threshold, whole.images, meta.get("match_by", "id"))
                 else:
                     m = get(model, weights=weights, **({"classes": classes} if classes else {}))
-                meta = click.get_current_context().meta
                 if meta.get("address") and meta.get("engine") != "ray":
                     raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
                 apply_threads(meta.get("threads"))
@@ -82,9 +85,9 @@ def _options(f):
         click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole)."),
     ]):
         f = opt(f)
-    from .evaluate import engine_options
+    from .evaluate import engine_options, match_by_option
 
-    return engine_options(f)
+    return match_by_option(engine_options(f))
 
 
 def _merge_aliases(kw: dict) -> dict:

@@ -3,6 +3,7 @@
 only: building a card is tomatovision.synth.cards.build_card (data never imports synth)."""
 from __future__ import annotations
 
+import difflib
 import os
 from pathlib import Path
 
@@ -22,20 +23,58 @@ def cache_dir() -> Path:
 
 
 def card_path(name: str) -> Path:
+    """The card yaml of a card name (or a .yaml path); DatasetError saying what is wrong otherwise: a path
+    (a '/', a '.json' / '.yaml' name, or one that exists) that is not a dataset is said to be so, with a
+    close folder name; a card name that is not one gets the closest card or folder name."""
     p = Path(name)
     if p.suffix in (".yaml", ".yml") and p.is_file():
         return p
-    if "/" in str(name) or "\\" in str(name) or str(name).startswith(".") or p.suffix in (".yaml", ".yml"):
-        # a path, not a card name: say what is wrong with the path
-        what = "is not a dataset folder (no such folder)" if not p.exists() else \
-            "is not a dataset folder (it exists, but holds no annotations.json) nor a card (.yaml)"
-        raise DatasetError(p, "<path>", f"{what}; give a dataset folder with annotations.json or a card name "
-                                        f"(known: {sorted(q.stem for q in CARDS_DIR.glob('*.yaml'))})")
-    p = CARDS_DIR / f"{name}.yaml"
-    if not p.is_file():
-        known = sorted(q.stem for q in CARDS_DIR.glob("*.yaml"))
-        raise DatasetError(p, "<card>", f"no dataset card named {name!r}; known cards: {known}")
-    return p
+    known = sorted(q.stem for q in CARDS_DIR.glob("*.yaml"))
+    s = str(name)
+    if "/" in s or "\\" in s or s.startswith(".") or p.suffix.lower() in (".yaml", ".yml", ".json") or p.exists():
+        problem, hint = _path_problem(p)
+        raise DatasetError(p, "<path>", f"{problem}; give a dataset folder with annotations.json or a card name "
+                                        f"(known: {known}){hint}")
+    card = CARDS_DIR / f"{name}.yaml"
+    if not card.is_file():
+        hint = _close(s, known, "the card ") or _close(s, _folders(Path(".")), "the folder ./")
+        raise DatasetError(card, "<card>", f"no dataset card named {name!r} and no folder {name!r} here; known "
+                                           f"cards: {known}{hint}")
+    return card
+
+
+def _close(name: str, options: list[str], what: str) -> str:
+    """'; did you mean <what><option>?' for the closest of ``options`` (difflib), else ''."""
+    m = difflib.get_close_matches(name, options, n=1, cutoff=0.6)
+    return f"; did you mean {what}{m[0]}?" if m else ""
+
+
+def _folders(parent: Path, limit: int = 2000) -> list[str]:
+    try:
+        return [d.name for _, d in zip(range(limit), parent.iterdir()) if d.is_dir()]
+    except OSError:
+        return []
+
+
+def _path_problem(p: Path) -> tuple[str, str]:
+    """What is wrong with a path given as a dataset: missing (with the first missing folder and a close name),
+    a file (annotations.json itself, another JSON file), or a folder without annotations.json; and a hint."""
+    if not p.exists():
+        missing = p
+        while not missing.parent.exists() and missing.parent != missing:
+            missing = missing.parent
+        where = "" if missing == p else f" ({missing} does not exist)"
+        hint = _close(missing.name, _folders(missing.parent), str(missing.parent) + "/") if missing.name else ""
+        return f"no such folder: {p}{where}: it is not a dataset folder nor a card", hint
+    if p.is_dir():
+        return "is not a dataset folder (it exists, but holds no annotations.json) nor a card (.yaml)", ""
+    if p.name == ANNOTATIONS:
+        return "is a file: it is not a dataset folder", f"; give the folder that holds it: {p.parent}"
+    if p.suffix.lower() == ".json":
+        return ("is a JSON file: it is not a dataset folder (a folder with annotations.json)",
+                f"; a plain COCO file is imported with 'tomatovision dataset import coco --json {p} --images DIR "
+                f"--out DIR'")
+    return "is a file: it is not a dataset folder nor a card (.yaml)", ""
 
 
 def read_card(name: str) -> dict:

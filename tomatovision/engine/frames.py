@@ -86,6 +86,34 @@ class MasksUnavailable(ValueError):
     """``masks`` names a model that cannot be had (no model zoo yet, unknown name, failed load)."""
 
 
+class UnknownModel(MasksUnavailable):
+    """``masks`` (``--masks`` / ``--model``) names no registered model: a usage error."""
+
+
+def unknown_model(name: str, option: str = "--masks") -> UnknownModel | None:
+    """An UnknownModel naming ``option`` and the known models when ``name`` is not registered, else None
+    (also when the zoo cannot be imported: :func:`load_model` says why)."""
+    try:
+        from ..models import available
+    except ImportError:
+        return None
+    if name in available():
+        return None
+    return UnknownModel(f"{option}: unknown model {name!r}; known models: {', '.join(available())} "
+                        f"(tomatovision models list)")
+
+
+def require_labels(ds: Dataset) -> None:
+    """Refuse a dataset without a single annotation (an imported recording): there is nothing to score
+    against; say how to get predictions or labels for it."""
+    if not ds.doc.get("annotations"):
+        root = ds.root
+        raise DatasetError(ds.annotations_path, "annotations", f"the dataset has no labels (no annotation in its "
+                           f"{len(ds.doc.get('images') or [])} images, e.g. an imported recording): nothing to "
+                           f"score against. Run 'tomatovision predict {root} --model M --out DIR' to see a model's "
+                           f"output on it, or label its frames in 'tomatovision review {root}'")
+
+
 def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
     """A Dataset (or a folder / card name, resolved and loaded) cut to ``split``; and its context for reports."""
     if isinstance(data, Dataset):
@@ -120,6 +148,9 @@ def load_model(name: str, weights=None, classes=None):
     get = getattr(models, "get", None)
     if get is None:
         raise MasksUnavailable(f"--masks {name!r}: tomatovision.models has no get(name) yet; use --masks gt")
+    err = unknown_model(name)
+    if err is not None:
+        raise err
     try:
         return get(name, weights=weights, **({"classes": classes} if classes else {}))
     except Exception as e:  # unknown name, missing weights, optional dependency: all user-facing
@@ -127,14 +158,15 @@ def load_model(name: str, weights=None, classes=None):
 
 
 def predictions_model(path, ds: Dataset, classes=None, score_threshold: float | None = None,
-                      all_images: list[dict] | None = None):
+                      all_images: list[dict] | None = None, match_by: str = "id"):
     """A COCO results file (``--masks FILE.json``) as a model over the split ``ds``, checked against it
-    (``PredictionsFile.check_against``; ``all_images``: the whole dataset's image records)."""
+    (``PredictionsFile.check_against``; ``all_images``: the whole dataset's image records; ``match_by``: "id"
+    or "file_name", how its records name images)."""
     from ..models.predictions import PredictionsFile, parse_classes
 
     if isinstance(classes, str):
         classes = parse_classes(classes)
-    m = PredictionsFile(path, ds.cat_names, classes, score_threshold)
+    m = PredictionsFile(path, ds.cat_names, classes, score_threshold, match_by=match_by)
     m.check_against(ds, all_images)
     return m
 
@@ -146,7 +178,7 @@ def is_predictions_file(masks) -> bool:
 def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
         progress: bool = False, score_threshold: float | None = None, workers: int = 1,
         classes=None, weights=None, engine: str = "local", address: str | None = None,
-        chunk_size: int | None = None) -> list[Result]:
+        chunk_size: int | None = None, match_by: str = "id") -> list[Result]:
     """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
 
     masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, a COCO results file
@@ -156,14 +188,18 @@ def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", ma
     ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
     workers: processes; the frames are split in order and the evaluators merged, so results equal a serial run.
     engine: "local" (processes) or "ray" (tasks on the cluster at ``address``; None: a local Ray), same results.
-    Each evaluator's ``bind(ds, model, score_threshold)`` checks first that it can score the dataset.
+    match_by: how a predictions file names images ("id" or "file_name", :mod:`tomatovision.models.predictions`).
+    An evaluator with ``needs_labels`` refuses a dataset without annotations (:func:`require_labels`); each
+    evaluator's ``bind(ds, model, score_threshold)`` checks first that it can score the dataset.
     """
     evaluators = list(evaluators)
     ds, ctx = open_dataset(data, split)
+    if any(getattr(e, "needs_labels", False) for e in evaluators):
+        require_labels(ds)
     model, source = None, "gt"
     if not (isinstance(masks, str) and masks == "gt"):
         if is_predictions_file(masks):
-            model = predictions_model(masks, ds, classes, score_threshold)
+            model = predictions_model(masks, ds, classes, score_threshold, ds.doc.get("images"), match_by)
             source = f"predictions:{Path(masks).name}"
         else:
             model = load_model(masks, weights, classes) if isinstance(masks, str) else masks

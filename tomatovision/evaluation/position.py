@@ -177,6 +177,10 @@ class PositionEvaluator(Evaluator):
 
     def result(self) -> PositionEvaluation:
         df = pd.DataFrame(self.rows)
+        for k in self.combos:  # a method that answered no fruit (none matched) still has its columns
+            for col in ("err_mm", "los_err_mm"):
+                if len(df) and f"{k}.{col}" not in df:
+                    df[f"{k}.{col}"] = np.nan
         kw = dict(n_resamples=self.n_resamples, seed=self.seed)
         p = self.protocol
         methods = {k: _combo_metrics(df, k, p, kw) for k in self.combos}

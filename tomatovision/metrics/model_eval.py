@@ -73,6 +73,7 @@ class CocoEvaluator(Evaluator):
     (default: every model class that is a dataset category)."""
 
     local_only = ("_gt",)  # the dataset's COCO dict: needed by result() only, never shipped to a worker
+    needs_labels = True  # a dataset without annotations is refused first (engine.frames.require_labels)
 
     def __init__(self, task: str = "segmentation", threshold: float | None = None,
                  only: tuple[str, ...] | None = None):
@@ -253,14 +254,11 @@ def summary_lines(m: dict) -> list[str]:
     """The text summary of a model's metrics: AP per IoU type and class, per ripeness, the operating point
     with recall by ripeness and visibility, latency with what it depends on."""
     lines = []
-    info = m.get("model") or {}
-    if "records" in info:  # a predictions file: what of it was not scored, said once
-        unknown = info.get("unknown_image_ids") or []
-        lines.append(f"predictions file: {info['records']} records; images of other splits (not scored): "
-                     f"{info.get('images_not_in_split') or 0}; ids the dataset does not have: {len(unknown)}"
-                     + (f" (e.g. {unknown[:5]})" if unknown else "")
-                     + (f"; left out by category: {info['skipped_by_category']}" if info.get("skipped_by_category")
-                        else ""))
+    from ..models.predictions import summary_line
+
+    note = summary_line(m.get("model") or {})  # a predictions file: what of it was not scored, said once
+    if note:
+        lines.append(note)
     for t in ("bbox", "segm"):
         if m[t].get("not_scored"):
             lines.append(f"{t}: not scored: {m[t]['not_scored']}")

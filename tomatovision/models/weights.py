@@ -152,7 +152,7 @@ def operating_threshold(path: Path | None, entry: dict | None, meta: dict, given
         import warnings
 
         warnings.warn(f"{path} (sha256 {sha256(path)[:12]}) matches no manifest entry and records no operating "
-                      f"threshold: using the default score threshold 0.5 (pass --threshold / score_threshold)",
+                      f"threshold: using the default score threshold 0.5 (pass --score-threshold / score_threshold)",
                       stacklevel=3)
     return 0.5, "default"
 
