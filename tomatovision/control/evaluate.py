@@ -35,6 +35,7 @@ PAPER = {
                  "b2va": {"center": [12, 12], "lateral": [12, 12]}},
     },
 }
+PAPER_CONTROLLER = "hvsc-fuzzy"  # the one harvesting controller the first paper reports figures for
 NOISE_SCALES = (0.5, 1.0, 2.0, 4.0, 8.0, 16.0, 32.0)
 HANDEYE_DEG = (0.0, 0.5, 1.0, 2.0, 3.0)
 SWEEPS = ("noise", "distance", "handeye")
@@ -275,12 +276,16 @@ def _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, no
 
 
 def paper_beside(controller: str, set_name: str, m: dict) -> dict:
-    """The paper's figures for this controller and set next to ours."""
+    """The paper's figures for this controller and set next to ours; only the controller the paper reports
+    (fuzzy HVSC on the growth-angle set) gets them, the others the source and why there is none."""
     if set_name == "growth-angle":
         p = PAPER["growth-angle"]
+        if controller != PAPER_CONTROLLER:
+            return {"source": p["source"], "controller": PAPER_CONTROLLER,
+                    "note": f"the paper reports figures for fuzzy HVSC ({PAPER_CONTROLLER}) only, none for {controller}"}
         side = {v: {"paper": p["success_rate"].get(v), "ours": m["by_variant"][v]["success_rate"]}
                 for v in m["by_variant"]}
-        return {"source": p["source"], "compares": "fuzzy HVSC (the paper's controller)",
+        return {"source": p["source"], "compares": "fuzzy HVSC (the paper's controller)", "controller": controller,
                 "by_growth_angle": side, "overall": {"paper": p["overall_success_rate"], "ours": m["success_rate"]},
                 "mean_time_s": {"paper": p["mean_time_s"], "ours": m["mean_time_s"]}, "note": p["note"]}
     p = PAPER["grasp"]

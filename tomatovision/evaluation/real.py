@@ -54,8 +54,10 @@ def recall_at_precision(curve: dict, precision: float = RECALL_AT_PRECISION) -> 
     return {"precision": precision, "recall": recall, "threshold": thr}
 
 
-def miss_gallery(ds, records: list[dict], threshold: float, path: Path, k: int = 6, tile: int = 320) -> Path | None:
-    """A grid of the ``k`` photos with the most missed fruit at ``threshold`` (box IoU 0.5), boxes drawn."""
+def miss_gallery(ds, records: list[dict], threshold: float, path: Path, k: int = 6, tile: int = 320,
+                 drawn: list | None = None) -> Path | None:
+    """A grid of the ``k`` photos with the most missed fruit at ``threshold`` (box IoU 0.5), boxes drawn; the
+    image ids of its tiles, in order, are appended to ``drawn``."""
     import cv2
 
     from ..matching import match_image
@@ -93,6 +95,8 @@ def miss_gallery(ds, records: list[dict], threshold: float, path: Path, k: int =
         cv2.putText(canvas, f"{s.file_name}: {n_miss} missed", (4, tile - 8), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
                     (0, 0, 0), 1, cv2.LINE_AA)
         tiles.append(canvas)
+        if drawn is not None:
+            drawn.append(rec["id"])
     if not tiles:
         return None
     cols = min(3, len(tiles))
@@ -114,7 +118,9 @@ def add_real_metrics(r: CocoResult, ds, out: Path | None, resamples: int = 200, 
             "box_ap50": ap50_interval(gt, r.predictions, cat, resamples, seed),
             "recall_at_precision": recall_at_precision(curve)}
     if out is not None and gallery:
-        g = miss_gallery(ds, r.predictions, r.operating_point["threshold"], Path(out) / GALLERY_PNG, gallery)
+        drawn: list = []
+        g = miss_gallery(ds, r.predictions, r.operating_point["threshold"], Path(out) / GALLERY_PNG, gallery, drawn=drawn)
         real["gallery"] = None if g is None else g.name
+        real["gallery_frames"] = drawn  # the image ids of its tiles (the report links each into the review page)
     r.metrics["real"] = real
     return r

@@ -4,9 +4,13 @@ from __future__ import annotations
 import base64
 import html
 import json
+import re
 from pathlib import Path
 
 from .section import Section
+from .summary import RULE, Summary, counts_text
+
+REVIEW_URL = "http://127.0.0.1:8765/#frame="  # tomatovision review's page (its default port) opens that frame
 
 CSS = """
 body{font:14px/1.45 system-ui,-apple-system,Segoe UI,Roboto,sans-serif;margin:0;color:#1d2327;background:#f6f7f7}
@@ -21,7 +25,32 @@ th{background:#f0f2f1}td.num{font-variant-numeric:tabular-nums;text-align:right}
 .imgs img{max-width:100%;border:1px solid #e6e6e6}figcaption{font-size:12px;color:#555}
 pre{background:#f6f7f7;padding:8px;overflow:auto;font-size:12px}nav a{margin-right:12px;color:#1f3d2b}
 .warn{background:#fdecea;border:1px solid #c62828;color:#8e1c1c;border-radius:6px;padding:8px 12px;margin:12px 0}
+.undecided{color:#a15c00;font-weight:600}.summary{border:2px solid #1f3d2b}.summary ul{margin:4px 0}
+.summary td{max-width:520px}.summary td.num,.summary td.t{white-space:nowrap}.note{background:#fff8e1;border-left:4px solid #a15c00;padding:6px 10px}
+code{background:#f0f2f1;padding:0 3px;border-radius:3px;font-size:12px}.rule{font-size:12px;color:#555}
+.imgs img{cursor:zoom-in}.frames a{margin-right:6px;white-space:nowrap}
+#lightbox{display:none;position:fixed;inset:0;background:rgba(0,0,0,.85);z-index:10;overflow:auto;cursor:zoom-out}
+#lightbox.open{display:flex;align-items:center;justify-content:center}#lightbox.full{display:block}
+#lightbox img{max-width:96vw;max-height:94vh;background:#fff;cursor:zoom-in}
+#lightbox.full img{max-width:none;max-height:none;cursor:zoom-out}
 """
+# A gallery image opens enlarged (fit to the window) on click; a click on it shows it at full size, a click
+# beside it or Escape closes it. Plain JS, nothing fetched.
+LIGHTBOX = """<div id=lightbox role=dialog aria-label="enlarged image"><img alt=""></div><script>
+(function(){var lb=document.getElementById('lightbox'),big=lb.querySelector('img');
+function close(){lb.className='';big.removeAttribute('src');}
+document.querySelectorAll('.imgs img').forEach(function(im){im.addEventListener('click',function(){
+big.src=im.src;big.alt=im.alt;lb.className='open';});});
+big.addEventListener('click',function(e){e.stopPropagation();lb.classList.toggle('full');});
+lb.addEventListener('click',close);
+document.addEventListener('keydown',function(e){if(e.key==='Escape'&&lb.className)close();});})();
+</script>"""
+
+
+def _code(text: str) -> str:
+    """``text`` escaped, with `backquoted` commands as <code>."""
+    return re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text))
+
 
 
 def provenance_lines(run: dict) -> tuple[list[str], list[str]]:
@@ -45,10 +74,35 @@ def provenance_lines(run: dict) -> tuple[list[str], list[str]]:
     return facts, warns
 
 
-def _img(path: Path) -> str:
+def _frame_links(frames: list, review: str) -> str:
+    """The review page's link per gallery tile, and which command serves that page."""
+    links = " ".join(f'<a href="{REVIEW_URL}{html.escape(str(i), quote=True)}">{k}: frame {html.escape(str(i))}</a>'
+                     for k, i in enumerate(frames, 1))
+    return (f'<br><span class=frames>Tiles in the review page (serve it first: '
+            f'<code>tomatovision review {html.escape(review or "DATA")}</code>): {links}</span>')
+
+
+def _img(path: Path, frames: list | None = None, review: str = "") -> str:
     data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
-    return (f'<figure><img alt="{html.escape(Path(path).stem)}" src="data:image/png;base64,{data}">'
-            f"<figcaption>{html.escape(Path(path).stem)}</figcaption></figure>")
+    links = _frame_links(frames, review) if frames else ""
+    return (f'<figure><img alt="{html.escape(Path(path).stem)}" title="click to enlarge" '
+            f'src="data:image/png;base64,{data}"><figcaption>{html.escape(Path(path).stem)}{links}</figcaption>'
+            f"</figure>")
+
+
+def render_summary(sm: Summary) -> str:
+    """The summary box: data, what was measured, verdict counts and the rule, each verdict with its next step."""
+    rows = "".join(f"<tr><td class={it['status']}>{html.escape(it['verdict'])}</td><td>{html.escape(it['stage'])}</td>"
+                   f"<td>{html.escape(it['metric'])}</td><td class=num>{html.escape(it['ours'])}</td>"
+                   f"<td class=num>{'' if it['n'] is None else it['n']}</td><td class=t>{html.escape(it['target'])}</td>"
+                   f"<td>{_code(it['next'])}</td></tr>" for it in sm.items)
+    table = ("<table><tr><th>verdict</th><th>stage</th><th>metric</th><th>ours [95 % CI]</th><th>n</th>"
+             f"<th>target</th><th>next step</th></tr>{rows}</table>") if rows else "<p>No figure has a target.</p>"
+    measured = "".join(f"<li>{html.escape(m)}</li>" for m in sm.measured)
+    notes = "".join(f"<p class=note>{_code(n)}</p>" for n in sm.notes)
+    return (f'<section id=summary class=summary><h2>Summary</h2><p><b>Data:</b> {html.escape(sm.data)}</p>'
+            f"<p><b>Measured:</b></p><ul>{measured}</ul><p><b>Verdicts:</b> {html.escape(counts_text(sm))}"
+            f"<br><span class=rule>{html.escape(RULE)}</span></p>{table}{notes}</section>")
 
 
 def _rows(sec: Section) -> str:
@@ -57,7 +111,8 @@ def _rows(sec: Section) -> str:
     out = ["<table><tr><th>metric</th><th>ours [95 % CI]</th><th>n</th><th>paper</th><th>target</th>"
            "<th>verdict</th></tr>"]
     for r in sec.rows:
-        cls = "" if r.met is None else ("met" if r.met else "missed")
+        v = r.judged
+        cls = "" if v is None else v.status
         out.append(f"<tr><td>{html.escape(r.metric)}</td><td class=num>{html.escape(r.ours_text())}</td>"
                    f"<td class=num>{'' if r.n is None else r.n}</td><td>{html.escape(r.paper)}</td>"
                    f"<td>{html.escape(r.target)}</td><td class={cls}>{r.verdict()}</td></tr>")
@@ -65,8 +120,8 @@ def _rows(sec: Section) -> str:
     return "".join(out)
 
 
-def render_html(title: str, run: dict, sections: list[Section]) -> str:
-    """The whole page: run facts, one section per stage (headline rows, tables, text, plots)."""
+def render_html(title: str, run: dict, sections: list[Section], summary: Summary | None = None) -> str:
+    """The whole page: run facts, the summary box, one section per stage (headline rows, tables, text, plots)."""
     nav = " ".join(f'<a href="#{s.key}">{html.escape(s.title)}</a>' for s in sections)
     body = []
     for s in sections:
@@ -79,7 +134,8 @@ def render_html(title: str, run: dict, sections: list[Section]) -> str:
         if s.text:
             part.append(f"<pre>{html.escape(s.text)}</pre>")
         if s.images:
-            part.append('<div class="imgs">' + "".join(_img(p) for p in s.images if Path(p).is_file()) + "</div>")
+            part.append('<div class="imgs">' + "".join(_img(p, s.frames.get(p), s.review) for p in s.images
+                                                       if Path(p).is_file()) + "</div>")
         part.append("</section>")
         body.append("".join(part))
     ds = run.get("dataset", {})
@@ -93,5 +149,6 @@ def render_html(title: str, run: dict, sections: list[Section]) -> str:
     config = html.escape(json.dumps(run.get("config", {}), indent=1, default=str))
     return (f"<!doctype html><html lang=en><head><meta charset=utf-8><title>{html.escape(title)}</title>"
             f"<style>{CSS}</style></head><body><header><h1>{html.escape(title)}</h1>"
-            f"<p>{line}</p></header><main>{banner}<nav>{nav}</nav>"
-            + "".join(body) + f"<section><h2>Run config</h2><pre>{config}</pre></section></main></body></html>")
+            f"<p>{line}</p></header><main>{banner}{'' if summary is None else render_summary(summary)}"
+            f"<nav>{nav}</nav>" + "".join(body) + f"<section><h2>Run config</h2><pre>{config}</pre></section></main>"
+            f"{LIGHTBOX}</body></html>")
