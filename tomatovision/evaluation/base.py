@@ -134,6 +134,7 @@ class Evaluator(engine.Evaluator):
     counters = ("n_frames", "n_predictions", "n_unmatched_predictions")
     needs_depth = False  # pose / position: every image must have a depth file
     needs_3d = True  # the fruits carry 3-D labels (annotations[].fruit_3d)
+    needs_labels = True  # a dataset without annotations is refused first (engine.frames.require_labels)
 
     def bind(self, ds, model=None, score_threshold: float | None = None) -> None:
         """Called by the runner before the first frame: check that ``ds`` can be scored (``model``: the mask
