@@ -99,14 +99,15 @@ def _tv(installed, *args, ok: bool = True, extra_env: dict | None = None):
 def test_the_wheel_copy_is_imported(installed):
     python, _, env, work, _ = installed
     code = ("import tomatovision, tomatovision.paths as p; "
-            "print(tomatovision.__file__); print(p.checkout()); print(p.resource('datasets')); print(p.cache_root())")
+            "print(tomatovision.__file__); print(p.checkout()); print(p.resource('datasets')); print(p.cache_root()); "
+            "from importlib.metadata import version; print(version('tomatovision'))")
     r = subprocess.run([str(python), "-c", code], capture_output=True, text=True, cwd=work, env=env)
     assert r.returncode == 0, r.stderr
-    file, checkout, datasets, cache = r.stdout.split("\n")[:4]
+    file, checkout, datasets, cache, version = r.stdout.split("\n")[:5]
     _say(f"tomatovision.__file__ = {file}", f"cards: {datasets}", f"cache: {cache}")
     venv = python.parent.parent
     assert Path(file).is_relative_to(venv), file
-    assert checkout == "None"
+    assert checkout == "None" and version == tomatovision.__version__  # pyproject's version is __version__
     assert Path(datasets) == Path(file).parent / "_data" / "datasets"
     assert Path(cache) == Path(env["HOME"]) / ".cache" / "tomatovision"
 
