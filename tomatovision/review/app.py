@@ -247,8 +247,6 @@ class Review:
 
 def _source(ds, predictions, classes, score_threshold, model, weights, match_by):
     """The PredictionSource of ``--predictions FILE`` or ``--model NAME`` (ValueError / DatasetError on bad input)."""
-    import inspect
-
     from ..models.predictions import PredictionsFile, parse_classes
 
     if predictions is not None and model is not None:
@@ -259,12 +257,7 @@ def _source(ds, predictions, classes, score_threshold, model, weights, match_by)
         raise ValueError("--match-by says how a predictions file names images: use it with --predictions")
     if predictions is not None:
         cmap = parse_classes(classes) if isinstance(classes, str) else classes
-        kw = {}
-        if match_by is not None:
-            if "match_by" not in inspect.signature(PredictionsFile).parameters:
-                raise ValueError("--match-by needs a tomatovision whose predictions files take match_by")
-            kw["match_by"] = match_by
-        pf = PredictionsFile(predictions, ds.cat_names, cmap, score_threshold, **kw)
+        pf = PredictionsFile(predictions, ds.cat_names, cmap, score_threshold, match_by=match_by or "id")
         pf.check_against(ds)
         return cd.PredictionSource(predictions_file=pf)
     if model is not None:
