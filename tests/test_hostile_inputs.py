@@ -585,6 +585,91 @@ CASES += [
 ]
 
 
+# ---- issue 23: foreign predictions matched by file name, unlabelled datasets, unknown models, path typos --------
+POS = ["evaluate", "position", "--data", "{ds}", "--split", "all", "--masks", "{tmp}/p.json", "--out", "{out}",
+       "--no-plots", "--no-progress", "--resamples", "100"]
+NO_LABELS = ("annotations.json", "annotations", "no labels", "tomatovision predict", "tomatovision review")
+
+
+def _f(name, **kw):
+    """A prediction naming its image by file name."""
+    return {k: v for k, v in _p(**kw).items() if k != "image_id"} | {"file_name": name}
+
+
+def _same_base_name(ds, tmp):
+    """Image 2 becomes sub/000001.png: two images of base name 000001.png."""
+    (ds / "sub").mkdir()
+    shutil.copy(ds / "rgb" / "000002.png", ds / "sub" / "000001.png")
+    doc = json.loads((ds / ANN).read_text())
+    doc["images"][1]["file_name"] = "sub/000001.png"
+    (ds / ANN).write_text(json.dumps(doc))
+    _preds([_f("000001.png")])(ds, tmp)
+
+
+def _unlabelled(d):
+    d["annotations"] = []
+
+
+CASES += [
+    Case("pred-match-by-file-name", [*PRED, "--match-by", "file_name"], 0,
+         ("file names the dataset does not have: 1", "['elsewhere.png']"),
+         files=_preds([_f("rgb/000001.png"), _f("/other/machine/rgb/000002.png"), _f("elsewhere.png")])),
+    Case("pred-match-by-file-name-image-id-string", [*PRED, "--match-by", "file_name"], 0,
+         ("file names the dataset does not have: 0",),
+         files=_preds([_p(image_id="000001.png")])),
+    Case("pred-match-by-file-name-missing", [*PRED, "--match-by", "file_name"], 1, ("p.json", "[0].file_name"),
+         files=_preds([_p()])),
+    Case("pred-match-by-file-name-nothing", [*PRED, "--match-by", "file_name"], 1,
+         ("p.json", "file_name", "['a.jpg', 'b.jpg']", "rgb/000001.png"), files=_preds([_f("a.jpg"), _f("b.jpg")])),
+    Case("pred-match-by-file-name-ambiguous", [*PRED, "--match-by", "file_name"], 1,
+         ("p.json", "[0].file_name", "matches several images", "sub/000001.png"), files=_same_base_name),
+    Case("pred-match-by-bad-choice", [*PRED, "--match-by", "name"], 2, ("--match-by",), files=_preds([_p()])),
+    Case("pred-match-by-without-a-file", [*EVAL, "--match-by", "file_name"], 2, ("--match-by", "predictions file")),
+    Case("pred-image-id-file-names", PRED, 1, ("[0].image_id", "--match-by file_name"),
+         files=_preds([_p(image_id="rgb/000001.png")])),
+    Case("pred-ids-of-another-dataset", PRED, 1, ("p.json", "image_id", "[1001, 1002]", "another dataset",
+                                                  "--match-by file_name"),
+         files=_preds([_p(image_id=1001, file_name="rgb/000001.png"), _p(image_id=1002)])),
+    Case("pred-ids-of-other-splits", [*PRED[:5], "val", *PRED[6:]], 1, ("other splits", "['train']", "--split"),
+         files=_preds([_p(image_id=1)])),
+    Case("pred-unknown-category-counted", [*PRED, "--classes", "1=fruit,4=-"], 0,
+         ("left out by category: 4 (1 record), 77 (2 records, unknown)",
+                                                    "unknown categories: 1", "--classes"),
+         files=_preds([_p(), _p(category_id=4), _p(category_id=77), _p(category_id=77)])),
+    Case("pred-masks-match-by-file-name", [*POS, "--match-by", "file_name"], 0,
+         ("predictions file: 1 records", "file names the dataset does not have: 0"),
+         files=_preds([_f("000001.png", bbox=(0, 0, 5, 5))])),
+    Case("pred-position-nothing-matched", POS, 0, ("predictions file: 1 records", "1 unmatched"),
+         files=_preds([_p(bbox=(0, 0, 5, 5))])),
+    Case("pred-approach-unknown-ids-printed", [*EVAL, "--masks", "{tmp}/p.json"], 0,
+         ("ids the dataset does not have: 1 (e.g. [99])",), files=_preds([_p(), _p(image_id=99)])),
+    # ---- a dataset without labels: every evaluate command refuses it, naming the file and the way on
+    Case("unlabelled-approach", EVAL, 1, NO_LABELS, edit=_unlabelled),
+    Case("unlabelled-position-model", [*POS[:7], "cr-threshold", *POS[8:]], 1, NO_LABELS, edit=_unlabelled),
+    Case("unlabelled-pose-file", [*POS[:1], "pose", *POS[2:]], 1, NO_LABELS, edit=_unlabelled,
+         files=_preds([_p()])),
+    Case("unlabelled-segmentation-model", ["evaluate", "segmentation", *PRED[2:5], "all", "--model", "cr-threshold",
+                                           *PRED[8:]], 1, NO_LABELS, edit=_unlabelled),
+    Case("unlabelled-detection-file", PRED, 1, NO_LABELS, edit=_unlabelled, files=_preds([_p()])),
+    # ---- an unknown model is a usage error by either option, naming it and the known models
+    Case("model-unknown", ["evaluate", "detection", *PRED[2:6], "--model", "detr", *PRED[8:]], 2,
+         ("--model", "unknown model 'detr'", "cr-threshold, faster-rcnn")),
+    Case("masks-unknown-model-lists-known", [*EVAL, "--masks", "detr"], 2,
+         ("--masks", "unknown model 'detr'", "cr-threshold, faster-rcnn")),
+    # ---- --allow-outside after the subcommand; path typos are not unknown cards
+    Case("file-name-link-out-allowed-after", [*INFO, "--allow-outside"], 0, ("images: 2",),
+         files=lambda ds, tmp: _link_out(ds, tmp)),
+    Case("eval-allow-outside-after", [*EVAL, "--allow-outside"], 0, ("approach",),
+         files=lambda ds, tmp: _link_out(ds, tmp)),
+    Case("data-path-typo", ["dataset", "info", "{tmp}/dss"], 1, ("no such folder: ", "did you mean", "/ds?")),
+    Case("data-annotations-file", ["dataset", "info", "{ds}/annotations.json"], 1,
+         ("is a file", "give the folder that holds it")),
+    Case("data-json-file", ["dataset", "info", "{tmp}/p.json"], 1, ("is a JSON file", "dataset import coco"),
+         files=_preds([_p()])),
+    Case("data-card-typo", ["dataset", "info", "tomato-synht-v1"], 1,
+         ("no dataset card named 'tomato-synht-v1'", "did you mean the card tomato-synth-v1")),
+]
+
 def tree(root: Path, skip: Path | None = None) -> dict[str, str]:
     """relative path -> sha256 of the content (or the link target) of everything below root, skip excluded."""
     out = {}

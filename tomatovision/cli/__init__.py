@@ -19,7 +19,18 @@ def _interrupted(e: BaseException) -> bool:
 class _Main(click.Group):
     """The root group: Ctrl+C at any moment is "Aborted" with exit code 130 (outputs are built beside their
     target and renamed, so nothing half-written stays); a Ray cluster that cannot be joined is a one-line
-    error (exit 1)."""
+    error (exit 1). Root options that apply to every command (``--allow-outside``) may be given anywhere
+    before a ``--``: after the subcommand too."""
+
+    ANYWHERE = ("--allow-outside",)
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        if ctx.parent is None:
+            end = args.index("--") if "--" in args else len(args)
+            moved = [a for a in args[:end] if a in self.ANYWHERE]
+            if moved:  # moved to the front, where the root group reads it
+                args = [*dict.fromkeys(moved), *(a for a in args[:end] if a not in self.ANYWHERE), *args[end:]]
+        return super().parse_args(ctx, args)
 
     def invoke(self, ctx: click.Context):
         from ..engine.ray_engine import RayUnavailable
@@ -38,7 +49,8 @@ class _Main(click.Group):
 @click.group(cls=_Main)
 @click.version_option(__version__, prog_name="tomatovision")
 @click.option("--allow-outside", is_flag=True,
-              help="Read image files outside a dataset's folder (absolute names, '..', links leading out).")
+              help="Read image files outside a dataset's folder (absolute names, '..', links leading out); "
+                   "may also be given after the subcommand.")
 @click.pass_context
 def main(ctx: click.Context, allow_outside: bool) -> None:
     """Offline perception evaluation for tomato-harvesting robots."""
