@@ -145,6 +145,7 @@ def test_accept_writes_a_fruit_annotation_with_estimated_3d(ds, preds, truth):
     assert [f["ann_id"] for f in d["fruits"]] == [1] and d["fruits"][0]["label_source"] == "prediction"
     assert d["fruits"][0]["estimated"]["approach"] == est["approach"]
     assert next(x for x in d["candidates"] if x["key"] == cand["key"])["status"] == "accepted"
+    assert d["false_positives_list"] == [] and d["false_positives"] is None  # still candidates, not errors
     assert len([x for x in d["candidates"] if x["status"] == "candidate"]) == len(_true_fruits(truth, 1)) - 1
     again = c.post(f"/api/frames/1/predictions/{cand['key']}/accept", json={})
     assert again.status_code == 409 and "accepted already (annotation 1)" in again.json()["detail"]
@@ -339,14 +340,17 @@ def test_label_from_predictions_in_browser(ds, preds, truth):
         assert all(a["label_source"] == "prediction" and a["estimated_3d"]["label_source"] == "estimated"
                    and "fruit_3d" not in a for a in doc["annotations"])
         assert page.locator("#fruits tbody tr").count() == 2 and page.locator("#cands tbody tr").count() == n1 - 2
+        page.wait_for_function("/2\\/2|0\\/2/.test(document.querySelector('#frames li').textContent)")
+        assert "fp" not in page.locator("#frames li").first.inner_text()  # candidates, not false positives
         # the score slider hides low scores, live
         page.locator("#thr").fill("0.95")
         assert page.locator("#cands tbody tr").count() == 0
         page.locator("#thr").fill("0")
         assert page.locator("#cands tbody tr").count() == n1 - 2
         # correct one with the brush: erase a stripe through the selected prediction, then save
-        page.locator("#cands tbody tr").first.click()
-        key = page.locator("#cands tbody tr.sel").get_attribute("data-key")
+        key = page.evaluate("visibleCands().reduce((a, b) => (b.area > a.area ? b : a)).key")  # the largest
+        page.locator(f'#cands tbody tr[data-key="{key}"]').click()
+        assert page.locator("#cands tbody tr.sel").get_attribute("data-key") == key
         cand = next(x for x in json.loads(page.evaluate("JSON.stringify(S.frame.candidates)")) if x["key"] == key)
         x, y, w, h = cand["bbox"]
         page.locator("#cands tbody tr.sel button.correct").click()
@@ -359,9 +363,12 @@ def test_label_from_predictions_in_browser(ds, preds, truth):
         page.mouse.move(box["x"] + (x + w / 2) * sx, box["y"] + (y + h + 2) * sy, steps=12)
         page.mouse.up()
         shot = os.environ.get("TOMATOVISION_REVIEW_PREDICTIONS_SCREENSHOT")
-        if shot:  # docs/images/review-predictions.png: a correction in progress beside the accepted fruits
-            page.wait_for_timeout(200)
+        if shot:  # docs/images/review-predictions.png: a correction in progress beside the accepted fruits, zoomed
+            page.mouse.move(box["x"] + (x + w / 2) * sx, box["y"] + (y + h / 2) * sy)
+            page.mouse.wheel(0, -450)
+            page.wait_for_timeout(300)
             _screenshot(page, Path(shot))
+            page.click("#zoom-reset")
         page.click("#edit-save")
         page.wait_for_function("document.body.dataset.state === 'saved' && "
                                "/prediction-corrected/.test(document.querySelector('#status').textContent)")

@@ -157,6 +157,11 @@ class Review:
                 [a["id"] for a in gt], self.store.accepted_keys(image_id), self.store.rejected_keys(image_id))
         return self._cands[image_id]
 
+    def unlabelled(self, image_id: int) -> bool:
+        """No ground truth but what was accepted from predictions: the predictions are candidates there, not
+        false positives (and no misses are counted)."""
+        return all(a.get("label_source") in ("prediction", "prediction-corrected") for a in self.anns(image_id))
+
     def fruit_category(self) -> int:
         if not self.fruit_cats:
             raise HTTPException(422, f"{self.store.path} has no 'fruit' category: an accepted prediction has no "
@@ -174,7 +179,7 @@ class Review:
         labels = [self.store.label(a["id"]) for a in fruits]
         ready = self.ready(image_id)
         m = self.match(image_id) if ready else None
-        unlabelled = not self.anns(image_id)  # no ground truth: predictions are candidates, not false positives
+        unlabelled = self.unlabelled(image_id)
         cands = self.candidates(image_id) if ready else []
         rip = {self.ripeness_of(a) for a in fruits} | {(h or {}).get("ripeness") for h in labels}
         ious = None if m is None or not fruits else \
@@ -214,7 +219,7 @@ class Review:
                     "approach": est.get("approach"), "center_m": est.get("center_m"), "phi_deg": est.get("phi_deg"),
                     "theta_deg": est.get("theta_deg"), "reasons": est.get("reasons")},
                 "human": self.store.label(a["id"]), "match": match})
-        unlabelled = not self.anns(image_id)
+        unlabelled = self.unlabelled(image_id)
         fps = []
         if m is not None and not unlabelled:
             fps = [{"class": m.predictions[i].class_name, "score": round(float(m.predictions[i].score), 3),
@@ -368,7 +373,7 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
             if rv.source is None:
                 raise HTTPException(422, "no predictions loaded (--predictions FILE.json or --model NAME)")
             m = rv.match(image_id)
-            if not rv.anns(image_id):  # no ground truth: the page draws the candidates itself
+            if rv.unlabelled(image_id):  # no ground truth: the page draws the candidates itself
                 m = fr.FrameMatch(m.predictions)
             img = fr.render_predictions(s, rv.anns(image_id), rv.ds.cat_names, m)
         else:

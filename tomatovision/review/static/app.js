@@ -659,6 +659,11 @@ function drawCands(ctx, fs) {
     return;
   }
   const e = S.edit;
+  ctx.setLineDash([4 * lw, 3 * lw]);  // the other predicted fruits: dashed boxes
+  ctx.lineWidth = lw;
+  ctx.strokeStyle = "rgb(0,180,255)";
+  for (const c of visibleCands()) if (c.key !== e.key) ctx.strokeRect(...c.bbox);
+  ctx.setLineDash([]);
   ctx.drawImage(tinted(e.mask, EDIT_COLOUR, 140), 0, 0);
   ctx.lineWidth = lw;
   ctx.strokeStyle = "#ffff00";
