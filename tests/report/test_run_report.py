@@ -24,7 +24,7 @@ def run(tmp_path_factory):
                estimators={"masks": ["gt", "cr-threshold"], "approach": {"methods": ["ellipse", "sweep-3d"]},
                            "pose": {"theta_modes": ["metric", "conjugate"]},
                            "position": {"methods": ["bbox-mean", "cap-mean"], "regions": ["mask"]}},
-               control={"controllers": ["hvsc-fuzzy"], "perception": ["oracle"], "trials": 6},
+               control={"controllers": ["pbvs", "hvsc-fuzzy"], "perception": ["oracle"], "trials": 6},
                real={"data": "tomato-real-v1", "models": ["cr-threshold"], "resamples": 20, "gallery": 3})
     path, doc, errors = evaluate_all(cfg, root / "reports", "r1", progress=False)
     return root, path, doc, errors
@@ -53,9 +53,36 @@ def test_report_folder_is_complete_and_moved_into_place(run):
 def test_index_html_is_self_contained(run):
     html = (run[1] / "index.html").read_text()
     assert "data:image/png;base64," in html
-    assert not re.search(r"""(src|href)=["']?(https?:|//|file:)""", html)  # nothing fetched from anywhere
+    assert not re.search(r"""src=["']?(https?:|//|file:)""", html)  # nothing fetched from anywhere
+    links = re.findall(r"""href=["']?((?:https?:|//|file:)[^"' >]*)""", html)  # only links into the review page
+    assert links and all(re.fullmatch(r"http://127\.0\.0\.1:8765/#frame=\d+", u) for u in links)
     assert "Approach direction (masks: gt)" in html and "0.777" in html  # the paper's figure beside ours
     assert "Real photos: fruit boxes" in html and "cr-threshold: fruit box AP50 (tomato-real-v1/test)" in html
+
+
+def test_summary_box_and_rows_follow_the_run(run):
+    root, path, doc, _ = run
+    html = (path / "index.html").read_text()
+    assert html.index("id=summary") < html.index("<nav>")
+    text = (path / "summary.txt").read_text()
+    assert text.index("SUMMARY") < text.index("stage ")
+    assert f"data: dataset {root / 'ds'}, split test, 1 frame\n" in text  # 8 synthetic frames, 15 % test
+    c = doc["control"]
+    for line in ("control: harvest success of pbvs, hvsc-fuzzy (oracle perception), 6 simulated trials each",
+                 "approach: direction accuracy of ellipse, sweep-3d on gt masks"):
+        assert line in text
+    rows = {re.split(r"\s{2,}", line)[1]: line for line in text.splitlines() if line.startswith("control ")}
+    assert rows["pbvs / oracle: success rate"].split()[-1] == "-"  # no paper figure: the paper reports hvsc-fuzzy
+    hv = rows["hvsc-fuzzy / oracle: success rate"]
+    assert "0.9625" in hv and ">= 0.96" in hv
+    lo = c["hvsc-fuzzy"]["oracle"]["ci95"][0]
+    assert hv.endswith("undecided" if lo < 0.96 <= c["hvsc-fuzzy"]["oracle"]["ci95"][1] else "MISSED")
+    perfect = all(c[k]["oracle"]["success_rate"] == 1.0 for k in ("pbvs", "hvsc-fuzzy"))
+    assert ("these trials are too easy to tell them apart" in " ".join(text.split())) == perfect
+    assert "real photos: fruit box AP50 of cr-threshold on tomato-real-v1/test (139 photos)" in text
+    frames = doc["real"]["cr-threshold"]["real"]["gallery_frames"]
+    assert len(frames) == 3 and all(f'href="http://127.0.0.1:8765/#frame={i}"' in html for i in frames)
+    assert "<code>tomatovision review tomato-real-v1</code>" in html
 
 
 def test_an_existing_run_is_never_overwritten(run):
@@ -86,3 +113,40 @@ def test_headless_chromium_renders_the_report(run, tmp_path):
     img = cv2.imread(str(shot))
     assert img is not None and img.shape[:2] == (2000, 1280)
     assert img.std() > 20  # a rendered page with tables and plots, not a blank one
+
+
+@pytest.mark.skipif(CHROMIUM is None and not os.environ.get("CI"), reason="Debian's chromium is not installed")
+def test_a_gallery_image_enlarges_on_click(run):
+    pw = pytest.importorskip("playwright.sync_api", reason="needs playwright (pip install playwright)")
+    with pw.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.route("**/*", lambda route: route.abort() if not route.request.url.startswith(("file:", "data:"))
+                       else route.continue_())  # nothing leaves the machine
+            page.goto((run[1] / "index.html").as_uri())
+            box, big = page.locator("#lightbox"), page.locator("#lightbox img")
+            assert not box.is_visible()
+            thumb = page.locator('#approach-gt .imgs img[alt="gallery_sweep-3d"]')
+            thumb.scroll_into_view_if_needed()
+            small = thumb.bounding_box()["width"]
+            thumb.click()
+            assert box.is_visible() and big.get_attribute("src") == thumb.get_attribute("src")
+            shown = page.evaluate("""() => { const i = document.querySelector('#lightbox img');  // object-fit: contain
+                return Math.min(i.clientWidth / i.naturalWidth, i.clientHeight / i.naturalHeight) * i.naturalWidth; }""")
+            assert shown > 1.5 * small  # enlarged to the window (1280 px wide), from about 560 px
+            big.click()  # its own size; Escape, the close button or a click beside it closes
+            assert "full" in box.get_attribute("class") and big.bounding_box()["width"] == page.evaluate(
+                "document.querySelector('#lightbox img').naturalWidth")
+            page.keyboard.press("Escape")
+            assert not box.is_visible()
+            thumb.click()
+            page.locator("#lightbox button").click()
+            assert not box.is_visible()
+            thumb.click()
+            page.mouse.click(5, 5)
+            assert not box.is_visible()
+            link = page.locator('#approach-gt a[href^="http://127.0.0.1:8765/#frame="]').first
+            assert link.is_visible() and re.fullmatch(r"1: frame \d+", link.inner_text())
+        finally:
+            browser.close()

@@ -31,12 +31,14 @@ code{background:#f0f2f1;padding:0 3px;border-radius:3px;font-size:12px}.rule{fon
 .imgs img{cursor:zoom-in}.frames a{margin-right:6px;white-space:nowrap}
 #lightbox{display:none;position:fixed;inset:0;background:rgba(0,0,0,.85);z-index:10;overflow:auto;cursor:zoom-out}
 #lightbox.open{display:flex;align-items:center;justify-content:center}#lightbox.full{display:block}
-#lightbox img{max-width:96vw;max-height:94vh;background:#fff;cursor:zoom-in}
-#lightbox.full img{max-width:none;max-height:none;cursor:zoom-out}
+#lightbox img{width:96vw;height:94vh;object-fit:contain;cursor:zoom-in}
+#lightbox.full img{width:auto;height:auto;object-fit:none;cursor:zoom-out;background:#fff}
+#lightbox button{position:fixed;top:8px;right:12px;font-size:22px;line-height:1;padding:2px 10px;cursor:pointer}
 """
-# A gallery image opens enlarged (fit to the window) on click; a click on it shows it at full size, a click
-# beside it or Escape closes it. Plain JS, nothing fetched.
-LIGHTBOX = """<div id=lightbox role=dialog aria-label="enlarged image"><img alt=""></div><script>
+# A report image opens enlarged (scaled to fit the window) on click; a click on it shows it at its own size, a
+# click beside it, the close button or Escape closes it. Plain JS, nothing fetched.
+LIGHTBOX = """<div id=lightbox role=dialog aria-label="enlarged image"><button type=button aria-label=close>&times;</button>
+<img alt=""></div><script>
 (function(){var lb=document.getElementById('lightbox'),big=lb.querySelector('img');
 function close(){lb.className='';big.removeAttribute('src');}
 document.querySelectorAll('.imgs img').forEach(function(im){im.addEventListener('click',function(){

@@ -37,7 +37,7 @@ def data_line(run: dict, frames: int | None = None) -> str:
     """``dataset tomato-synth-ci, split test, 36 frames; matches its card's fingerprint``."""
     ds = run.get("dataset") or {}
     name = (run.get("config") or {}).get("data") or ds.get("name") or "?"
-    s = f"dataset {name}, split {run.get('split') or '?'}" + ("" if frames is None else f", {frames} frames")
+    s = f"dataset {name}, split {run.get('split') or '?'}" + ("" if frames is None else f", {frames} frame{'' if frames == 1 else 's'}")
     if ds.get("card_match") is True:
         s += f"; matches the fingerprint of card {ds.get('card')}"
     elif ds.get("card_match") is False:
