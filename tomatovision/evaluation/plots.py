@@ -243,10 +243,19 @@ def _position_vs_distance(m: dict, path: Path) -> Path:
     ax.set_yscale("log")
     ax.set_xlabel("fruit distance (m)")
     ax.set_ylabel("median centre error (mm)")
-    ax.legend(fontsize=7, ncol=2)
+    _legend_or_note(ax, ncol=2)
     ax.set_title(f"position error vs distance (10 cm bins; headline range {lo:g}-{hi:g} m shaded; "
                  f"open: n < {MIN_N})", fontsize=9)
     return _save(fig, path)
+
+
+def _legend_or_note(ax, ncol: int = 1) -> None:
+    """The legend, or a note when no method answered a fruit (nothing was drawn)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=7, ncol=ncol)
+    else:
+        ax.text(0.5, 0.5, "no method answered a fruit (no predicted fruit matched?)", ha="center",
+                transform=ax.transAxes)
 
 
 def _position_hist(df, m: dict, path: Path) -> Path:
@@ -261,7 +270,7 @@ def _position_hist(df, m: dict, path: Path) -> Path:
     ax.set_xscale("log")
     ax.set_xlabel("centre error (mm)")
     ax.set_ylabel("fruits")
-    ax.legend(fontsize=7)
+    _legend_or_note(ax)
     ax.set_title("position error histograms (all scored distances)")
     return _save(fig, path)
 
