@@ -258,8 +258,8 @@ def test_loader_validates_the_new_fields(ds, preds):
     k = c.get("/api/frames/1").json()["candidates"][0]["key"]
     assert c.post(f"/api/frames/1/predictions/{k}/accept", json={}).status_code == 200
     good = _doc(ds)
-    for field, value, msg in [("label_source", "guess", "must be one of"), ("estimated_3d", [1, 2], "must be an object"),
-                              ("prediction", "x", "must be an object")]:
+    for field, value, msg in [("label_source", "guess", "must be one of"),
+                              ("estimated_3d", [1, 2], "must be an object"), ("prediction", "x", "must be an object")]:
         doc = json.loads(json.dumps(good))
         doc["annotations"][0][field] = value
         (ds / "annotations.json").write_text(json.dumps(doc))
@@ -294,6 +294,19 @@ def test_model_runs_lazily_per_frame(synth, tmp_path):
     assert a["prediction"]["source"] == "cr-threshold"
     assert "no peduncle or main stem" in a["estimated_3d"]["reasons"]["approach"]  # the model predicts fruit only
     assert [f["predicted"] for f in c.get("/api/frames").json()["frames"]] == [True, False]
+
+
+def test_match_by_file_name(ds, preds, tmp_path):
+    recs = json.loads(preds.read_text())
+    names = {r["id"]: r["file_name"] for r in _doc(ds)["images"]}
+    by_name = tmp_path / "by_name.json"
+    by_name.write_text(json.dumps([{**{k: v for k, v in r.items() if k != "image_id"},
+                                    "file_name": names[r["image_id"]]} for r in recs]))
+    c = _client(ds, by_name, match_by="file_name")
+    assert len(c.get("/api/frames/1").json()["candidates"]) == len(_client(ds, preds).get(
+        "/api/frames/1").json()["candidates"]) > 0
+    with pytest.raises(DatasetError, match="file_name"):
+        create_app(ds, predictions=by_name)  # the ids are missing: the error says to match by file name
 
 
 def test_cli_usage_errors(ds, preds):
@@ -400,6 +413,22 @@ def test_label_from_predictions_in_browser(ds, preds, truth):
         page.click("#zoom-reset")
         assert page.locator("#zoom-val").inner_text() == "100%"
         assert page.locator("#depth-near").inner_text().endswith(" m")
+        # correct one with a polygon: add a square beside the predicted mask, close it (Enter), save (Enter)
+        key = page.locator("#cands tbody tr").first.get_attribute("data-key")
+        cand = next(x for x in json.loads(page.evaluate("JSON.stringify(S.frame.candidates)")) if x["key"] == key)
+        page.locator("#cands tbody tr").first.click()
+        page.keyboard.press("c")
+        page.click("#tool-poly-add")
+        box = page.locator("#rgb").bounding_box()
+        for px, py in ((500, 400), (540, 400), (540, 440), (500, 440)):
+            page.mouse.click(box["x"] + px * sx, box["y"] + py * sy)
+        page.keyboard.press("Enter")  # closes the polygon
+        page.keyboard.press("Enter")  # saves the fruit
+        page.wait_for_function("document.body.dataset.state === 'saved' && "
+                               "/prediction-corrected/.test(document.querySelector('#status').textContent)")
+        a = _doc(ds)["annotations"][-1]
+        m = decode_mask(a["segmentation"])
+        assert a["prediction"]["key"] == key and m[405:435, 505:535].all() and a["area"] > cand["area"] + 1500
         # a report's link opens its frame
         page.goto(url + "/#frame=2")
         page.reload()

@@ -15,7 +15,8 @@ INSTALL_HINT = ("the review page needs fastapi and uvicorn: pip install 'tomatov
 @click.option("--model", default=None, metavar="NAME",
               help="A zoo model (tomatovision models list) run on each frame when it is opened, instead of a "
                    "predictions file.")
-@click.option("--weights", default=None, metavar="FILE|NAME", help="The --model's checkpoint (default: its shipped one).")
+@click.option("--weights", default=None, metavar="FILE|NAME",
+              help="The --model's checkpoint (default: its shipped one).")
 @click.option("--match-by", "match_by", default=None, type=click.Choice(["id", "file_name"]),
               help="How the predictions file names images: our image ids (default) or file names.")
 @click.option("--classes", default=None, metavar="FILE_CAT=CLASS,...",

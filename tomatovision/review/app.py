@@ -516,7 +516,8 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
             rv.after_write(ch.image_id)
         return {"image_id": ch.image_id, "ann_id": ch.ann_id, "kind": ch.kind,
                 "human_label": ch.before if ch.kind == "label" else None,
-                "key": None if ch.kind == "label" else (ch.after.get("prediction") or {}).get("key", ch.after.get("key")),
+                "key": None if ch.kind == "label" else
+                (ch.after.get("prediction") or {}).get("key", ch.after.get("key")),
                 "version": rv.store.sha256, "undo_depth": len(rv.store.undo_stack)}
 
     @app.post("/api/reload")

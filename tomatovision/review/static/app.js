@@ -536,7 +536,8 @@ function acceptCand(mask) {
     const r = await api("POST", `/api/frames/${imageId}/predictions/${key}/accept`, body);
     S.version = r.version;
     S.edit = null;
-    if (S.cur === imageId) await openFrame(imageId, S.sel >= 0 && S.frame.fruits[S.sel] ? S.frame.fruits[S.sel].ann_id : undefined);
+    const f = selFruit();
+    if (S.cur === imageId) await openFrame(imageId, f ? f.ann_id : undefined);
     const a = r.annotation;
     status(`saved: prediction ${key} is fruit annotation ${r.ann_id} (${a.label_source}` +
       (a.estimated_3d && a.estimated_3d.approach ? `, estimated approach ${a.estimated_3d.approach}` : "") + ")");
@@ -805,7 +806,10 @@ function onKey(e) {
   const k = e.key.length === 1 ? e.key.toLowerCase() : e.key;
   if (S.edit) {  // correcting a mask: only these keys
     if (k === "Enter") { e.preventDefault(); if (S.edit.poly.length >= 3) closePolygon(); else endEdit(true); }
-    else if (k === "Escape") { e.preventDefault(); if (S.edit.poly.length) { S.edit.poly = []; drawOverlay(); } else endEdit(false); }
+    else if (k === "Escape") {
+      e.preventDefault();
+      if (S.edit.poly.length) { S.edit.poly = []; drawOverlay(); } else endEdit(false);
+    }
     else if (k === "-") setRadius(-1);
     else if (k === "=" || k === "+") setRadius(1);
     return;
