@@ -121,6 +121,8 @@ class PredictionsFile(Model):
             raise DatasetError(self.path, "<json>", f"not a JSON file: {e}") from None
         except RecursionError:
             raise DatasetError(self.path, "<json>", "nested too deeply to be a COCO results file") from None
+        except OSError as e:  # permissions, a FIFO, an I/O error
+            raise DatasetError(self.path, "<file>", f"cannot be read: {e.strerror or e}") from None
         names: dict[int, str] = {}
         if isinstance(doc, dict):
             for j, c in enumerate(doc.get("categories") or []):
