@@ -53,7 +53,8 @@ def test_summary_box_heads_the_page_with_commands_as_code():
     page = render_html("t", RUN, secs, summarise(RUN, secs, 36))
     assert page.index('id=summary') < page.index("<nav>")
     assert "<td class=undecided>undecided</td>" in page and "<td class=missed>MISSED (point value)</td>" in page
-    assert "<code>tomatovision synth --out data/more --frames 55514 --seed 1</code>" in page
+    cmd = "tomatovision synth --out data/more --frames 55514 --seed 1"
+    assert "<code>" + " ".join(f"<span>{w}</span>" for w in cmd.split()) + "</code>" in page
     assert "3 met" not in page and "1 met, 2 missed, 1 undecided" in page
 
 

@@ -27,7 +27,7 @@ pre{background:#f6f7f7;padding:8px;overflow:auto;font-size:12px}nav a{margin-rig
 .warn{background:#fdecea;border:1px solid #c62828;color:#8e1c1c;border-radius:6px;padding:8px 12px;margin:12px 0}
 .undecided{color:#a15c00;font-weight:600}.summary{border:2px solid #1f3d2b}.summary ul{margin:4px 0}
 .summary td{max-width:520px}.summary td.num,.summary td.t{white-space:nowrap}.note{background:#fff8e1;border-left:4px solid #a15c00;padding:6px 10px}
-code{background:#f0f2f1;padding:0 3px;border-radius:3px;font-size:12px}.rule{font-size:12px;color:#555}
+code{background:#f0f2f1;padding:0 3px;border-radius:3px;font-size:12px}code span{white-space:nowrap}.rule{font-size:12px;color:#555}
 .imgs img{cursor:zoom-in}.frames a{margin-right:6px;white-space:nowrap}
 #lightbox{display:none;position:fixed;inset:0;background:rgba(0,0,0,.85);z-index:10;overflow:auto;cursor:zoom-out}
 #lightbox.open{display:flex;align-items:center;justify-content:center}#lightbox.full{display:block}
@@ -50,8 +50,11 @@ document.addEventListener('keydown',function(e){if(e.key==='Escape'&&lb.classNam
 
 
 def _code(text: str) -> str:
-    """``text`` escaped, with `backquoted` commands as <code>."""
-    return re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text))
+    """``text`` escaped, with `backquoted` commands as <code> (lines break between words, not at hyphens)."""
+    def words(m):
+        return "<code>" + " ".join(f"<span>{w}</span>" for w in m.group(1).split(" ")) + "</code>"
+
+    return re.sub(r"`([^`]+)`", words, html.escape(text))
 
 
 
