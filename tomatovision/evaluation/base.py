@@ -146,10 +146,16 @@ class Evaluator(engine.Evaluator):
         if self.needs_depth and not ds.has_depth:
             raise DatasetError(ds.annotations_path, "images[].depth_file", "pose and position need depth images; "
                                "some images of this dataset have none")
-        if self.needs_3d and not any("fruit_3d" in a for r in ds.images for a in ds.anns.get(r["id"], [])):
+        anns = [a for r in ds.images for a in ds.anns.get(r["id"], [])]
+        if self.needs_3d and not any("fruit_3d" in a for a in anns):
+            n_est = sum("estimated_3d" in a for a in anns)
+            why = (f"; {n_est} fruits carry only estimated 3-D fields (estimated_3d, label_source \"estimated\": "
+                   "the estimators' own output from `tomatovision review`), and scoring the estimators against "
+                   "them would be circular" if n_est else "")
             raise DatasetError(ds.annotations_path, "annotations[].fruit_3d", "no fruit in this split has a 3D "
-                               "label; the estimator evaluations score against them (RGB-only datasets: evaluate "
-                               "segmentation|detection)")
+                               f"label{why}; the estimator evaluations score against labels from the scene's "
+                               "geometry (datasets without them: evaluate segmentation|detection; `tomatovision "
+                               "predict DATA --model M --out DIR` runs the estimators without scoring them)")
 
     def _begin_frame(self, sample: Sample, predictions) -> FrameMasks:
         """Common per-frame bookkeeping: the scoring masks and the matching counts."""
