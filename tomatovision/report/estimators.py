@@ -3,7 +3,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..evaluation.paper import APPROACH
 from . import steps
 from .context import Ctx
 from .section import Row, Section
@@ -13,6 +12,11 @@ from .util import ci_of, gallery_frames, pngs
 def _per_frame(m: dict, n) -> float | None:
     frames = m.get("n_frames")
     return n / frames if n and frames else None
+
+
+def _paper(paper: dict, key: str) -> str:
+    v = (paper.get("accuracy") or {}).get(key)
+    return "-" if v is None else f"{v:.3f}"
 
 
 def _about(task: str, what: str, masks: str, m: dict, ctx: Ctx) -> str:
@@ -32,9 +36,10 @@ def approach_section(masks: str, r, root: Path, ctx: Ctx = Ctx()) -> Section:
     """``r``: an ApproachEvaluation."""
     sec = Section(f"approach-{masks}", f"Approach direction (masks: {masks})")
     primary, m = r.primary, r.metrics
+    paper = m.get("paper") or {}  # Table 2 of the approach paper: its ellipse method's accuracies
     todo = steps.estimator("approach", ctx.data, ctx.split, masks)
     for name, mm in r.methods.items():
-        ours = name != APPROACH["method"]
+        ours = name != paper.get("method", "ellipse")
         for key in ("I", "II", "III", "mean"):
             val = mm["accuracy"].get(key)
             if name == primary and masks == "gt":
@@ -45,7 +50,7 @@ def approach_section(masks: str, r, root: Path, ctx: Ctx = Ctx()) -> Section:
                 limit = None
             n = mm.get("n", {}).get(key)
             sec.rows.append(Row(f"{name}{' (ours)' if ours else ' (paper method)'}: accuracy {key}", val,
-                                ci_of(mm.get("ci95"), key), n, "-" if ours else f"{APPROACH['accuracy'][key]:.3f}",
+                                ci_of(mm.get("ci95"), key), n, _paper(paper, key) if not ours else "-",
                                 "" if limit is None else f">= {limit:.2f}", todo=todo,
                                 more=ctx.more_frames(_per_frame(m, n)), unit="fruits"))
     sec.text = f"blocked fruits (reported apart): {r.n_blocked}"
