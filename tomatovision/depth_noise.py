@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..camera import CAMERA_MODELS
+from .camera import CAMERA_MODELS
 
 
 @dataclass(frozen=True)

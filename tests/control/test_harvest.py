@@ -40,7 +40,7 @@ def test_all_controllers_harvest_with_the_fast_estimators():
 def test_pbvs_goal_puts_the_target_at_the_operation_position():
     from tomatovision.camera import CameraIntrinsics
     from tomatovision.control.perception import fast_measurement
-    from tomatovision.synth.noise import DepthNoiseModel
+    from tomatovision.depth_noise import DepthNoiseModel
 
     sc = growth_angle_scenario(4, 2, 60.0)
     intr, noise = CameraIntrinsics.from_model("d435"), DepthNoiseModel.for_camera("d435")

@@ -14,7 +14,7 @@ from tomatovision.control.perception import fast_measurement
 from tomatovision.control.points import PointServo
 from tomatovision.control.scenarios import ibvs_literature_starts, square_target
 from tomatovision.conventions import axis_from_phi_theta
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 
 INTR = CameraIntrinsics.from_model("d435")
 

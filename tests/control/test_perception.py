@@ -12,7 +12,7 @@ from tomatovision.control.projection import outline, ray_depth
 from tomatovision.geometry import quadric_matrix
 from tomatovision.conventions import axis_from_phi_theta
 from tomatovision.frame import RGBDFrame
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 from tomatovision.synth.render import render
 from tomatovision.synth.scene import Fruit, Scene
 

@@ -10,7 +10,7 @@ from tomatovision.control.perception import fast_measurement
 from tomatovision.control.scenarios import grasp_scenario, growth_angle_scenario, scenario_set
 from tomatovision.control.sim import CameraSim, transform_scene
 from tomatovision.conventions import axial_diff_deg
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 
 
 def test_transform_scene_moves_every_part():

@@ -1,5 +1,6 @@
 """Dependencies point one way, at module level or inside a function: the dataset layer (``tomatovision.data``)
-never imports the generator (``tomatovision.synth``), the estimators never import the control simulation, and
+never imports the generator (``tomatovision.synth``), the estimators never import the control simulation or the
+generator, no module imports another that imports it back (no circles), and
 ``tomatovision.geometry`` imports nothing of tomatovision."""
 from __future__ import annotations
 
@@ -43,8 +44,11 @@ def test_data_never_imports_synth():
     assert not offenders, "tomatovision.data imports tomatovision.synth:\n" + "\n".join(offenders)
 
 
-def test_estimators_never_import_control_and_geometry_imports_nothing_of_the_package():
+def test_estimators_never_import_control_or_the_generator_and_geometry_imports_nothing_of_the_package():
+    """Perception uses the camera's model (tomatovision.camera, tomatovision.depth_noise), never the generator."""
     offenders = _offenders(sorted((PKG / "estimators").rglob("*.py")), "tomatovision.control")
+    offenders += _offenders(sorted((PKG / "estimators").rglob("*.py")), "tomatovision.synth")
+    offenders += _offenders([PKG / "depth_noise.py", PKG / "camera.py"], "tomatovision.synth")
     offenders += _offenders([PKG / "geometry.py"], "tomatovision")
     assert not offenders, "imports against the layering:\n" + "\n".join(offenders)
 

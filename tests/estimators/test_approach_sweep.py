@@ -5,7 +5,7 @@ import pytest
 from tomatovision.camera import CameraIntrinsics
 from tomatovision.estimators.approach_sweep import classify_approach_sweep, fruit_centre, stem_points
 from tomatovision.synth.labels import approach_label
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 from tomatovision.synth.render import render
 from tomatovision.synth.scene import Fruit, Scene, Tube
 

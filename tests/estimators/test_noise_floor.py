@@ -12,7 +12,7 @@ from tomatovision.estimators import estimate_position, noise_floor
 from tomatovision.estimators.noise_floor import ellipsoid_quadric, ray_ellipsoid
 from tomatovision.frame import RGBDFrame
 from tomatovision.labels import FruitLabel
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 
 INTR = CameraIntrinsics.from_model("d405")
 D405 = DepthNoiseModel.for_camera("d405")

@@ -10,7 +10,7 @@ from tomatovision.camera import CameraIntrinsics
 from tomatovision.conventions import axial_diff_deg, axis_from_phi_theta
 from tomatovision.estimators import estimate_pose
 from tomatovision.estimators.noise_floor import ray_ellipsoid
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 
 INTR = CameraIntrinsics.from_model("d405")
 CHERRY = (0.03, 0.02, 0.02)  # prolate: 30 mm along the growth axis, 20 mm across

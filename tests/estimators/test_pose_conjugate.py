@@ -5,7 +5,7 @@ import pytest
 from tomatovision.camera import CameraIntrinsics
 from tomatovision.conventions import axial_diff_deg, axis_from_phi_theta
 from tomatovision.estimators.pose import estimate_pose
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 from tomatovision.synth.render import render
 from tomatovision.synth.scene import Fruit, Scene
 

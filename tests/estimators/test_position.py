@@ -14,7 +14,7 @@ from tomatovision.estimators.pointcloud import box_mask, region_points, remove_o
 from tomatovision.estimators.position import box_radius, depth_noise_sigma
 from tomatovision.frame import RGBDFrame
 from tomatovision.instances import mask_bbox
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 
 INTR = CameraIntrinsics.from_model("d405")
 NOISE = DepthNoiseModel.for_camera("d405")

@@ -9,7 +9,7 @@ from tomatovision.estimators.pose import estimate_pose
 from tomatovision.estimators.position import estimate_position
 from tomatovision.evaluation.crop import crop_window, fruit_crop
 from tomatovision.matching import gt_masks
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 
 from . import small_dataset
 

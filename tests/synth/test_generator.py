@@ -11,7 +11,7 @@ from tomatovision.camera import CameraIntrinsics
 from tomatovision.data import load
 from tomatovision.data.fingerprint import verify
 from tomatovision.synth.generator import assign_splits, frame_rng, generate, make_frame
-from tomatovision.synth.noise import DepthNoiseModel
+from tomatovision.depth_noise import DepthNoiseModel
 from tomatovision.synth.render import render
 from tomatovision.synth.styles import sample_scene
 

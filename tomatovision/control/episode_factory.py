@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..camera import CameraIntrinsics
-from ..synth.noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from .arm import Arm
 from .grasp import PROCEDURES, GraspServo
 from .harvest import HARVEST_CONTROLLERS, HarvestServo, make_controller

@@ -5,7 +5,7 @@
   P2, z1, z2, zc, phi, theta; eqs. (1), (2), (7) of the hybrid-visual-servo paper) and
   :func:`tomatovision.estimators.estimate_position` (3-D centre; sec. III.B of the soft-gripper paper).
 * ``fast`` (no rendering): the same quantities computed from the exact silhouette of the fruit's ellipsoid
-  (:mod:`.projection`) and depths drawn from the depth-noise model (:mod:`tomatovision.synth.noise`): the
+  (:mod:`.projection`) and depths drawn from the depth-noise model (:mod:`tomatovision.depth_noise`): the
   outline is sampled with ``n_samples`` area-uniform rays, each depth gets Gaussian noise
   ``sigma_z(z) * sqrt(n_samples / n_pixels)`` so that means and medians over the samples have the spread of
   the estimator's means over all ``n_pixels`` mask pixels; z1, z2 are the surface depths 4 px inside P1, P2
@@ -25,7 +25,7 @@ import numpy as np
 from ..camera import CameraIntrinsics
 from ..conventions import phi_theta_from_axis, wrap_axial_deg
 from ..geometry import quadric_matrix
-from ..synth.noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from .projection import outline, ray_depth, sunflower, unit_circle
 
 MIN_AREA_PX = 12.0  # smaller silhouettes are not detected (the generator's annotation threshold)

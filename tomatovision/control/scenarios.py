@@ -132,7 +132,7 @@ def _place(scene: Scene, target_id: int, uv, depth_z: float, intr: CameraIntrins
 def _clear_operation_view(world: World, T_start: np.ndarray, intr: CameraIntrinsics, camera: str) -> None:
     """Also clear the view from the operation position (and half way there): the paper's targets hung in plain
     view on wires, so objects the camera would meet in front of the target on its way are removed too."""
-    from ..synth.noise import DepthNoiseModel
+    from ..depth_noise import DepthNoiseModel
     from .arm import rigid_inv
     from .ibvs import HarvestGoal
     from .pbvs import goal_from_measurement

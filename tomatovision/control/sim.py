@@ -22,7 +22,7 @@ import numpy as np
 
 from ..camera import CameraIntrinsics
 from ..frame import RGBDFrame
-from ..synth.noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from ..synth.scene import Fruit, Part, Scene, Tube
 from .arm import rigid_inv
 from .perception import FAST_METHODS, Measurement, fast_measurement, frame_measurement

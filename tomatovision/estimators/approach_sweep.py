@@ -34,7 +34,7 @@ import numpy as np
 
 from .. import sweep
 from ..camera import CAMERA_MODELS, CameraIntrinsics
-from ..synth.noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from .approach import ApproachResult, hull_mask
 
 SQRT_HALF = math.sqrt(0.5)

@@ -23,7 +23,7 @@ from ..camera import CameraIntrinsics
 from ..conventions import normalise_axis
 from ..geometry import nearer_root, quadric_matrix
 from ..labels import FruitLabel
-from ..synth.noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 
 
 @dataclass

@@ -20,7 +20,7 @@ from ..camera import CAMERA_MODELS
 from ..estimators.noise_floor import noise_floor
 from ..estimators.position import METHODS as POSITION_METHODS
 from ..estimators.position import REGIONS, estimate_position
-from ..synth.noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from . import paper
 from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
 from .bootstrap import N_RESAMPLES, bootstrap_stats, p90, rmse, wilson

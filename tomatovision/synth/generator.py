@@ -19,7 +19,7 @@ from ..parallel import pool
 from ..outputs import atomic_dir
 from ..data.schema import ANNOTATIONS
 from .labels import fruit_label
-from .noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from .render import render
 from .styles import sample_scene
 

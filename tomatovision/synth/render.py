@@ -1,7 +1,7 @@
 """Ray-cast a Scene through a camera with open3d's RaycastingScene (Embree): RGB, metric depth, instance ids.
 
 Shading: Lambert (sun + camera-mounted light) plus Blinn-Phong specular, procedural texture, white balance,
-gamma, blur and sensor noise. Depth: exact z plus the camera's noise model (synth/noise.py). Scenes of the
+gamma, blur and sensor noise. Depth: exact z plus the camera's noise model (tomatovision/depth_noise.py). Scenes of the
 photo style (``scene.light["style"] == "photo"``) take synth/photo.py's cast shadows, backlit leaves,
 photographic background and phone camera instead of the background and camera response here.
 """
@@ -14,7 +14,7 @@ import numpy as np
 import open3d as o3d
 
 from ..camera import CameraIntrinsics
-from .noise import DepthNoiseModel
+from ..depth_noise import DepthNoiseModel
 from .scene import Scene
 
 SPECULARITY = {"fruit": 1.0, "calyx": 0.15, "leaf": 0.35, "peduncle": 0.2, "main_stem": 0.2, "clutter": 0.5}
