@@ -76,7 +76,7 @@ class PredictResult(Result):
             for k in ("position", "pose", "approach"):
                 n = m["estimated"][k]
                 lines.append(f"  {k}: estimated for {n} of {m['fruits']}"
-                             + (f"; refused: " + "; ".join(f"{c}x {r}" for r, c in m["refusals"][k].items())
+                             + ("; refused: " + "; ".join(f"{c}x {r}" for r, c in m["refusals"][k].items())
                                 if m["refusals"][k] else ""))
             if m["approach_counts"]:
                 lines.append("  approach: " + ", ".join(f"{k} {v}" for k, v in sorted(m["approach_counts"].items())))
