@@ -318,7 +318,7 @@ def test_cli_usage_errors(ds, preds):
     r = run(main, ["review", str(ds), "--match-by", "file_name"])
     assert r.exit_code == 2 and "use it with --predictions" in r.output
     r = run(main, ["review", str(ds), "--model", "no-such-model"])
-    assert r.exit_code == 1 and "unknown model 'no-such-model'" in r.output and "Traceback" not in r.output
+    assert r.exit_code == 2 and "--model: unknown model 'no-such-model'" in r.output and "Traceback" not in r.output
 
 
 def test_evaluate_detection_after_accepting(ds, preds, tmp_path):

@@ -51,6 +51,11 @@ def predict(data, model, weights, classes, split, threshold, limit, overlays, pr
         cmap = parse_classes(classes) if classes else None
     except ValueError as e:
         raise click.BadParameter(str(e), param_hint="--classes") from None
+    from ..engine.frames import unknown_model
+
+    err = unknown_model(model, "--model")
+    if err is not None:
+        raise click.UsageError(str(err))
     apply_threads(meta.get("threads"))
     try:
         source = resolve(data)
@@ -62,8 +67,8 @@ def predict(data, model, weights, classes, split, threshold, limit, overlays, pr
                 (res,) = run([Predictor(overlays)], source, split=None if split == "all" else split, masks=model,
                              limit=limit, progress=progress, score_threshold=threshold, classes=cmap,
                              weights=weights, workers=meta.get("workers", 1), engine=engine, address=address)
-            except MasksUnavailable as e:
-                raise click.UsageError(str(e).replace("--masks", "--model")) from None
+            except MasksUnavailable as e:  # a model that cannot load (weights, optional packages)
+                raise click.ClickException(str(e).replace("--masks", "--model")) from None
             except (DatasetError, ValueError) as e:
                 raise click.ClickException(str(e)) from None
             res.metrics["dataset"] = str(data)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from ..models.predictions import MATCH_BY
+
 INSTALL_HINT = ("the review page needs fastapi and uvicorn: pip install 'tomatovision[review]' "
                 "(or pip install 'fastapi>=0.110' 'uvicorn>=0.29')")
 
@@ -17,7 +19,7 @@ INSTALL_HINT = ("the review page needs fastapi and uvicorn: pip install 'tomatov
                    "predictions file.")
 @click.option("--weights", default=None, metavar="FILE|NAME",
               help="The --model's checkpoint (default: its shipped one).")
-@click.option("--match-by", "match_by", default=None, type=click.Choice(["id", "file_name"]),
+@click.option("--match-by", "match_by", default=None, type=click.Choice(MATCH_BY),
               help="How the predictions file names images: our image ids (default) or file names.")
 @click.option("--classes", default=None, metavar="FILE_CAT=CLASS,...",
               help="Map the predictions file's category ids or names to ours (e.g. 0=fruit,1=peduncle); "
@@ -62,6 +64,12 @@ def review(data: str, predictions: str | None, model: str | None, weights: str |
         check_host(host)
     except HostRefused as e:
         raise click.BadParameter(str(e), param_hint="--host") from None
+    if model is not None:
+        from ..engine.frames import unknown_model
+
+        err = unknown_model(model, "--model")
+        if err is not None:
+            raise click.UsageError(str(err))
     try:
         app = create_app(resolve(data), predictions, classes, threshold, labeller, model=model, weights=weights,
                          match_by=match_by)
