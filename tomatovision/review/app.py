@@ -297,8 +297,23 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
     rv = Review(dataset_path, predictions, classes, score_threshold, labeller, model, weights, match_by)
     app = FastAPI(title="tomatovision review", docs_url=None, redoc_url=None, openapi_url=None)
     app.state.review = rv
-    allowed = set(allowed_hosts)
+    _local_only(app, set(allowed_hosts))
 
+    @app.get("/", include_in_schema=False)
+    def index():
+        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
+
+    app.mount("/static", StaticFiles(directory=STATIC), name="static")
+
+    _frame_routes(app, rv)
+    _image_routes(app, rv)
+    _label_routes(app, rv)
+    _prediction_routes(app, rv)
+    return app
+
+
+def _local_only(app: FastAPI, allowed: set) -> None:
+    """Every request must name 127.0.0.1 / localhost as its Host; writes must be JSON from the page's own origin."""
     @app.middleware("http")
     async def local_only(request: Request, call_next):
         host = _hostname(request.headers.get("host") or "")
@@ -313,12 +328,9 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
                 return JSONResponse({"detail": "writes must be application/json"}, status_code=415)
         return await call_next(request)
 
-    @app.get("/", include_in_schema=False)
-    def index():
-        return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-cache"})
 
-    app.mount("/static", StaticFiles(directory=STATIC), name="static")
-
+def _frame_routes(app: FastAPI, rv: Review) -> None:
+    """The frame list (filters, sorting) and one frame's detail."""
     @app.get("/api/info")
     def info():
         return rv.info()
@@ -363,6 +375,9 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
     def frame(image_id: int):
         return rv.frame_detail(image_id)
 
+
+def _image_routes(app: FastAPI, rv: Review) -> None:
+    """A frame's images (overlays, depth, its raw millimetres), the colour bar and the fruit under a pixel."""
     @app.get("/api/frames/{image_id}/image.png")
     def image(image_id: int, layer: Literal[fr.LAYERS] = "gt"):  # type: ignore[valid-type]
         rv.rec(image_id)
@@ -420,6 +435,9 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
                 hit = min(boxes, key=lambda a: a["bbox"][2] * a["bbox"][3])["id"] if boxes else None
         return {"ann_id": hit}
 
+
+def _label_routes(app: FastAPI, rv: Review) -> None:
+    """A person's label of a fruit, undo and reload."""
     @app.put("/api/frames/{image_id}/fruits/{ann_id}/label")
     def put_label(image_id: int, ann_id: int, body: LabelIn = Body(...)):
         rv.rec(image_id)
@@ -437,6 +455,34 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
         return {"image_id": image_id, "ann_id": ann_id, "human_label": lab, "version": rv.store.sha256,
                 "undo_depth": len(rv.store.undo_stack), "backup": str(rv.store.backup_path)}
 
+    @app.post("/api/undo")
+    def undo(body: UndoIn = Body(UndoIn())):
+        try:
+            ch = rv.store.undo(body.version)
+        except NothingToUndo as e:
+            raise HTTPException(400, str(e)) from None
+        except StaleFile as e:
+            raise HTTPException(409, str(e)) from None
+        if ch.kind != "label":
+            rv.after_write(ch.image_id)
+        return {"image_id": ch.image_id, "ann_id": ch.ann_id, "kind": ch.kind,
+                "human_label": ch.before if ch.kind == "label" else None,
+                "key": None if ch.kind == "label" else
+                (ch.after.get("prediction") or {}).get("key", ch.after.get("key")),
+                "version": rv.store.sha256, "undo_depth": len(rv.store.undo_stack)}
+
+    @app.post("/api/reload")
+    def reload():
+        """Read the dataset again (after a refused write): the page then shows what is on disk."""
+        try:
+            rv.reload()
+        except DatasetError as e:
+            raise HTTPException(422, f"the dataset on disk is no longer valid: {e}") from None
+        return rv.info()
+
+
+def _prediction_routes(app: FastAPI, rv: Review) -> None:
+    """Accept (as it is or corrected) or reject a predicted fruit."""
     def _candidate(image_id: int, key: str) -> dict:
         rv.rec(image_id)
         if rv.source is None:
@@ -504,32 +550,7 @@ def create_app(dataset_path, predictions=None, classes=None, score_threshold=Non
         return {"image_id": image_id, "rejected": r, "version": rv.store.sha256,
                 "undo_depth": len(rv.store.undo_stack)}
 
-    @app.post("/api/undo")
-    def undo(body: UndoIn = Body(UndoIn())):
-        try:
-            ch = rv.store.undo(body.version)
-        except NothingToUndo as e:
-            raise HTTPException(400, str(e)) from None
-        except StaleFile as e:
-            raise HTTPException(409, str(e)) from None
-        if ch.kind != "label":
-            rv.after_write(ch.image_id)
-        return {"image_id": ch.image_id, "ann_id": ch.ann_id, "kind": ch.kind,
-                "human_label": ch.before if ch.kind == "label" else None,
-                "key": None if ch.kind == "label" else
-                (ch.after.get("prediction") or {}).get("key", ch.after.get("key")),
-                "version": rv.store.sha256, "undo_depth": len(rv.store.undo_stack)}
 
-    @app.post("/api/reload")
-    def reload():
-        """Read the dataset again (after a refused write): the page then shows what is on disk."""
-        try:
-            rv.reload()
-        except DatasetError as e:
-            raise HTTPException(422, f"the dataset on disk is no longer valid: {e}") from None
-        return rv.info()
-
-    return app
 
 
 def check_host(host: str) -> str:
