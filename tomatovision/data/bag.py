@@ -333,31 +333,19 @@ def import_bag(bag: str | Path, out: str | Path, *, color_topic: str | None = No
     return report
 
 
-def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagImportReport:
-    from tqdm import tqdm
-
-    from .loader import load
-    from .writer import DatasetWriter
-
-    topics = reader.topics
-    sel = select_topics(bag, topics, o["color_topic"], o["depth_topic"], o["info_topic"])
-    color, depth, info = sel["color"], sel["depth"], sel["camera_info"]
-    is2 = reader.is2
-    report = BagImportReport(out, bag, topics=sel)
-    conns = {t: [c for c in reader.connections if c.topic == t] for t in (color, depth, info)}
-    ctype, dtype_ = topics[color].msgtype, topics[depth].msgtype
-
-    # pass 1: bag times and header stamps of the colour and depth messages (not deserialised), the camera_infos
+def _scan(reader, bag: Path, conns: dict, color: str, depth: str, info: str):
+    """Pass 1: bag times and header stamps of the colour and depth messages (not deserialised), the camera_infos
+    (bag time, message) and the RealSense option / device topics (Depth Units, Name)."""
     seen: dict[str, list[tuple[int, int]]] = {color: [], depth: []}
     infos, extra_topics = [], {}
     for conn, t, raw in reader.messages(connections=conns[color] + conns[depth] + conns[info]):
         if conn.topic == info:
             infos.append((t, reader.deserialize(raw, conn.msgtype)))
         else:
-            seen[conn.topic].append((t, _stamp(raw, is2)))
+            seen[conn.topic].append((t, _stamp(raw, reader.is2)))
     if not infos:
         raise DatasetError(bag, info, "the camera_info topic has no message")
-    for name, ti in topics.items():
+    for name, ti in reader.topics.items():
         if (DEPTH_UNITS_TOPIC.search(name) and ti.msgtype == "std_msgs/msg/Float32") or \
                 (re.fullmatch(r"/device_\d+/info", name) and ti.msgtype == "diagnostic_msgs/msg/KeyValue"):
             for conn, t, raw in reader.messages(connections=ti.connections):
@@ -366,17 +354,45 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
         raise DatasetError(bag, color, "the colour topic has no message")
     if not seen[depth]:
         raise DatasetError(bag, depth, "the depth topic has no message")
+    return seen, infos, extra_topics
 
-    c_bt, c_st = (np.array(x, dtype=np.int64) for x in zip(*seen[color]))
-    d_bt, d_st = (np.array(x, dtype=np.int64) for x in zip(*seen[depth]))
-    use_stamps = bool((c_st > 0).all() and (d_st > 0).all())
-    if not use_stamps:
-        report.notes.append("messages without header stamps: colour and depth paired by bag time")
-    ct, dt = (c_st, d_st) if use_stamps else (c_bt, d_bt)
-    t0 = int(reader.start_time)
-    duration_s = (int(reader.end_time) - t0) / 1e9
+
+def _camera(extra_topics: dict, o: dict, report) -> tuple[list[float], str]:
+    """The recording's Depth Units values and the camera model (``--camera``, else the device's name, else
+    "pinhole"); a note in ``report`` when the model has no depth-noise model."""
+    # a Float32: its shortest decimal (1e-4, not 9.9999997e-05)
+    units = [float(str(np.float32(m.data))) for name, ms in extra_topics.items() if DEPTH_UNITS_TOPIC.search(name)
+             for m in ms]
+    names = [str(m.value) for name, ms in extra_topics.items() if name.endswith("/info") for m in ms
+             if str(m.key).lower() == "name"]
+    model = o["camera"] or next((c for c in map(_camera_from_name, names) if c), None) or "pinhole"
+    if model not in CAMERA_MODELS and model != "pinhole":
+        report.notes.append(f"camera {model!r} has no depth-noise model ({sorted(CAMERA_MODELS)})")
+    return units, model
+
+
+def _notes(report, state: dict, infos: list, intr_cache: dict) -> None:
+    """The report's notes on what was kept as recorded: clipped depth, lens distortion, changing intrinsics."""
+    if state["clipped"]:
+        report.notes.append(f"{state['clipped']} depth pixels beyond {65535 * state['scale']:g} m were set to 0 "
+                            f"(no reading); pass --depth-scale 0.001 to keep depth up to 65.5 m")
+    d0 = infos[0][1]
+    dist = [float(x) for x in (d0.D if hasattr(d0, "D") else d0.d)]
+    if any(dist):
+        report.notes.append(f"camera_info has {d0.distortion_model} distortion {[round(x, 5) for x in dist]}: "
+                            f"images are stored as recorded; tomatovision assumes pinhole (undistorted) images")
+    if len({(intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height) for intr in intr_cache.values()}) > 1:
+        report.notes.append("camera_info changes during the recording: each image has the intrinsics in force "
+                            "at its time")
+
+
+def _pair(bag: Path, depth: str, times, rel, duration_s: float, o: dict) -> tuple[list[tuple[int, int]], dict]:
+    """Colour frames (index into the colour messages) paired with the nearest depth frame (index into the depth
+    messages) within ``--max-skew-ms``, in time order, after ``--start/--end``, ``--stride`` and
+    ``--max-frames``; and the counts of colour frames each rule skipped. ``times``: (colour, depth) pairing times
+    (ns); ``rel``: each colour frame's bag time from the start (s)."""
+    ct, dt = times
     skipped = {}
-    rel = (c_bt - t0) / 1e9
     keep = np.ones(len(ct), bool)
     if o["start"] is not None:
         keep &= rel >= o["start"]
@@ -411,16 +427,35 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
     if o["max_frames"] is not None and len(pairs) > o["max_frames"]:
         skipped[f"--max-frames {o['max_frames']}"] = len(pairs) - o["max_frames"]
         pairs = pairs[: o["max_frames"]]
+    return pairs, skipped
 
-    # depth scale, camera model
-    # a Float32: its shortest decimal (1e-4, not 9.9999997e-05)
-    units = [float(str(np.float32(m.data))) for name, ms in extra_topics.items() if DEPTH_UNITS_TOPIC.search(name)
-             for m in ms]
-    names = [str(m.value) for name, ms in extra_topics.items() if name.endswith("/info") for m in ms
-             if str(m.key).lower() == "name"]
-    model = o["camera"] or next((c for c in map(_camera_from_name, names) if c), None) or "pinhole"
-    if model not in CAMERA_MODELS and model != "pinhole":
-        report.notes.append(f"camera {model!r} has no depth-noise model ({sorted(CAMERA_MODELS)})")
+
+def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagImportReport:
+    from tqdm import tqdm
+
+    from .loader import load
+    from .writer import DatasetWriter
+
+    topics = reader.topics
+    sel = select_topics(bag, topics, o["color_topic"], o["depth_topic"], o["info_topic"])
+    color, depth, info = sel["color"], sel["depth"], sel["camera_info"]
+    is2 = reader.is2
+    report = BagImportReport(out, bag, topics=sel)
+    conns = {t: [c for c in reader.connections if c.topic == t] for t in (color, depth, info)}
+    ctype, dtype_ = topics[color].msgtype, topics[depth].msgtype
+
+    seen, infos, extra_topics = _scan(reader, bag, conns, color, depth, info)
+    c_bt, c_st = (np.array(x, dtype=np.int64) for x in zip(*seen[color]))
+    d_bt, d_st = (np.array(x, dtype=np.int64) for x in zip(*seen[depth]))
+    use_stamps = bool((c_st > 0).all() and (d_st > 0).all())
+    if not use_stamps:
+        report.notes.append("messages without header stamps: colour and depth paired by bag time")
+    t0 = int(reader.start_time)
+    duration_s = (int(reader.end_time) - t0) / 1e9
+    pairs, skipped = _pair(bag, depth, (c_st, d_st) if use_stamps else (c_bt, d_bt), (c_bt - t0) / 1e9,
+                           duration_s, o)
+
+    units, model = _camera(extra_topics, o, report)
 
     # pass 2: deserialise and write the selected pairs
     need: dict[tuple, list[int]] = {}
@@ -533,17 +568,7 @@ def _import(reader, bag: Path, kind: str, tmp: Path, out: Path, o: dict) -> BagI
     if not written:
         raise DatasetError(bag, color, "no frame could be decoded")
     writer.images.sort(key=lambda r: r["id"])
-    if state["clipped"]:
-        report.notes.append(f"{state['clipped']} depth pixels beyond {65535 * state['scale']:g} m were set to 0 "
-                            f"(no reading); pass --depth-scale 0.001 to keep depth up to 65.5 m")
-    d0 = infos[0][1]
-    dist = [float(x) for x in (d0.D if hasattr(d0, "D") else d0.d)]
-    if any(dist):
-        report.notes.append(f"camera_info has {d0.distortion_model} distortion {[round(x, 5) for x in dist]}: "
-                            f"images are stored as recorded; tomatovision assumes pinhole (undistorted) images")
-    if len({(intr.fx, intr.fy, intr.cx, intr.cy, intr.width, intr.height) for intr in intr_cache.values()}) > 1:
-        report.notes.append("camera_info changes during the recording: each image has the intrinsics in force "
-                            "at its time")
+    _notes(report, state, infos, intr_cache)
     report.frames = len(written)
     report.skipped = {k: v for k, v in skipped.items() if v}
     report.depth_scale, report.depth_scale_source = state["scale"], state["scale_source"]
