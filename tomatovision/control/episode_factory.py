@@ -58,6 +58,9 @@ class TrialConfig:
     record_truth: bool = False
     decouple: bool = True
     scenario_kw: dict = field(default_factory=dict)
+    roi: bool = True  # render mode: render and segment a window around the target (CameraSim)
+    detect_every: int = 3  # render mode with a model: the model every k-th frame (10 Hz), tracked between
+    threads: int | None = 1  # torch threads while the model runs
     arms: dict = field(default_factory=dict, repr=False)  # cache of Arm objects (rtb models are slow to build)
 
     def arm(self, model: str, dt: float = 1.0 / 30.0) -> Arm:
@@ -77,10 +80,11 @@ def make_episode(cfg: TrialConfig, sc: Scenario, seed: int):
     grasping = cfg.controller in PROCEDURES
     method = cfg.position_method or ("bbox-mean" if grasping else "cap-mean")
     region = "box" if grasping and cfg.mode == "render" else "mask"
-    cam = CameraSim(sc.world, intr, noise, mode=cfg.mode, perception=cfg.perception, position_method=method,
-                    position_region=region, model=cfg.model, seed=seed)
     rng = np.random.default_rng([int(seed), 7])
     T_err = handeye_error(cfg.handeye_deg, rng)
+    cam = CameraSim(sc.world, intr, noise, mode=cfg.mode, perception=cfg.perception, position_method=method,
+                    position_region=region, model=cfg.model, seed=seed, roi=cfg.roi,
+                    detect_every=cfg.detect_every, threads=cfg.threads, T_cam_error=T_err)
     if grasping:
         return GraspServo(arm, cam, cfg.controller, T_flange_gripper=T_FLANGE_GRIPPER, T_cam_error=T_err)
     ctrl = make_controller(cfg.controller, intr, HarvestGoal.centre_of(intr), arm.dt, decouple=cfg.decouple)

@@ -16,7 +16,8 @@ current optical axis (the renderer supports only a fronto-parallel background).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -26,6 +27,8 @@ from ..depth_noise import DepthNoiseModel
 from ..synth.scene import Fruit, Part, Scene, Tube
 from .arm import rigid_inv
 from .perception import FAST_METHODS, Measurement, fast_measurement, frame_measurement
+from .tracking import (cached_model, detector_scale, ego_homography, iou, mask_box, roi_around, torch_threads,
+                       touches_inner_edge, warp_box, warp_mask)
 
 MODES = ("render", "fast")
 PERCEPTIONS = ("estimators", "oracle")
@@ -82,7 +85,18 @@ class World:
 
 @dataclass
 class CameraSim:
-    """Eye-in-hand RGB-D camera over a :class:`World`; ``observe(T_base_cam)`` returns a Measurement."""
+    """Eye-in-hand RGB-D camera over a :class:`World`; ``observe(T_base_cam)`` returns a Measurement.
+
+    Render mode (see :mod:`.tracking`): the scene's meshes are put in one ray-casting scene per trial (built on
+    the first frame, cast from each camera pose); with ``roi`` each frame renders only a window around the
+    target -- with ground-truth masks the window of the target's silhouette (the masks and the estimators'
+    readings are those of a full frame), with a model the window around the tracked target, at least
+    ``tracking.ROI_MIN_PX`` wide; a mask that reaches an inner edge of its window is rendered again in a window
+    twice the size, then the full frame. With ``model`` the first frame is the full image (the target is the
+    predicted instance overlapping the true target), the model runs every ``detect_every``-th frame on the
+    window (on every frame while it misses the target; on the full frame after ``detect_every`` + 3 misses in a
+    row) and between runs the last detected mask is carried by the camera's motion (:func:`.tracking.warp_mask`);
+    ``threads``: torch's threads while the model runs. ``stats`` counts frames, model runs and seconds spent."""
 
     world: World
     intrinsics: CameraIntrinsics
@@ -94,8 +108,13 @@ class CameraSim:
     theta_mode: str = "metric"
     model: str | None = None  # tomatovision.models name for the segmentation (render mode)
     seed: int = 0
-    last_frame: RGBDFrame | None = field(default=None, repr=False)
+    roi: bool = True
+    detect_every: int = 3
+    threads: int | None = 1
+    T_cam_error: np.ndarray | None = field(default=None, repr=False)  # believed hand-eye offset (tracker)
+    last_frame: RGBDFrame | None = field(default=None, repr=False)  # the last rendered window (its intrinsics)
     last_gt_mask: np.ndarray | None = field(default=None, repr=False)
+    last_roi: tuple[int, int, int, int] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -105,15 +124,22 @@ class CameraSim:
         if self.mode == "fast" and self.perception == "estimators" and self.position_method not in FAST_METHODS:
             raise ValueError(f"fast mode models the position methods {FAST_METHODS}; "
                              f"{self.position_method!r} needs --mode render")
+        if int(self.detect_every) < 1:
+            raise ValueError(f"detect_every must be >= 1, got {self.detect_every!r}")
         self.rng = np.random.default_rng([int(self.seed), 104729])
         self._predictor = None
-        self._track: tuple[float, float] | None = None
+        self._caster = None
+        self._trk: dict | None = None  # the last detection: mask (its window), offset, box, pose, depth
+        self._k = 0
+        self._last_det = -10**9
+        self._misses = 0
+        self.stats = {"frames": 0, "pixels": 0, "model_runs": 0, "full_frames": 0, "rerenders": 0,
+                      "render_s": 0.0, "model_s": 0.0, "estimate_s": 0.0}
         if self.model is not None:
             try:
-                from .. import models
+                self._predictor = cached_model(self.model)
             except ImportError as e:
                 raise ValueError(f"--model {self.model!r} needs the tomatovision.models package ({e})") from e
-            self._predictor = models.get(self.model)
 
     def observe(self, T_base_cam: np.ndarray) -> Measurement:
         c, R = self.world.target_in(T_base_cam)
@@ -125,43 +151,168 @@ class CameraSim:
                                     else "cap-mean", oracle=self.perception == "oracle")
         return self._observe_render(T_base_cam)
 
-    def _observe_render(self, T_base_cam: np.ndarray) -> Measurement:
+    # ---- render mode -------------------------------------------------------------------------------------
+    @property
+    def _size(self) -> tuple[int, int]:
+        return self.intrinsics.width, self.intrinsics.height
+
+    def _render(self, sc: Scene, T_ref_cam: np.ndarray, roi) -> tuple[object, RGBDFrame]:
         from ..synth.render import render
 
-        sc = self.world.scene_in(T_base_cam)
-        r = render(sc, self.intrinsics, self.noise, self.rng)
-        frame = RGBDFrame(r.rgb, r.depth, self.intrinsics)
-        self.last_frame = frame
-        gid = r.objects.index(("fruit", self.world.target))
-        gt = r.object_ids == gid
+        t0 = time.perf_counter()
+        W, H = self._size
+        x0, y0, w, h = roi
+        full = (w, h) == (W, H)
+        r = render(sc, self.intrinsics, self.noise, self.rng, caster=self._caster, T_scene_cam=T_ref_cam,
+                   roi=None if full else roi)
+        intr = self.intrinsics if full else replace(self.intrinsics, cx=self.intrinsics.cx - x0,
+                                                    cy=self.intrinsics.cy - y0, width=w, height=h)
+        frame = RGBDFrame(r.rgb, r.depth, intr)
+        self.last_frame, self.last_roi = frame, tuple(roi)
+        gt = r.object_ids == self._gid
         self.last_gt_mask = gt
-        mask = gt if self._predictor is None else self._predicted_mask(frame, gt)
+        st = self.stats
+        st["render_s"] += time.perf_counter() - t0
+        st["pixels"] += w * h
+        st["full_frames"] += int(full)
+        return gt, frame
+
+    def _silhouette_roi(self, T_base_cam: np.ndarray) -> tuple[int, int, int, int]:
+        """The window of the target's true silhouette (ground-truth masks), a quarter of its size around it."""
+        from ..geometry import quadric_matrix
+        from .projection import outline
+
+        W, H = self._size
+        c, R = self.world.target_in(T_base_cam)
+        ol = outline(c, quadric_matrix(R, self.world.fruit.semi_axes), self.intrinsics) if c[2] > 0 else None
+        box = None if ol is None else _clip_box(ol.bbox(), W, H)
+        if box is None:
+            return (0, 0, W, H)
+        return roi_around(box, (W, H), margin=0.25, min_px=64)
+
+    def _observe_render(self, T_base_cam: np.ndarray) -> Measurement:
+        from ..synth.render import Caster
+
+        if self._caster is None:  # the plant's meshes, once per trial, in the scene's own frame {R}
+            self._caster = Caster(self.world.scene)
+            self._gid = self._caster.objects.index(("fruit", self.world.target))
+        self.stats["frames"] += 1
+        T_ref_cam = rigid_inv(self.world.T_base_ref) @ T_base_cam
+        sc = self.world.scene_in(T_base_cam)  # shading and background in the camera frame
+        W, H = self._size
+        if self._predictor is None:
+            roi = self._silhouette_roi(T_base_cam) if self.roi else (0, 0, W, H)
+            while True:
+                gt, frame = self._render(sc, T_ref_cam, roi)
+                if not touches_inner_edge(gt, roi, (W, H)):
+                    break
+                roi = self._grow(roi)
+            mask = gt
+        else:
+            mask, frame, roi = self._model_mask(sc, T_ref_cam, T_base_cam @ self._T_err)
+        t0 = time.perf_counter()
         m = frame_measurement(frame, mask, method=self.position_method, region=self.position_region,
                               theta_mode=self.theta_mode, seed=self.seed)
-        if m.ok:
-            self._track = (m.u, m.v)
-        return m
+        self.stats["estimate_s"] += time.perf_counter() - t0
+        if self._predictor is not None and self._trk is not None and self._trk.get("fresh"):
+            self._trk["fresh"] = False
+            if m.ok and m.center is not None:
+                self._trk["depth"] = float(m.center[2])
+        return _to_image(m, roi, mask, (W, H))
 
-    def _predicted_mask(self, frame: RGBDFrame, gt: np.ndarray) -> np.ndarray | None:
-        """The predicted fruit instance of the target: the best overlap with the true mask on the first frame,
-        afterwards the one nearest the tracked centroid."""
-        inst = self._predictor.predict(frame)
-        best, best_key = None, None
+    def _grow(self, roi):
+        """The next window for a mask that reached an inner edge of ``roi``: twice the size, then the image."""
+        self.stats["rerenders"] += 1
+        W, H = self._size
+        big = roi_around(roi, (W, H), margin=0.0, scale=2.0)
+        return (0, 0, W, H) if big[2] * big[3] >= 0.5 * W * H else big
+
+    @property
+    def _T_err(self) -> np.ndarray:
+        return np.eye(4) if self.T_cam_error is None else np.asarray(self.T_cam_error, float)
+
+    def _model_mask(self, sc: Scene, T_ref_cam: np.ndarray, T_bel: np.ndarray):
+        """(mask, frame, window) of the target from the model, or carried from its last detection."""
+        W, H = self._size
+        k = self._k
+        self._k += 1
+        trk = self._trk
+        Hm = None
+        if trk is None:
+            roi, detect = (0, 0, W, H), True
+        else:
+            Hm = ego_homography(self.intrinsics.K, trk["T"], T_bel, trk["depth"])
+            box = _clip_box(warp_box(Hm, trk["box"]), W, H)
+            far = self._misses > self.detect_every + 3
+            roi = (0, 0, W, H) if (far or box is None or not self.roi) else roi_around(box, (W, H))
+            detect = self._misses > 0 or k - self._last_det >= self.detect_every
+        while True:
+            gt, frame = self._render(sc, T_ref_cam, roi)
+            pred = None if Hm is None else warp_mask(trk["mask"], trk["offset"], Hm, roi)
+            if not detect:
+                return (pred if pred is not None and pred.any() else None), frame, roi
+            mask = self._detect(frame, gt if trk is None else pred, first=trk is None)
+            if mask is None or not touches_inner_edge(mask, roi, (W, H)):
+                break
+            roi = self._grow(roi)
+        if mask is None:
+            self._misses += 1
+            return None, frame, roi
+        self._misses, self._last_det = 0, k
+        dep = frame.depth[mask]
+        dep = dep[dep > 0]
+        depth = float(np.median(dep)) if len(dep) else (trk["depth"] if trk is not None else 0.4)
+        self._trk = {"mask": mask, "offset": (roi[0], roi[1]), "box": mask_box(mask, (roi[0], roi[1])),
+                     "T": T_bel.copy(), "depth": depth, "fresh": True}
+        return mask, frame, roi
+
+    def _detect(self, frame: RGBDFrame, ref: np.ndarray | None, *, first: bool) -> np.ndarray | None:
+        """The model's fruit instance (at or above its operating threshold) overlapping ``ref`` most: the true
+        target's mask on the first frame, afterwards the mask carried from the last detection."""
+        if ref is None or not ref.any():
+            return None
+        t0 = time.perf_counter()
+        with torch_threads(self.threads), detector_scale(self._predictor, frame.depth.shape,
+                                                         (self.intrinsics.height, self.intrinsics.width)):
+            inst = self._predictor.predict(frame)
+        self.stats["model_s"] += time.perf_counter() - t0
+        self.stats["model_runs"] += 1
+        thr = float(getattr(self._predictor, "score_threshold", 0.0) or 0.0)
+        best, best_iou = None, 0.0
         for i in inst:
-            if i.class_name != "fruit":
+            if i.class_name != "fruit" or (i.score is not None and i.score < thr):
                 continue
             m = i.mask
-            if self._track is None:
-                iou = float((m & gt).sum()) / max(float((m | gt).sum()), 1.0)
-                if iou == 0.0:
-                    continue  # not the target
-                key = -iou
-            else:
-                v, u = np.nonzero(m)
-                if len(u) == 0:
-                    continue
-                key = math.hypot(u.mean() - self._track[0], v.mean() - self._track[1])
-            if best_key is None or key < best_key:
-                best, best_key = m, key
+            o = iou(m, ref)
+            if o > best_iou:
+                best, best_iou = m, o
         return best
 
+
+def _clip_box(box, W: int, H: int):
+    """(x, y, w, h) clipped to the image; None when nothing of it is inside."""
+    x, y, w, h = box
+    x1, y1 = min(x + w, W), min(y + h, H)
+    x, y = max(x, 0.0), max(y, 0.0)
+    if x1 <= x or y1 <= y:
+        return None
+    return x, y, x1 - x, y1 - y
+
+
+def _to_image(m: Measurement, roi, mask, size) -> Measurement:
+    """A measurement made on a window, in full-image pixels; truncated only where the mask meets the image's
+    border."""
+    x0, y0, w, h = roi
+    W, H = size
+    if (w, h) == (W, H) or not m.ok:
+        return m
+    m.u += x0
+    m.v += y0
+    if m.p1 is not None:
+        m.p1 = (m.p1[0] + x0, m.p1[1] + y0)
+    if m.p2 is not None:
+        m.p2 = (m.p2[0] + x0, m.p2[1] + y0)
+    mk = np.asarray(mask, bool)
+    m.truncated = bool((x0 == 0 and mk[:, 0].any()) or (y0 == 0 and mk[0].any())
+                       or (x0 + w == W and mk[:, -1].any()) or (y0 + h == H and mk[-1].any()))
+    return m

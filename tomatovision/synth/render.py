@@ -64,29 +64,90 @@ def _value_noise(rng, h, w, cells, octaves=3) -> np.ndarray:
     return cv2.resize(out / np.float32(1.75), (w, h), interpolation=cv2.INTER_LINEAR)
 
 
-def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np.random.Generator) -> Render:
-    h, w = intr.height, intr.width
-    rc = o3d.t.geometry.RaycastingScene()
-    objects: list[tuple[str, int]] = []
-    from . import meshes
+class Caster:
+    """A scene's meshes in one open3d ``RaycastingScene`` (Embree), built once and cast from any camera pose.
 
-    def add(verts, faces, tag):
-        rc.add_triangles(o3d.core.Tensor(np.ascontiguousarray(verts, np.float32)),
-                         o3d.core.Tensor(np.ascontiguousarray(faces, np.uint32)))
-        objects.append(tag)
+    Built from ``scene`` in its own frame; ``cast`` takes unit ray directions in a camera frame and the camera's
+    pose in the scene's frame (``T_scene_cam``, None: the scene is already in the camera frame) and returns the
+    hits in the camera frame. Object order (``objects``) is fruits, tubes, parts, as ``render`` numbers them."""
 
-    for i, f in enumerate(scene.fruits):
-        add(*meshes.ellipsoid(f.center, f.rotation, f.semi_axes, 24), ("fruit", i))
-    for i, t in enumerate(scene.tubes):
-        add(*meshes.tube(t.points, t.radius, 12 if t.kind == "main_stem" else 8), (t.kind, i))
-    for i, p in enumerate(scene.parts):
-        add(p.verts, p.faces, (p.kind, i))
+    def __init__(self, scene: Scene):
+        from . import meshes
 
-    dirs, rays = _rays(intr)
-    hit = rc.cast_rays(rays)
-    t = hit["t_hit"].numpy().reshape(h, w)
-    gid = hit["geometry_ids"].numpy().reshape(h, w).astype(np.int64)
-    normals = hit["primitive_normals"].numpy().reshape(h, w, 3)
+        self.rc = o3d.t.geometry.RaycastingScene()
+        self.objects: list[tuple[str, int]] = []
+        for i, f in enumerate(scene.fruits):
+            self._add(*meshes.ellipsoid(f.center, f.rotation, f.semi_axes, 24), ("fruit", i))
+        for i, t in enumerate(scene.tubes):
+            self._add(*meshes.tube(t.points, t.radius, 12 if t.kind == "main_stem" else 8), (t.kind, i))
+        for i, p in enumerate(scene.parts):
+            self._add(p.verts, p.faces, (p.kind, i))
+
+    def _add(self, verts, faces, tag) -> None:
+        self.rc.add_triangles(o3d.core.Tensor(np.ascontiguousarray(verts, np.float32)),
+                              o3d.core.Tensor(np.ascontiguousarray(faces, np.uint32)))
+        self.objects.append(tag)
+
+    def cast(self, dirs: np.ndarray, T_scene_cam: np.ndarray | None = None,
+             rays: o3d.core.Tensor | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(t_hit (N,), geometry ids (N,) int64, normals (N, 3) in the camera frame) of the unit directions
+        ``dirs`` (N, 3) from the camera centre; ``rays``: the ready (N, 6) tensor for an identity pose."""
+        if T_scene_cam is None:
+            if rays is None:
+                rays = o3d.core.Tensor(np.ascontiguousarray(np.concatenate([np.zeros_like(dirs), dirs], -1)))
+            hit = self.rc.cast_rays(rays)
+            return hit["t_hit"].numpy(), hit["geometry_ids"].numpy().astype(np.int64), \
+                hit["primitive_normals"].numpy()
+        R = np.asarray(T_scene_cam[:3, :3], np.float32)
+        o = np.broadcast_to(np.asarray(T_scene_cam[:3, 3], np.float32), dirs.shape)
+        hit = self.rc.cast_rays(o3d.core.Tensor(np.ascontiguousarray(np.concatenate([o, _mul(dirs, R.T)], -1))))
+        return hit["t_hit"].numpy(), hit["geometry_ids"].numpy().astype(np.int64), \
+            _mul(hit["primitive_normals"].numpy(), R)  # n_cam = R^T n_scene
+
+    def shadows(self, p: np.ndarray, n: np.ndarray, L: np.ndarray, T_scene_cam: np.ndarray | None) -> np.ndarray:
+        """synth/photo.py's sun shadows of camera-frame points (p, n) with the toward-light L (camera frame)."""
+        from . import photo
+
+        if T_scene_cam is None:
+            return photo.shadows(self.rc, p, n, L)
+        R = np.asarray(T_scene_cam[:3, :3], np.float32)
+        t = np.asarray(T_scene_cam[:3, 3], np.float32)
+        return photo.shadows(self.rc, _mul(p, R.T) + t, _mul(n, R.T), R @ L)
+
+
+def _mul(x: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """x @ M for x (N, 3), M (3, 3) (einsum: several times faster than matmul for tall float32 arrays)."""
+    return np.einsum("ni,ij->nj", x, np.asarray(M, x.dtype))
+
+
+def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np.random.Generator, *,
+           caster: Caster | None = None, T_scene_cam: np.ndarray | None = None,
+           roi: tuple[int, int, int, int] | None = None) -> Render:
+    """Ray-cast and shade ``scene`` (camera frame) through ``intr``.
+
+    ``caster``: the scene's meshes already in a :class:`Caster` (built once, e.g. per control trial) in a frame
+    where the camera's pose is ``T_scene_cam``; None builds one from ``scene``. ``roi`` = (x0, y0, w, h):
+    render only that window of the image (every output array is h x w; pixel (x0, y0) is its (0, 0)); the
+    textures and noise are drawn at the window's size, so a window is not a crop of the full render's noise."""
+    H, W = intr.height, intr.width
+    if caster is None:
+        caster = Caster(scene)
+    objects = caster.objects
+    dirs_full, rays_full = _rays(intr)
+    if roi is None:
+        h, w = H, W
+        dirs = dirs_full
+        rays = rays_full if T_scene_cam is None else None
+    else:
+        x0, y0, w, h = (int(v) for v in roi)
+        if not (0 <= x0 and 0 <= y0 and w > 0 and h > 0 and x0 + w <= W and y0 + h <= H):
+            raise ValueError(f"roi {roi} is not inside the {W}x{H} image")
+        dirs = np.ascontiguousarray(dirs_full[y0:y0 + h, x0:x0 + w])
+        rays = None
+    t, gid, normals = caster.cast(dirs.reshape(-1, 3), T_scene_cam, rays)
+    t = t.reshape(h, w)
+    gid = gid.reshape(h, w)
+    normals = normals.reshape(h, w, 3)
     is_hit = np.isfinite(t)
     gid = np.where(is_hit, gid, -1).astype(np.int32)
     z = np.where(is_hit, t * dirs[..., 2], 0.0).astype(np.float32)
@@ -137,7 +198,7 @@ def render(scene: Scene, intr: CameraIntrinsics, noise: DepthNoiseModel, rng: np
 
         lit = ndl > 0
         shadow = np.zeros(len(ndl), np.float32)
-        shadow[lit] = photo.shadows(rc, p[lit], n[lit], L)
+        shadow[lit] = caster.shadows(p[lit], n[lit], L, T_scene_cam)
         ndl = ndl * (1 - (1 - np.float32(light["shadow_floor"])) * shadow)
         spec_hit = spec_hit * (1 - shadow)
         leaf = np.array([k == "leaf" for k, _ in objects], bool)[g]
