@@ -226,10 +226,13 @@ def bench_models(card: str = "tomato-synth-ci") -> list[dict]:
 
 def bench_control() -> list[dict]:
     """Fast-mode episodes per minute: one process (and per CPU second), and the machine's two cores (the
-    engine's local processes, as ``evaluate all`` runs them)."""
-    from .control.bench import run
+    engine's local processes, as ``evaluate all`` runs them); render-mode trials per minute with a shipped
+    model in the loop (``control.bench.run_render``: frames, model runs and seconds per trial), in one process
+    and on the cores."""
+    from .control.bench import RENDER_MODEL, TARGET_RENDER_TRIALS_PER_MIN, run, run_render
     from .control.episode_factory import TrialConfig
     from .control.evaluate import run_trials
+    from .engine.options import EngineOptions
 
     r = run()
     rows = [{"stage": "control.fast (1 process)", "episodes_per_min": r["episodes_per_min"],
@@ -237,10 +240,23 @@ def bench_control() -> list[dict]:
     workers = min(2, __import__("os").cpu_count() or 1)
     n = 400
     t = time.perf_counter()
-    run_trials(TrialConfig("hvsc-fuzzy"), "growth-angle", n, 12345, workers=workers)
+    run_trials(TrialConfig("hvsc-fuzzy"), "growth-angle", n, 12345, options=EngineOptions(workers=workers))
     dt = time.perf_counter() - t
     rows.append({"stage": f"control.fast ({workers} workers)", "episodes_per_min": 60 * n / dt,
                  "target": r["target_episodes_per_min"], "meets_target": 60 * n / dt >= r["target_episodes_per_min"]})
+    # render mode with a shipped model in the loop: one process (where a trial's time goes), then the cores
+    rr = run_render()
+    rows.append({"stage": f"{rr['name']} (1 process)",
+                 **{k: v for k, v in rr.items() if k not in ("name", "meets_target")},
+                 "meets_target": rr["meets_target"]})
+    n_r = 6 * workers
+    t = time.perf_counter()
+    res = run_trials(TrialConfig(rr["controller"], mode="render", model=RENDER_MODEL), "growth-angle", n_r, 0,
+                     options=EngineOptions(workers=workers))
+    dt = time.perf_counter() - t
+    rows.append({"stage": f"{rr['name']} ({workers} workers)", "trials": n_r, "trials_per_min": 60 * n_r / dt,
+                 "success_rate": sum(x["success"] for x in res) / n_r, "target": TARGET_RENDER_TRIALS_PER_MIN,
+                 "meets_target": 60 * n_r / dt >= TARGET_RENDER_TRIALS_PER_MIN})
     return rows
 
 
@@ -263,6 +279,7 @@ def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]
     clock: its start-up is reported apart)."""
     from .control.episode_factory import TrialConfig
     from .control.evaluate import run_trials
+    from .engine.options import EngineOptions
     from .evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator, run
 
     def evs():
@@ -280,10 +297,10 @@ def bench_scale(card: str = "tomato-synth-v1", trials: int = 1200) -> list[dict]
         with session(engine, None, workers):  # a local Ray for engine "ray"; its start-up timed apart
             started = time.perf_counter() - t
             t = time.perf_counter()
-            (r, *_) = run(evs(), card, split=None, workers=workers, engine=engine)
+            (r, *_) = run(evs(), card, split=None, options=EngineOptions(engine, workers))
             dt = time.perf_counter() - t
             t = time.perf_counter()
-            run_trials(cfg, "growth-angle", trials, 7, workers=workers, engine=engine)
+            run_trials(cfg, "growth-angle", trials, 7, options=EngineOptions(engine, workers))
             dc = time.perf_counter() - t
         n = r.timing["frames"]
         rows.append({"stage": f"scale.{engine} x{workers}", "frames": n, "frames_per_s": n / dt,
