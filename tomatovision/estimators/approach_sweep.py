@@ -31,6 +31,7 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
+from numpy.lib.stride_tricks import sliding_window_view
 
 from .. import sweep
 from ..camera import CAMERA_MODELS, CameraIntrinsics
@@ -73,11 +74,21 @@ class StemObservation:
 
 
 def _window_values(z: np.ndarray, valid: np.ndarray, v: np.ndarray, u: np.ndarray, win: int) -> np.ndarray:
-    """(N, (2 win + 1)^2) depths of the valid pixels around each (v, u), NaN where invalid."""
+    """(N, (2 win + 1)^2) depths of the valid pixels around each (v, u), NaN where invalid (row-major window)."""
     zp = np.pad(np.where(valid, z, np.nan), win, constant_values=np.nan)
-    offs = np.arange(-win, win + 1)
-    dv, du = np.meshgrid(offs, offs, indexing="ij")
-    return zp[v[:, None] + win + dv.ravel()[None], u[:, None] + win + du.ravel()[None]]
+    k = 2 * win + 1
+    return sliding_window_view(zp, (k, k))[v, u].reshape(len(v), k * k)
+
+
+def _row_nanmedian(vals: np.ndarray) -> np.ndarray:
+    """``np.nanmedian(vals, axis=1)`` for rows with at least one value, bit for bit (the mean of the two middle
+    values of each row's sorted non-NaN values), without numpy's masked-array path (15x faster here)."""
+    s = np.sort(vals, axis=1)  # NaN sorts last
+    k = np.count_nonzero(~np.isnan(vals), axis=1)
+    h = k // 2
+    lo = np.where(k % 2 == 1, h, h - 1)
+    rows = np.arange(len(s))
+    return (s[rows, lo] + s[rows, h]) / 2.0
 
 
 def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
@@ -96,7 +107,16 @@ def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
     m = np.asarray(stem_mask, bool)
     if not m.any():
         return StemObservation(np.zeros((0, 2)), np.zeros(0), np.zeros(0), math.sqrt(intrinsics.fx * intrinsics.fy))
-    d = np.nan_to_num(np.asarray(depth, np.float32), nan=0.0, posinf=0.0, neginf=0.0)
+    # every step below is local (the 3 x 3 erosion, the smoothing window, the fill within fill_px) and the stem
+    # pieces lie inside the stem mask's box: work on that box grown by a margin, which gives the full frame's
+    # result exactly (tests/estimators/test_approach_sweep.py) at a fraction of the cost
+    rows, cols = np.flatnonzero(m.any(1)), np.flatnonzero(m.any(0))
+    pad = int(smooth_px) + int(math.ceil(fill_px)) + 4
+    y0, x0 = max(0, int(rows[0]) - pad), max(0, int(cols[0]) - pad)
+    y1, x1 = min(m.shape[0], int(rows[-1]) + 1 + pad), min(m.shape[1], int(cols[-1]) + 1 + pad)
+    x0 -= x0 % 16  # the same SIMD lanes as the full frame's rows: OpenCV's distance transforms round alike
+    m = m[y0:y1, x0:x1]
+    d = np.nan_to_num(np.asarray(depth, np.float32)[y0:y1, x0:x1], nan=0.0, posinf=0.0, neginf=0.0)
     d[d < 0] = 0
     nearest = cv2.erode(np.where(d > 0, d, np.float32(np.inf)), cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3)))
     valid = m & (d > 0) & (nearest >= d - np.float32(edge_m))
@@ -106,7 +126,7 @@ def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
         # mixed toward a hole or another surface) is dropped, the rest take the mean of the agreeing neighbours
         vv, uu = np.nonzero(valid)
         vals = _window_values(z, valid, vv, uu, int(smooth_px))
-        med = np.nanmedian(vals, axis=1)
+        med = _row_nanmedian(vals)  # every row holds its own pixel
         tol = (3.0 * noise_sigma(med, intrinsics, noise_scale) + 0.005)[:, None]
         agree = np.abs(vals - med[:, None]) <= tol
         keep = np.abs(z[vv, uu] - med) <= tol[:, 0]
@@ -127,7 +147,7 @@ def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
         z[hv[same], hu[same]] = z.ravel()[k[same]]
     half = cv2.dilate(cv2.distanceTransform(m.astype(np.uint8), cv2.DIST_L2, 3), np.ones((5, 5), np.uint8))
     v, u = np.nonzero(m)
-    rays = np.stack([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy], -1)
+    rays = np.stack([(u + x0 - intrinsics.cx) / intrinsics.fx, (v + y0 - intrinsics.cy) / intrinsics.fy], -1)
     return StemObservation(rays, z[v, u], np.maximum(half[v, u] - 0.5, 0.5).astype(np.float64),
                            math.sqrt(intrinsics.fx * intrinsics.fy))
 
@@ -170,14 +190,13 @@ def silhouette_edge(fruit_mask: np.ndarray, depth: np.ndarray, tol_m: float = 0.
     fz = d[m & (d > 0)]
     zref = float(np.median(fz)) if fz.size else 0.0
     h, w = m.shape
-    good = np.ones(len(pts), bool)
-    for dy in range(-reach, reach + 1):
-        for dx in range(-reach, reach + 1):
-            uu, vv = pts[:, 0] + dx, pts[:, 1] + dy
-            good &= (uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)
-            uu, vv = np.clip(uu, 0, w - 1), np.clip(vv, 0, h - 1)
-            dz = d[vv, uu]
-            good &= ~(~m[vv, uu] & (dz > 0) & (dz < zref - tol_m))
+    offs = np.arange(-reach, reach + 1)
+    dy, dx = (o.reshape(-1, 1) for o in np.meshgrid(offs, offs, indexing="ij"))  # every offset at once
+    uu, vv = pts[None, :, 0] + dx, pts[None, :, 1] + dy
+    good = ((uu >= 0) & (uu < w) & (vv >= 0) & (vv < h)).all(0)
+    uu, vv = np.clip(uu, 0, w - 1), np.clip(vv, 0, h - 1)
+    dz = d[vv, uu]
+    good &= ~(~m[vv, uu] & (dz > 0) & (dz < zref - tol_m)).any(0)
     return pts, good
 
 
@@ -201,15 +220,19 @@ def fruit_centre(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
     taken (missing pixels, e.g. a front cap nearer than the camera's minimum range, do not bias it);
     ``r = rho_px z_c / f``. Extents (how far the surface reaches toward each sweep) are ``r``.
     """
-    m = np.asarray(fruit_mask, bool)
+    return _fruit_centre(np.asarray(fruit_mask, bool), depth, intrinsics, hull, outline)[0]
+
+
+def _fruit_centre(m: np.ndarray, depth, intrinsics, hull: bool, outline: bool):
+    """:func:`fruit_centre` and the silhouette it used (the sweep's occlusion test reuses it)."""
     if not m.any():
-        return None
+        return None, None
     sil = hull_mask(m) if hull else m
     d = np.asarray(depth)
     inner = cv2.erode(m.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     sel = (inner if inner.sum() >= 8 else m) & (d > 0)
     if sel.sum() < 4:
-        return None
+        return None, sil
     vs, us = np.nonzero(sil)
     cu, cv_ = float(us.mean()), float(vs.mean())
     rad_px = math.sqrt(sil.sum() / math.pi)
@@ -232,7 +255,27 @@ def fruit_centre(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
         zc = float(np.median(z[use] + r * np.sqrt(np.clip(1.0 - s2[use], 0.0, 1.0))))
     r = rad_px * zc / f
     c = intrinsics.backproject(np.array([cu, cv_]), zc)
-    return c, r, {"front": r, "left": r, "right": r}
+    return (c, r, {"front": r, "left": r, "right": r}), sil
+
+
+def _gaps(pts: np.ndarray, c, dirs: dict, extent: dict, radii, length: float, k: int) -> tuple[dict, dict]:
+    """:func:`sweep.gap` of every direction up to the fruit's extent, and of the sides up to its centre plane
+    (``deep``), with the same arithmetic, sharing the points' offsets and lateral distances."""
+    if len(pts) < k:
+        return {n: math.inf for n in dirs}, {n: math.inf for n in ("left", "right")}
+    rel = np.asarray(pts, float) - np.asarray(c, float)
+    rad = np.broadcast_to(radii, (len(rel),))
+    gaps, deep = {}, {}
+    for n, d in dirs.items():
+        ax = rel @ d
+        stops = [(gaps, -extent[n])] + ([(deep, 0.0)] if n in ("left", "right") else [])
+        inside = (ax <= max(s for _, s in stops)) & (ax >= -length)
+        lat = np.linalg.norm(rel[inside] - np.outer(ax[inside], d), axis=1) - rad[inside]
+        axi = ax[inside]
+        for out, stop in stops:
+            sel = axi <= stop
+            out[n] = float(np.partition(lat[sel], k - 1)[k - 1]) if sel.sum() >= k else math.inf
+    return gaps, deep
 
 
 def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None, depth: np.ndarray,
@@ -255,7 +298,7 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
     """
     res = ApproachResult("unknown", False, "", "none", method="sweep-3d", fit="-")
     fruit_mask = np.asarray(fruit_mask, bool)
-    est = fruit_centre(fruit_mask, depth, intrinsics)
+    est, sil = _fruit_centre(fruit_mask, depth, intrinsics, True, True)
     if est is None:
         has = fruit_mask & (np.asarray(depth) > 0)
         inner = cv2.erode(fruit_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
@@ -276,7 +319,6 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
             ui, vi = np.rint(pts_uv[:, 0]).astype(int), np.rint(pts_uv[:, 1]).astype(int)
             h, w = fruit_mask.shape
             inb = (ui >= 0) & (ui < w) & (vi >= 0) & (vi < h)
-            sil = hull_mask(fruit_mask)
             over = np.zeros(len(z), bool)
             over[inb] = sil[vi[inb], ui[inb]] & ~fruit_mask[vi[inb], ui[inb]]
             # only well inside the silhouette: near the rim the surface depth (and which side) is uncertain
@@ -299,9 +341,7 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
         pts, radii = _points(obs.rays, z, obs.half_px, obs.f)
     else:
         pts, radii = points
-    dirs = sweep.approach_directions(c)
-    gaps = {n: sweep.gap(pts, c, d, -extent[n], radii, length, k) for n, d in dirs.items()}
-    deep = {n: sweep.gap(pts, c, dirs[n], 0.0, radii, length, k) for n in ("left", "right")}
+    gaps, deep = _gaps(pts, c, sweep.approach_directions(c), extent, radii, length, k)
     spare = margin + noise_k * float(noise_sigma(c[2], intrinsics, noise_scale))
     res.label = sweep.decide(gaps, deep, radius + spare, allow_blocked)
     res.ok, res.rule = True, "sweep"
