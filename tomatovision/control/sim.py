@@ -31,6 +31,7 @@ from .tracking import (cached_model, detector_scale, ego_homography, iou, mask_b
                        touches_inner_edge, warp_box, warp_mask)
 
 MODES = ("render", "fast")
+TRACK_MIN_IOU = 0.3
 PERCEPTIONS = ("estimators", "oracle")
 
 
@@ -268,7 +269,8 @@ class CameraSim:
 
     def _detect(self, frame: RGBDFrame, ref: np.ndarray | None, *, first: bool) -> np.ndarray | None:
         """The model's fruit instance (at or above its operating threshold) overlapping ``ref`` most: the true
-        target's mask on the first frame, afterwards the mask carried from the last detection."""
+        target's mask on the first frame, afterwards the mask carried from the last detection, which it must
+        overlap by more than ``TRACK_MIN_IOU`` (else the target counts as not detected: no jump to a neighbour)."""
         if ref is None or not ref.any():
             return None
         t0 = time.perf_counter()
@@ -278,7 +280,7 @@ class CameraSim:
         self.stats["model_s"] += time.perf_counter() - t0
         self.stats["model_runs"] += 1
         thr = float(getattr(self._predictor, "score_threshold", 0.0) or 0.0)
-        best, best_iou = None, 0.0
+        best, best_iou = None, 0.0 if first else TRACK_MIN_IOU
         for i in inst:
             if i.class_name != "fruit" or (i.score is not None and i.score < thr):
                 continue
