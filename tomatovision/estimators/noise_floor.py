@@ -94,9 +94,11 @@ def ray_ellipsoid(center, semi_axes, axis, intrinsics: CameraIntrinsics) -> Surf
 
 
 def fisher_information(center, semi_axes, axis, intrinsics: CameraIntrinsics, noise: DepthNoiseModel,
-                       sel: np.ndarray) -> np.ndarray:
-    """4x4 Fisher information of (c_x, c_y, c_z, s) from the pixels ``sel`` of the ellipsoid's depth map."""
-    hits = ray_ellipsoid(center, semi_axes, axis, intrinsics)
+                       sel: np.ndarray, hits: SurfaceHits | None = None) -> np.ndarray:
+    """4x4 Fisher information of (c_x, c_y, c_z, s) from the pixels ``sel`` of the ellipsoid's depth map
+    (``hits``: that depth map, when the caller has it)."""
+    if hits is None:
+        hits = ray_ellipsoid(center, semi_axes, axis, intrinsics)
     sel = sel & hits.mask
     r = hits.rays[sel]
     z = hits.depth[sel]
@@ -134,7 +136,7 @@ def noise_floor(label: FruitLabel, intrinsics: CameraIntrinsics, noise: DepthNoi
         return NoiseFloor(0.0, 0.0, n_px, False, f"{n_px} usable pixels (< 4): the bound is undefined")
     if noise.ideal:
         return NoiseFloor(0.0, 0.0, n_px, True, "ideal sensor (sigma_z = 0)")
-    fim = fisher_information(label.center, label.semi_axes, label.growth_axis, intrinsics, noise, sel)
+    fim = fisher_information(label.center, label.semi_axes, label.growth_axis, intrinsics, noise, sel, hits)
     if not np.all(np.isfinite(fim)) or np.linalg.cond(fim) > 1e14:
         return NoiseFloor(0.0, 0.0, n_px, False, "Fisher information is singular (centre not identifiable)")
     cov = np.linalg.inv(fim)

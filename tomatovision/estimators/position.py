@@ -240,6 +240,99 @@ def robust_lm(fun, jac, x0: np.ndarray, loss: str = "soft_l1", f_scale: float = 
     return x
 
 
+class _RayFit:
+    """The ray residuals of one point set (:func:`sphere_residuals`) and their Jacobian
+    (:func:`sphere_jacobian`) for a free centre and radius, sharing what the two have in common (the rays'
+    products with the centre, the discriminant) and skipping the missed-ray branch when every ray hits: the
+    same arithmetic, so the same numbers bit for bit, with about half the array operations."""
+
+    def __init__(self, p: np.ndarray, rays):
+        self.p, self.rays = p, rays
+        self.z = p[:, 2]
+        self.d, self.qa = rays
+        self.nd = -self.d / self.qa[:, None]  # the hit derivative's constant part
+
+    def residuals(self, x: np.ndarray):
+        c, r = x[:3], x[3]
+        d, qa, z = self.d, self.qa, self.z
+        qb = d @ c
+        qc = float(c @ c - r * r)
+        disc = qb * qb - qa * qc
+        t0 = qb / qa
+        sq = np.sqrt(np.abs(disc)) / qa
+        hit = disc >= 0
+        every = bool(hit.all())
+        res = z - (t0 - sq) if every else np.where(hit, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq)
+        return res, (c, r, qb, disc, hit, every)
+
+    def jacobian(self, state) -> np.ndarray:
+        c, r, qb, disc, hit, every = state
+        d, qa = self.d, self.qa
+        root = np.sqrt(np.maximum(np.abs(disc), 1e-12))
+        g = qb[:, None] * d - qa[:, None] * c
+        gq = g / (qa * root)[:, None]
+        rr = r / root
+        j = np.empty((len(qa), 4))
+        j[:, :3] = self.nd + gq
+        j[:, 3] = rr
+        if not every:  # the rays that miss: sphere_jacobian's closest-approach branch on those rows only
+            m = ~hit
+            qam = qa[m]
+            a = self.z[m] - qb[m] / qam
+            b = root[m] / qam
+            hyp = np.maximum(np.hypot(a, b), 1e-12)
+            db, dbr = -gq[m], -rr[m]
+            j[m, :3] = (a[:, None] * self.nd[m] + b[:, None] * db) / hyp[:, None] + db
+            j[m, 3] = b * dbr / hyp + dbr
+        return j
+
+
+def _lm_ray(fit: _RayFit, x0: np.ndarray, loss: str, f_scale: float, start=None, *, max_iter: int = 100,
+            xtol: float = 1e-8, ftol: float = 1e-8):
+    """:func:`robust_lm` on a :class:`_RayFit` (step for step the same iterations and numbers); returns the
+    minimum, its residuals and the fit's state there. ``start``: the residuals and state at ``x0``, if known."""
+    x = np.asarray(x0, float).copy()
+    f2 = f_scale * f_scale
+
+    def cost(r):
+        s = r * r / f2
+        if loss == "linear":
+            return 0.5 * f2 * float(s.sum()), None
+        q = np.sqrt(1.0 + s)
+        return 0.5 * f2 * float((2.0 * (q - 1.0)).sum()), q
+
+    r, state = start if start is not None else fit.residuals(x)
+    c, q = cost(r)
+    lam = 1e-3
+    for _ in range(max_iter):
+        j = fit.jacobian(state)
+        jw = j * (1.0 / q)[:, None] if q is not None else j * np.ones_like(r)[:, None]
+        a = jw.T @ j
+        g = jw.T @ r
+        diag = np.maximum(np.diag(a), 1e-30)
+        while True:
+            try:
+                step = -np.linalg.solve(a + lam * np.diag(diag), g)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                if lam > 1e12:
+                    return x, r, state
+                continue
+            xn = x + step
+            rn, sn = fit.residuals(xn)
+            cn, qn = cost(rn)
+            if np.isfinite(cn) and cn <= c:
+                x, r, state, q, c_old, c = xn, rn, sn, qn, c, cn
+                lam = max(lam / 3.0, 1e-9)
+                break
+            lam *= 4.0
+            if lam > 1e12:
+                return x, r, state
+        if np.linalg.norm(step) <= xtol * (xtol + np.linalg.norm(x)) or c_old - c <= ftol * c_old:
+            return x, r, state
+    return x, r, state
+
+
 def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: float | None = None,
                   prior_sigma_m: float = 0.003, residual: str = "ray", loss: str = "soft_l1",
                   f_scale_m: float | None = None) -> tuple[np.ndarray, float, float]:
@@ -270,6 +363,14 @@ def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: flo
             j = np.r_[j, [[0.0, 0.0, 0.0, sigma / prior_sigma_m]]]
         return j
 
+    if radius_prior is None and residual == "ray" and loss in ROBUST_LOSSES:  # the fused path: same numbers
+        fit, x, start = _RayFit(p, rays), x0, None
+        for _ in range(2):
+            fs = f_scale_m if f_scale_m is not None else 3.0 * sig
+            x, res, state = _lm_ray(fit, x, loss, fs, start)
+            start = (res, state)  # without a prior the residuals do not depend on the scale
+            sig = max(1.4826 * float(np.median(np.abs(res))), 1e-5)
+        return np.asarray(x[:3], float), float(x[3]), sig
     x = x0
     for _ in range(2):  # second pass with the residual scale of the first
         fs = f_scale_m if f_scale_m is not None else 3.0 * sig
