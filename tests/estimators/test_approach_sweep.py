@@ -106,3 +106,31 @@ def test_the_margin_grows_with_the_camera_noise():
     d435 = CameraIntrinsics.from_model("d435")
     assert float(noise_sigma(0.9, d435)) == pytest.approx(0.81 * 0.08 / (383 * 0.05))
     assert float(noise_sigma(0.9, CameraIntrinsics.from_model("ideal"))) == 0.0
+
+
+@pytest.mark.parametrize("camera", ["ideal", "d405", "d435"])
+def test_stems_cleaned_on_their_box_as_on_the_whole_frame(camera):
+    """observe_stems works on the stem mask's box grown by a margin: a stem pixel without depth in two opposite
+    corners makes that box the whole frame, and every other pixel's result stays the same, bit for bit."""
+    from tomatovision.estimators.approach_sweep import observe_stems
+
+    for tube_x in (-0.01, 0.02):
+        _, stem, depth = observe(scene(tube_x, 0.365), camera, seed=3)
+        part = observe_stems(stem, depth, INTR)
+        wide, d = stem.copy(), depth.copy()
+        wide[0, 0] = wide[-1, -1] = True
+        d[0, 0] = d[-1, -1] = 0.0
+        whole = observe_stems(wide, d, INTR)
+        assert len(whole) == len(part) + 2
+        for name in ("rays", "z", "half_px"):
+            assert np.array_equal(getattr(whole, name)[1:-1], getattr(part, name)), name
+
+
+def test_row_median_is_numpy_s_nanmedian():
+    from tomatovision.estimators.approach_sweep import _row_nanmedian
+
+    rng = np.random.default_rng(0)
+    vals = np.round(rng.normal(0.4, 0.01, (500, 49)), 4)  # ties
+    vals[rng.random(vals.shape) < 0.6] = np.nan
+    vals[:, 24] = 0.4
+    assert np.array_equal(_row_nanmedian(vals), np.nanmedian(vals, axis=1))

@@ -202,3 +202,41 @@ def test_sphere_jacobian_matches_finite_differences(kind):
         smooth = np.abs(qb * qb - qa * (x[:3] @ x[:3] - x[3] ** 2)) > 1e-5  # off the tangent rays' kink
         assert smooth.sum() > 0.95 * len(p) and (~smooth[-2:]).sum() == 0
         assert np.allclose(ana[smooth], num[smooth], rtol=1e-3, atol=1e-4), np.abs(ana - num)[smooth].max()
+
+
+def test_outlier_removal_returns_open3d_s_points():
+    """The cKDTree computation keeps exactly the points open3d's remove_statistical_outlier keeps: noisy caps,
+    flying pixels, a box's background and a cluster of coincident points (mean distance 0: open3d drops it)."""
+    from tomatovision.estimators.pointcloud import remove_outliers_open3d
+
+    rng = np.random.default_rng(3)
+    for seed in range(6):
+        frame, mask = scene((0.02 * seed - 0.05, 0.01, 0.3 + 0.05 * seed), noise=NOISE, seed=seed)
+        box = box_mask(mask_bbox(mask), mask.shape)
+        for region in (mask, box):
+            pts = region_points(frame.depth, INTR, region)[:: 1 + seed]
+            fly = pts[rng.choice(len(pts), 15)] * rng.uniform(0.8, 1.2, (15, 1))
+            cloud = np.vstack([pts, fly, np.repeat(pts[:1], 25, axis=0)])
+            assert np.array_equal(remove_outliers(cloud), remove_outliers_open3d(cloud))
+    small = rng.normal(size=(20, 3))
+    assert np.array_equal(remove_outliers(small), np.arange(20))
+
+
+@pytest.mark.parametrize("loss", ["soft_l1", "linear"])
+def test_fused_refinement_is_robust_lm_bit_for_bit(loss):
+    """refine_sphere's fused ray fit (_RayFit, _lm_ray) takes robust_lm's steps with the same numbers, also when
+    rays miss the sphere during the iterations (points outside the start's silhouette)."""
+    from tomatovision.estimators.position import (_lm_ray, _RayFit, robust_lm, sphere_jacobian, sphere_residuals,
+                                                  unit_z_rays)
+
+    for seed, (start, scale) in enumerate([((0.004, -0.003, 0.37, 0.024), 0.002), ((0.0, 0.0, 0.36, 0.02), 0.01),
+                                           ((0.01, 0.01, 0.4, 0.035), 0.001)]):
+        frame, mask = scene((0.0, 0.0, 0.35), noise=NOISE, seed=seed)
+        p = region_points(frame.depth, INTR, mask)[::5]
+        rays = unit_z_rays(p)
+        x0 = np.array(start)
+        ref = robust_lm(lambda x: sphere_residuals(p, x[:3], x[3], "ray", rays),
+                        lambda x: sphere_jacobian(p, x[:3], x[3], "ray", rays), x0, loss, scale)
+        x, res, _ = _lm_ray(_RayFit(p, rays), x0, loss, scale)
+        assert np.array_equal(x, ref)
+        assert np.array_equal(res, sphere_residuals(p, x[:3], x[3], "ray", rays))
