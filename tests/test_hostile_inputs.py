@@ -529,9 +529,9 @@ CASES += [
     Case("pred-box-larger-than-image", PRED, 1, ("[0].bbox", "another image size"),
          files=_preds([_p(bbox=(0, 0, 960, 720))])),
     Case("pred-empty-list", PRED, 1, ("p.json", "empty list"), files=_preds([])),
-    Case("pred-classes-duplicate", [*PRED, "--classes", "1=fruit,1=peduncle"], 1, ("twice",),
+    Case("pred-classes-duplicate", [*PRED, "--classes", "1=fruit,1=peduncle"], 2, ("twice",),
          files=_preds([_p()])),
-    Case("pred-classes-unknown-class", [*PRED, "--classes", "1=banana"], 1, ("--classes",), files=_preds([_p()])),
+    Case("pred-classes-unknown-class", [*PRED, "--classes", "1=banana"], 2, ("--classes",), files=_preds([_p()])),
     Case("pred-score-nan", PRED, 1, ("[0].score",), files=_preds('[{"image_id": 1, "category_id": 1, '
                                                                  '"bbox": [1, 1, 5, 5], "score": NaN}]')),
     Case("pred-score-above-one", PRED, 1, ("[0].score",), files=_preds([_p(score=2.0)])),

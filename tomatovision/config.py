@@ -5,7 +5,9 @@ from __future__ import annotations
 import importlib
 from typing import Annotated, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, ValidationError
+from pydantic import AfterValidator, BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
+
+from .engine.options import EngineOptions, OptionsError
 
 
 class _Strict(BaseModel):
@@ -94,6 +96,19 @@ class RunConfig(_Strict):
     estimators: EstimatorsConfig | None = None
     control: ControlConfig | None = None
     _path: str | None = PrivateAttr(None)  # the file it was read from
+
+    @model_validator(mode="after")
+    def _engine_combination(self) -> "RunConfig":
+        """engine, workers and address together follow the one set of rules (tomatovision.engine.options)."""
+        try:
+            self.engine_options()
+        except OptionsError as e:
+            raise ValueError(str(e)) from None
+        return self
+
+    def engine_options(self) -> EngineOptions:
+        """The run's :class:`~tomatovision.engine.options.EngineOptions`, made once from the config."""
+        return EngineOptions(self.engine, self.workers, self.address)
 
     def updated(self, **changes) -> "RunConfig":
         """A validated copy with ``changes`` (nested stage tables as dicts or config objects)."""

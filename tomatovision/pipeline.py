@@ -19,7 +19,6 @@ from pydantic import ValidationError
 
 from . import __version__
 from .data.cards import resolve
-from .data.provenance import provenance
 from .outputs import atomic_dir
 from .config import RunConfig, validation_message
 from .paths import resource
@@ -103,7 +102,7 @@ def mask_sources(cfg: RunConfig) -> list[str]:
 def _evaluators(cfg: RunConfig, source: str) -> tuple[list, list, bool]:
     """The evaluators of one pass over the frames with ``source``'s masks: (COCO tasks, evaluators, estimators)."""
     from .evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator
-    from .metrics.model_eval import CocoEvaluator
+    from .evaluation.coco import CocoEvaluator
 
     tasks = [t for t in ("segmentation", "detection") if cfg.models and source in getattr(cfg.models, t)]
     evs: list = [CocoEvaluator(t) for t in tasks]
@@ -151,11 +150,12 @@ class RunResult:
         return out
 
 
-def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: dict, res: RunResult) -> None:
+def stage_frames(cfg: RunConfig, data, out: Path, progress: bool, errors: dict, res: RunResult) -> None:
     """The models and estimators stages in one pass over the frames per mask source: a model predicts once per
-    frame, and its predictions feed its COCO scoring and the estimators. A failed pass is recorded in ``errors``
-    under the stages it served; the other passes still run."""
-    from .evaluation import run
+    frame, and its predictions feed its COCO scoring and the estimators. ``data``: the run's dataset, opened once
+    (:class:`~tomatovision.engine.frames.OpenDataset`). A failed pass is recorded in ``errors`` under the stages
+    it served; the other passes still run."""
+    from .engine.frames import run
     from .models import get
 
     for source in mask_sources(cfg):
@@ -173,7 +173,7 @@ def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: 
         t0 = time.perf_counter()
         try:
             results = run(evs, data, split=cfg.split, masks=source if source == "gt" else get(source),
-                          progress=progress, workers=cfg.workers, engine=cfg.engine, address=cfg.address)
+                          progress=progress, options=cfg.engine_options())
         except Exception as e:  # a failed pass is reported and fails the run; the other passes still run
             for s in stages:
                 errors[s] = (errors[s] + "; " if s in errors else "") + f"{source}: {type(e).__name__}: {e}"
@@ -194,17 +194,17 @@ def stage_frames(cfg: RunConfig, data: Path, out: Path, progress: bool, errors: 
 def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: RunResult) -> None:
     """Each fruit model on the real card's split (box IoU): ``res.real[name]`` (tomatovision.evaluation.real)."""
     from .data import load
-    from .evaluation import run
+    from .engine.frames import open_run_dataset, run
     from .evaluation.real import add_real_metrics
-    from .metrics.model_eval import CocoEvaluator
+    from .evaluation.coco import CocoEvaluator
     from .models import get
 
     from .synth.cards import build_card
 
     rc = cfg.real
     path = (Path(rc.data) if Path(rc.data).is_dir() else build_card(rc.data, progress=False)[0]).resolve()
-    ds = load(path, check_images=False)  # opened once: every model's scoring and gallery read it
-    split = ds.split(rc.split)
+    opened = open_run_dataset(load(path, check_images=False))  # once: every model's scoring and gallery read it
+    split = opened.whole.split(rc.split)
     for name in rc.models:
         why = _ready(name)
         if why:
@@ -215,8 +215,8 @@ def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: Run
             if "fruit" not in model.classes:
                 res.real[name] = {"skipped": f"{name} has no fruit class ({', '.join(model.classes)})"}
                 continue
-            (r,) = run([CocoEvaluator("detection", only=("fruit",))], ds, split=rc.split, masks=model,
-                       progress=progress, workers=cfg.workers, engine=cfg.engine, address=cfg.address)
+            (r,) = run([CocoEvaluator("detection", only=("fruit",))], opened, split=rc.split, masks=model,
+                       progress=progress, options=cfg.engine_options())
             add_real_metrics(r, split, out / name, rc.resamples, cfg.seed, rc.gallery)
         except Exception as e:  # a failed model is reported and fails the run; the others still run
             errors["real"] = (errors["real"] + "; " if "real" in errors else "") + f"{name}: {type(e).__name__}: {e}"
@@ -227,27 +227,33 @@ def stage_real(cfg: RunConfig, out: Path, progress: bool, errors: dict, res: Run
         res.real[name] = r
 
 
-def stage_control(cfg: RunConfig, data: Path, out: Path, progress: bool, res: RunResult) -> None:
+def stage_control(cfg: RunConfig, out: Path, progress: bool, res: RunResult) -> None:
     """Each controller with each perception: success rate, time, errors (tomatovision.control.evaluate)."""
+    from .control.episode_factory import TrialConfig
     from .control.evaluate import run_control
 
     c = cfg.control
     for ctrl in c.controllers:
         for perception in c.perception:
-            r = run_control(ctrl, c.trials, cfg.seed, out / f"{ctrl}-{perception}", mode=c.mode,
-                            perception=perception, plots=False, workers=cfg.workers, progress=progress,
-                            engine=cfg.engine, address=cfg.address)
+            r = run_control(TrialConfig(ctrl, mode=c.mode, perception=perception), c.trials, cfg.seed,
+                            out / f"{ctrl}-{perception}", plots=False, options=cfg.engine_options(),
+                            progress=progress)
             res.control.setdefault(ctrl, {})[perception] = r
 
 
-def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False,
-                      fail_fast: bool = False) -> tuple[RunResult, dict]:
-    """Run the config's stages; returns (the result objects, errors by stage)."""
+def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False, fail_fast: bool = False,
+                      data=None) -> tuple[RunResult, dict]:
+    """Run the config's stages; returns (the result objects, errors by stage). ``data``: the run's dataset
+    already opened (:class:`~tomatovision.engine.frames.OpenDataset`; default: opened here, once, when a stage
+    reads frames)."""
+    from .engine.frames import open_run_dataset
+
     if isinstance(cfg, dict):
         cfg = config_from(cfg)
-    data = resolve(cfg.data).resolve()
     res, errors = RunResult(), {}
     stages = cfg.stages()
+    if data is None and ("models" in stages or "estimators" in stages):
+        data = open_run_dataset(resolve(cfg.data).resolve())
     from .engine.ray_engine import session
 
     with session(cfg.engine, cfg.address, cfg.workers):  # one Ray connection for the whole run
@@ -265,7 +271,7 @@ def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False,
             t0 = time.perf_counter()
             res.seconds["control"] = 0.0
             try:
-                stage_control(cfg, data, out_dir / "control", progress, res)
+                stage_control(cfg, out_dir / "control", progress, res)
             except Exception as e:  # a failed stage is reported and fails the run; the others still ran
                 if fail_fast:
                     raise
@@ -304,11 +310,13 @@ def evaluate_all(cfg: RunConfig, reports: str | Path = "reports", run_id: str | 
     run_id = run_id or time.strftime("%Y%m%d-%H%M%S")
     reports = Path(reports)
     final = reports / run_id
+    from .engine.frames import open_run_dataset
+
     with atomic_dir(final) as tmp:  # an existing run folder is refused (OutputExists, a FileExistsError)
-        data = resolve(cfg.data).resolve()
-        prov = provenance(data, cfg.data)  # before the stages: a mismatch warns at the start
+        opened = open_run_dataset(resolve(cfg.data).resolve())  # once for the whole run, with its provenance
+        prov = opened.provenance  # before the stages: a mismatch warns at the start
         started = time.time()
-        results, errors = run_stage_results(cfg, tmp, progress)
+        results, errors = run_stage_results(cfg, tmp, progress, data=opened)
         metrics = results.doc()
         run = {"run_id": run_id, "version": __version__,
                "started": time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(started)),

@@ -8,7 +8,9 @@ import pytest
 from click.testing import CliRunner
 
 from tomatovision.cli.control import control
-from tomatovision.control.evaluate import evaluate, summarise, wilson
+from tomatovision.control.episode_factory import TrialConfig
+from tomatovision.control.evaluate import run_control
+from tomatovision.evaluation.control import summarise, wilson
 
 
 def test_wilson_interval():
@@ -24,7 +26,8 @@ def test_wilson_interval():
 
 
 def test_evaluate_writes_metrics_trials_plots_and_sweeps(tmp_path):
-    m = evaluate("hvsc-fuzzy", 6, 3, tmp_path, perception="oracle", sweeps=("noise", "distance"), sweep_trials=2)
+    m = run_control(TrialConfig("hvsc-fuzzy", perception="oracle"), 6, 3, tmp_path, sweeps=("noise", "distance"),
+                    sweep_trials=2).metrics
     saved = json.loads((tmp_path / "metrics.json").read_text())
     assert saved["success_rate"] == m["success_rate"] == 1.0 and saved["n"] == 6
     assert saved["mean_time_s"] == pytest.approx(saved["mean_servo_time_s"] + 1.5, abs=1e-3)
@@ -43,7 +46,7 @@ def test_evaluate_writes_metrics_trials_plots_and_sweeps(tmp_path):
 
 
 def test_grasp_evaluation_compares_with_table_2(tmp_path):
-    m = evaluate("l1va", 4, 0, tmp_path, plots=False)
+    m = run_control(TrialConfig("l1va"), 4, 0, tmp_path, plots=False).metrics
     assert m["set"] == "grasp"
     assert m["paper"]["by_placement"]["lateral"]["paper_hits"] == [0, 12]
     assert m["by_variant"]["center"]["n"] == 2
@@ -99,6 +102,7 @@ def test_bench_hook():
 def test_workers_give_the_same_rows():
     from tomatovision.control.episode_factory import TrialConfig
     from tomatovision.control.evaluate import run_trials
+    from tomatovision.engine.options import EngineOptions
 
     cfg = TrialConfig("hvsc-fuzzy")
-    assert run_trials(cfg, "growth-angle", 4, 5) == run_trials(cfg, "growth-angle", 4, 5, workers=2)
+    assert run_trials(cfg, "growth-angle", 4, 5) == run_trials(cfg, "growth-angle", 4, 5, options=EngineOptions(workers=2))

@@ -159,7 +159,7 @@ def test_box_only_scoring_matches_pycocotools_and_skips_masks(voc, tmp_path):
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 
-    from tomatovision.metrics.model_eval import evaluate_model
+    from tomatovision.evaluation.coco import evaluate_model
 
     import_voc(voc, tmp_path / "out")
     m = evaluate_model(_BoxModel(), tmp_path / "out", split=None, task="segmentation", progress=False)

@@ -4,8 +4,9 @@ import pandas as pd
 import pytest
 
 from tomatovision.engine import chunks, execute
+from tomatovision.engine.options import EngineOptions
 from tomatovision.evaluation import ApproachEvaluator, PositionEvaluator, run
-from tomatovision.metrics.model_eval import CocoEvaluator
+from tomatovision.evaluation.coco import CocoEvaluator
 from tomatovision.models import get
 from tomatovision.synth.generator import generate
 
@@ -57,7 +58,7 @@ def test_model_predicts_once_per_frame_for_every_consumer(ds):
 
 def test_local_processes_equal_serial(ds):
     serial = run(_evs(), ds, split=None, masks="cr-threshold")
-    local = run(_evs(), ds, split=None, masks="cr-threshold", workers=2)
+    local = run(_evs(), ds, split=None, masks="cr-threshold", options=EngineOptions(workers=2))
     for a, b in zip(serial, local):  # latency is a timing (and the workers run one thread each)
         assert {**a.metrics, "latency_ms": None} == {**b.metrics, "latency_ms": None}
     for a, b in zip(serial[1:], local[1:]):

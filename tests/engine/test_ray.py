@@ -8,8 +8,9 @@ import pytest
 
 from tomatovision.control.episode_factory import TrialConfig
 from tomatovision.control.evaluate import run_trials
+from tomatovision.engine.options import EngineOptions
 from tomatovision.evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator, run
-from tomatovision.metrics.model_eval import CocoEvaluator
+from tomatovision.evaluation.coco import CocoEvaluator
 from tomatovision.pipeline import evaluate_all, load_config
 from tomatovision.synth.generator import generate
 
@@ -39,7 +40,7 @@ def _evs():
 
 def test_ray_frames_equal_serial(local_ray, ds):
     serial = run(_evs(), ds, split=None, masks="cr-threshold")
-    on_ray = run(_evs(), ds, split=None, masks="cr-threshold", engine="ray", chunk_size=1)  # six tasks
+    on_ray = run(_evs(), ds, split=None, masks="cr-threshold", options=EngineOptions("ray"), chunk_size=1)  # six tasks
     assert on_ray[0].timing["engine"]["engine"] == "ray" and on_ray[0].timing["engine"]["chunks"] == 6
     for a, b in zip(serial, on_ray):  # latency is a timing
         assert {**a.metrics, "latency_ms": None} == {**b.metrics, "latency_ms": None}
@@ -54,7 +55,8 @@ def test_ray_predict_equals_serial(local_ray, ds):
     from tomatovision.predict import Predictor
 
     (serial,) = run([Predictor()], ds, split=None, masks="cr-threshold")
-    (on_ray,) = run([Predictor()], ds, split=None, masks="cr-threshold", engine="ray", chunk_size=2)
+    (on_ray,) = run([Predictor()], ds, split=None, masks="cr-threshold", options=EngineOptions("ray"),
+                          chunk_size=2)
     assert on_ray.timing["engine"]["chunks"] == 3 and serial.fruits and serial.fruits == on_ray.fruits
     assert serial.coco == on_ray.coco and [n for n, _ in serial.overlays] == [n for n, _ in on_ray.overlays]
 
@@ -62,7 +64,7 @@ def test_ray_predict_equals_serial(local_ray, ds):
 def test_ray_control_trials_equal_serial(local_ray):
     cfg = TrialConfig("hvsc-fuzzy", mode="fast", perception="oracle")
     serial = run_trials(cfg, "growth-angle", 12, 4)
-    assert run_trials(cfg, "growth-angle", 12, 4, engine="ray") == serial
+    assert run_trials(cfg, "growth-angle", 12, 4, options=EngineOptions("ray")) == serial
 
 
 def test_evaluate_all_on_ray_equals_serial(local_ray, tmp_path):

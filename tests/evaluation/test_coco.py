@@ -9,7 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from tomatovision.metrics.coco import coco_evaluate
-from tomatovision.metrics.model_eval import evaluate_model
+from tomatovision.evaluation.coco import evaluate_model
 from tomatovision.models import get
 from tomatovision.synth.generator import generate
 
@@ -99,6 +99,6 @@ def test_cli_commands(synth_ds, tmp_path):
 @pytest.mark.parametrize("f, label", [(0.0, "0.00-0.25"), (0.2499, "0.00-0.25"), (0.25, "0.25-0.50"),
                                       (0.74, "0.50-0.75"), (0.75, "0.75-1.00"), (1.0, "0.75-1.00")])
 def test_visibility_bins(f, label):
-    from tomatovision.metrics.model_eval import visibility_bin
+    from tomatovision.evaluation.coco import visibility_bin
 
     assert visibility_bin(f) == label

@@ -1,6 +1,7 @@
 """--workers N gives exactly the serial results."""
 import pandas as pd
 
+from tomatovision.engine.options import EngineOptions
 from tomatovision.evaluation import ApproachEvaluator, PoseEvaluator, PositionEvaluator, run
 from tomatovision.synth.generator import generate
 
@@ -13,7 +14,7 @@ def test_parallel_run_equals_serial(tmp_path):
                 PositionEvaluator(("bbox-mean", "cap-mean"), ("mask",), n_resamples=200, noise_floor_samples=500)]
 
     serial = run(evaluators(), tmp_path / "ds", split=None)
-    parallel = run(evaluators(), tmp_path / "ds", split=None, workers=2)
+    parallel = run(evaluators(), tmp_path / "ds", split=None, options=EngineOptions(workers=2))
     for a, b in zip(serial, parallel):
         assert len(a.per_fruit) > 0
         pd.testing.assert_frame_equal(a.per_fruit, b.per_fruit)

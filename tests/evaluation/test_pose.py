@@ -98,7 +98,7 @@ def test_flip_share_per_mode(result):
 
 def test_ground_truth_peduncles_reach_the_conjugate_estimator(tmp_path_factory):
     from tomatovision.evaluation.pose import PoseEvaluator
-    from tomatovision.evaluation.runner import run
+    from tomatovision.engine.frames import run
 
     path = small_dataset(tmp_path_factory, frames=6, seed=2)
     with_ped, without = run([PoseEvaluator(("conjugate",), n_resamples=200),

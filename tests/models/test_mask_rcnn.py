@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from tomatovision.data import load
+from tomatovision.engine.options import MaskSource
 from tomatovision.evaluation import ApproachEvaluator, run
 from tomatovision.models import available, get, info
 from tomatovision.models.base import ModelError, map_classes
@@ -43,8 +44,8 @@ def test_trained_checkpoint_loads_predicts_masks_and_feeds_the_estimators(traine
     s = load(data)[0]
     pred = m.predict(s.frame)
     assert all(i.class_name in m.classes and 0 <= i.score <= 1 and i.mask.shape == (480, 640) for i in pred)
-    (res,) = run([ApproachEvaluator(("ellipse",), n_resamples=100)], data, split="all", masks=m,
-                 score_threshold=0.05)
+    (res,) = run([ApproachEvaluator(("ellipse",), n_resamples=100)], data, split="all",
+                 masks=MaskSource(m, score_threshold=0.05))
     assert res.metrics["matching"]["predicted_fruits"] == sum(
         len([i for i in m.predict(s.frame) if i.class_name == "fruit" and i.score >= 0.05]) for s in load(data))
     assert res.metrics["protocol"]["n_scored"] == len(res.per_fruit) > 0
@@ -95,4 +96,4 @@ def test_estimator_cli_takes_a_models_checkpoint(trained, data, tmp_path):
     assert "masks mask-rcnn" in res.output
     bad = r.invoke(main, ["evaluate", "approach", "--data", str(data), "--weights", str(trained),
                           "--out", str(tmp_path / "b")])
-    assert bad.exit_code == 2 and "--weights is for --masks MODEL" in bad.output
+    assert bad.exit_code == 2 and "--weights is for a model (--masks MODEL" in bad.output

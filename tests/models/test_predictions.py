@@ -11,6 +11,7 @@ from pycocotools import mask as mask_utils
 
 from tomatovision.cli import main
 from tomatovision.data import DatasetError, load
+from tomatovision.engine.options import MaskSource
 from tomatovision.evaluation import ApproachEvaluator, PositionEvaluator, run
 from tomatovision.metrics.coco import results_from_instances
 from tomatovision.models import get
@@ -40,8 +41,8 @@ def preds(data, tmp_path_factory):
 def test_estimators_on_a_predictions_file_equal_the_model_itself(data, preds):
     evs = lambda: [ApproachEvaluator(("ellipse",), n_resamples=200), PositionEvaluator(("cap-mean",), ("mask", "box"),
                                                                                         n_resamples=200)]
-    a = run(evs(), data, split="test", masks="cr-threshold", score_threshold=0.5)
-    b = run(evs(), data, split="test", masks=str(preds), score_threshold=0.5)
+    a = run(evs(), data, split="test", masks=MaskSource("cr-threshold", score_threshold=0.5))
+    b = run(evs(), data, split="test", masks=MaskSource(str(preds), score_threshold=0.5))
     for x, y in zip(a, b):
         assert x.metrics["methods"] == y.metrics["methods"]
         cols = [c for c in x.per_fruit.columns if c not in ("match_score",)]

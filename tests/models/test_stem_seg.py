@@ -34,7 +34,7 @@ def test_no_shipped_weights_is_a_clear_status(tmp_path):
 
 
 def test_short_training_loads_predicts_and_is_scored(tmp_path):
-    from tomatovision.metrics.model_eval import evaluate_model
+    from tomatovision.evaluation.coco import evaluate_model
     from tomatovision.training.stem_seg import train
 
     generate(tmp_path / "ds", 4, seed=2, workers=1, progress=False)

@@ -4,7 +4,8 @@ import re
 
 import pytest
 
-from tomatovision.control.evaluate import ControlResult, paper_beside
+from tomatovision.control.evaluate import paper_beside
+from tomatovision.evaluation.control import ControlResult
 from tomatovision.report import Row, Section, render_html, render_text, summarise
 from tomatovision.report.control import control_section, paper_text
 from tomatovision.report.context import Ctx

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import click
 
+from .options import engine_options
+
 CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va", "l2va", "b2va")
 
 
@@ -29,38 +31,31 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--sweep-trials", type=click.IntRange(min=1), default=None, help="Trials per sweep point.")
 @click.option("--keep-path-occluders", is_flag=True,
               help="growth-angle set: keep leaves and fruits that come between camera and target on the way.")
-@click.option("--workers", type=click.IntRange(min=1), default=1, show_default=True,
-              help="Processes running trials (results equal a serial run).")
-@click.option("--engine", type=click.Choice(["local", "ray"]), default="local", show_default=True,
-              help="Run the trials (and sweeps) in local processes or as Ray tasks (docs/scale.md).")
-@click.option("--address", default=None, help="Ray cluster address for --engine ray (default: a local Ray).")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole).")
+@engine_options
 def control(controller, trials, seed, mode, perception, set_name, noise_scale, handeye_error_deg, position_method,
-            model, sweeps, sweep_trials, keep_path_occluders, workers, engine, address, plots, progress, out,
-            overwrite) -> None:
+            model, sweeps, sweep_trials, keep_path_occluders, plots, progress, out, overwrite, options) -> None:
     """Monte Carlo evaluation of a controller: success rate (95 % Wilson), time, errors, paper comparison."""
-    from ..control.evaluate import evaluate
+    from ..control.episode_factory import TrialConfig
+    from ..control.evaluate import run_control
 
     if model is not None and mode != "render":
         raise click.UsageError("--model needs --mode render (fast mode has no images)")
     if keep_path_occluders and (set_name or ("grasp" if controller in ("l1va", "l2va", "b2va") else "")) == "grasp":
         raise click.UsageError("--keep-path-occluders applies to the growth-angle set")
-    if address and engine != "ray":
-        raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
     from ..outputs import OutputError, atomic_dir
 
     try:
         with atomic_dir(out, overwrite) as tmp:  # checked before the work; renamed into place when complete
             try:
-                m = evaluate(controller, trials, seed, tmp, mode=mode, perception=perception, set_name=set_name,
-                             noise_scale=noise_scale, handeye_deg=handeye_error_deg, model=model,
-                             position_method=position_method, plots=plots, sweeps=tuple(sweeps),
-                             sweep_trials=sweep_trials, workers=workers, progress=progress, engine=engine,
-                             address=address,
-                             scenario_kw={"clear_path": False} if keep_path_occluders else None)
+                cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
+                                  position_method=position_method, model=model, handeye_deg=handeye_error_deg,
+                                  scenario_kw={"clear_path": False} if keep_path_occluders else {})
+                m = run_control(cfg, trials, seed, tmp, set_name=set_name, plots=plots, sweeps=tuple(sweeps),
+                                sweep_trials=sweep_trials, options=options, progress=progress).metrics
             except ValueError as e:
                 raise click.ClickException(str(e)) from None
     except OutputError as e:

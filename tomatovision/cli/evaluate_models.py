@@ -4,53 +4,38 @@ from __future__ import annotations
 import click
 
 from ..data import DatasetError
+from ..engine.options import MATCH_BY
 from ..models.base import ModelError
+from .options import MATCH_BY_HELP, engine_options
 
 
-def _run(task: str, data, split, model, weights, out, threshold, max_images, progress, overwrite,
-         predictions=None, classes=None, plots=True) -> None:
+def _run(task: str, data, split, model, weights, out, threshold, max_images, progress, overwrite, options,
+         match_by="id", predictions=None, classes=None, plots=True) -> None:
     from pathlib import Path
 
     from ..data.cards import resolve
-    from ..metrics.model_eval import evaluate_model, summary_lines
-    from .evaluate import apply_threads, check_mask_source
-    from ..models import get
+    from ..engine.frames import MasksUnavailable, open_run_dataset, require_labels
+    from ..evaluation.coco import evaluate_model, summary_lines
     from ..outputs import OutputError, atomic_dir
+    from .options import mask_source
 
     if (model is None) == (predictions is None):
         raise click.UsageError("give either --model NAME or --predictions FILE.json")
-    if classes is not None and model is not None and model not in ("yolo-seg", "mask-rcnn"):
-        raise click.UsageError(f"--classes maps a predictions file's or a yolo-seg / mask-rcnn checkpoint's "
-                               f"classes; {model} has one class")
-    if weights is not None and predictions is not None:
-        raise click.UsageError("--weights is for --model; a predictions file has no weights")
-    check_mask_source(model, "--model", predictions is not None)
-    meta = click.get_current_context().meta
+    source = mask_source(predictions if predictions is not None else model, "--model", weights=weights,
+                         classes=classes, score_threshold=threshold, match_by=match_by)
     try:
-        source = resolve(data)
+        path = resolve(data)
     except DatasetError as e:
         raise click.ClickException(str(e)) from None
-    inputs = (source,) if predictions is None else (source, Path(predictions))
+    inputs = (path,) if predictions is None else (path, Path(predictions))
     try:
         with atomic_dir(out, overwrite, inputs=inputs) as tmp:  # checked first; renamed into place when whole
             try:
-                from ..data import load
-                from ..engine.frames import predictions_model, require_labels
-
-                whole = load(source, check_images=False)
-                require_labels(whole)  # before a model loads or a file is matched: an unlabelled dataset's error
-                if predictions is not None:
-                    m = predictions_model(predictions, whole.split(split), classes,
-                                          threshold, whole.images, meta.get("match_by", "id"))
-                else:
-                    m = get(model, weights=weights, **({"classes": classes} if classes else {}))
-                if meta.get("address") and meta.get("engine") != "ray":
-                    raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
-                apply_threads(meta.get("threads"))
-                r = evaluate_model(m, data, split, tmp, task=task, threshold=threshold, progress=progress, plots=plots,
-                                   max_images=max_images, workers=meta.get("workers", 1),
-                                   engine=meta.get("engine", "local"), address=meta.get("address"))
-            except (DatasetError, ModelError, ValueError) as e:
+                opened = open_run_dataset(path)  # once: the labels check, the predictions check and the scoring
+                require_labels(opened.whole)  # before a model loads or a file is matched
+                r = evaluate_model(source, opened, split, tmp, task=task, progress=progress, plots=plots,
+                                   max_images=max_images, options=options)
+            except (DatasetError, ModelError, MasksUnavailable, ValueError) as e:
                 raise click.ClickException(str(e)) from None
     except OutputError as e:
         raise click.UsageError(str(e)) from None
@@ -83,11 +68,10 @@ def _options(f):
                      help="Write the PNG figures (PR, confidence curves, confusion matrix)."),
         click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar."),
         click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole)."),
+        click.option("--match-by", default="id", show_default=True, type=click.Choice(MATCH_BY), help=MATCH_BY_HELP),
     ]):
         f = opt(f)
-    from .evaluate import engine_options, match_by_option
-
-    return match_by_option(engine_options(f))
+    return engine_options(f)
 
 
 def _merge_aliases(kw: dict) -> dict:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import click
 
-from .evaluate import apply_threads, engine_options
+from .options import engine_options, mask_source
 
 
 @click.command("predict", short_help="Run a model and the estimators on a dataset (labelled or not).")
@@ -25,7 +25,8 @@ from .evaluate import apply_threads, engine_options
 @click.option("--out", "out", required=True, type=click.Path(file_okay=False), help="Output folder (new).")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole).")
 @engine_options
-def predict(data, model, weights, classes, split, threshold, limit, overlays, progress, out, overwrite) -> None:
+def predict(data, model, weights, classes, split, threshold, limit, overlays, progress, out, overwrite,
+            options) -> None:
     """Run MODEL on every frame of DATA and estimate each predicted fruit's 3-D centre, pose and approach.
 
     Writes fruits.csv and fruits.json (per fruit: frame, instance, score, box, mask RLE and, where the frame has
@@ -36,27 +37,13 @@ def predict(data, model, weights, classes, split, threshold, limit, overlays, pr
     from ..data import DatasetError
     from ..data.cards import resolve
     from ..engine.frames import MasksUnavailable, run
-    from ..models.predictions import parse_classes
     from ..outputs import OutputError, atomic_dir
     from ..predict import Predictor, write_outputs
 
-    meta = click.get_current_context().meta
-    engine, address = meta.get("engine", "local"), meta.get("address")
-    if address and engine != "ray":
-        raise click.UsageError("--address is a Ray cluster's: give --engine ray with it")
     if model.lower().endswith(".json"):
         raise click.BadParameter("predict runs a model; a predictions file is already predictions (review it with "
                                  "`tomatovision review DATA --predictions FILE.json`)", param_hint="--model")
-    try:
-        cmap = parse_classes(classes) if classes else None
-    except ValueError as e:
-        raise click.BadParameter(str(e), param_hint="--classes") from None
-    from ..engine.frames import unknown_model
-
-    err = unknown_model(model, "--model")
-    if err is not None:
-        raise click.UsageError(str(err))
-    apply_threads(meta.get("threads"))
+    src = mask_source(model, "--model", weights=weights, classes=classes, score_threshold=threshold)
     try:
         source = resolve(data)
     except DatasetError as e:
@@ -64,9 +51,8 @@ def predict(data, model, weights, classes, split, threshold, limit, overlays, pr
     try:
         with atomic_dir(out, overwrite, inputs=(source,)) as tmp:
             try:
-                (res,) = run([Predictor(overlays)], source, split=None if split == "all" else split, masks=model,
-                             limit=limit, progress=progress, score_threshold=threshold, classes=cmap,
-                             weights=weights, workers=meta.get("workers", 1), engine=engine, address=address)
+                (res,) = run([Predictor(overlays)], source, split=None if split == "all" else split, masks=src,
+                             limit=limit, progress=progress, options=options)
             except MasksUnavailable as e:  # a model that cannot load (weights, optional packages)
                 raise click.ClickException(str(e).replace("--masks", "--model")) from None
             except (DatasetError, ValueError) as e:

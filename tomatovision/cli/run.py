@@ -27,10 +27,15 @@ def evaluate_all_cmd(config, workers, engine, address, reports, run_id, progress
     except ConfigError as e:
         raise click.UsageError(str(e)) from None
     changes = {k: v for k, v in (("workers", workers), ("engine", engine), ("address", address)) if v}
-    if address and not engine and cfg.engine != "ray":
-        raise click.UsageError("--address is the Ray cluster's: give --engine ray with it")
-    if changes:
-        cfg = cfg.updated(**changes)
+    if changes:  # validated as the config is (tomatovision.engine.options' rules)
+        from pydantic import ValidationError
+
+        from ..config import validation_message
+
+        try:
+            cfg = cfg.updated(**changes)
+        except ValidationError as e:
+            raise click.UsageError(validation_message(e)[1]) from None
     if run_id is not None and (not run_id or run_id in (".", "..") or "/" in run_id or "\\" in run_id):
         raise click.BadParameter(f"{run_id!r} is not a folder name", param_hint="--run-id")
     from ..data import DatasetError

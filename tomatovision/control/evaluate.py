@@ -14,9 +14,10 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 
-from ..engine import Evaluator, Job, Result, execute
+from ..engine import Job, execute
+from ..evaluation.control import ControlResult, TrialEvaluator, summarise
+from ..engine.options import LOCAL, EngineOptions
 from ..environment import environment_record
 from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
 from .scenarios import scenario_set
@@ -41,19 +42,6 @@ HANDEYE_DEG = (0.0, 0.5, 1.0, 2.0, 3.0)
 SWEEPS = ("noise", "distance", "handeye")
 DISTANCE_BINS = {"growth-angle": ((0.28, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65)),
                  "grasp": ((0.25, 0.35), (0.35, 0.45), (0.45, 0.55), (0.55, 0.65), (0.65, 0.75))}
-FIELDS = ("trial", "variant", "success", "failure", "detail", "time_s", "harvest_time_s", "steps",
-          "switch_ibvs_s", "switch_cut_s", "acquired_s", "switch_observe1_s", "switch_grasp_s", "pos_err_mm", "phi_err_deg", "theta_err_deg",
-          "est_err_mm", "growth_angle_deg", "phi0_deg", "theta0_deg", "start_depth_m", "placement", "distance_m")
-
-
-def wilson(k: int, n: int) -> tuple[float, float]:
-    """95 % Wilson score interval of k successes in n trials (scipy.stats.binomtest)."""
-    if n <= 0:
-        raise ValueError("the Wilson interval needs at least one trial")
-    from scipy.stats import binomtest
-
-    ci = binomtest(int(k), int(n)).proportion_ci(confidence_level=0.95, method="wilson")
-    return float(ci.low), float(ci.high)
 
 
 def _r(x, nd=4):
@@ -81,68 +69,6 @@ def _one(cfg: TrialConfig, set_name: str, seed: int, variant: str, k: int) -> di
     return trial_row(k, variant, sc, out)
 
 
-class TrialEvaluator(Evaluator):
-    """Collects the per-trial rows (``process(row)``); ``result()`` summarises them (:func:`summarise`)."""
-
-    task = "control"
-
-    def reset(self) -> None:
-        self.rows: list[dict] = []
-
-    def process(self, row: dict) -> None:
-        self.rows.append(row)
-
-    def result(self) -> "ControlResult":
-        return ControlResult(summarise(self.rows), self.rows)
-
-
-class ControlResult(Result):
-    """Trials of one controller: ``metrics`` (success rate with its Wilson interval, times, errors, failures),
-    ``rows`` (per_trial.csv); ``save()`` writes both, ``plot()`` success by variant."""
-
-    task = "control"
-
-    def __init__(self, metrics: dict, rows: list[dict]):
-        super().__init__(metrics)
-        self.rows = rows
-
-    @property
-    def success_rate(self) -> float:
-        return self.metrics["success_rate"]
-
-    @property
-    def ci95(self) -> tuple[float, float]:
-        return tuple(self.metrics["ci95"])
-
-    @property
-    def n(self) -> int:
-        return self.metrics["n"]
-
-    @property
-    def paper(self) -> dict:
-        return self.metrics.get("paper", {})
-
-    def __str__(self) -> str:
-        m = self.metrics
-        lo, hi = m["ci95"]
-        return (f"{m.get('controller', 'control')}: success {m['successes']}/{m['n']} = {m['success_rate']:.3f} "
-                f"[{lo:.3f}, {hi:.3f}], mean harvest time {m.get('mean_time_s')} s, failures {m['failures']}")
-
-    def plot(self, out_dir) -> list[Path]:
-        from .plots import plot_success_by_variant
-
-        return [plot_success_by_variant(self.metrics, Path(out_dir) / "plots" / "success_by_variant.png")]
-
-    def save(self, out_dir, plots: bool = True) -> dict[str, Path]:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        with open(out / "per_trial.csv", "w", newline="") as fh:
-            w = csv.DictWriter(fh, fieldnames=FIELDS)
-            w.writeheader()
-            w.writerows(self.rows)
-        return {"per_trial": out / "per_trial.csv", **super().save(out, plots)}
-
-
 @dataclass
 class TrialJob(Job):
     """Control trials ``(set, seed, variant, k)`` run with ``cfg``, each row fed to the evaluators."""
@@ -167,110 +93,64 @@ class TrialJob(Job):
                 e.process(row)
 
 
-def run_trials(cfg: TrialConfig, set_name: str, trials: int, seed: int, *, workers: int = 1,
-               progress: bool = False, engine: str = "local", address: str | None = None) -> list[dict]:
-    """Rows of ``trials`` trials (deterministic for a seed, whatever ``workers`` and ``engine``)."""
+def trials_result(cfg: TrialConfig, set_name: str, trials: int, seed: int, *, options: EngineOptions = LOCAL,
+                  progress: bool = False) -> "ControlResult":
+    """``trials`` trials summarised (``TrialEvaluator.result()``; deterministic for a seed, whatever
+    ``options``: serial, local processes or Ray)."""
     jobs = [(set_name, seed, v, k) for v, k in scenario_set(set_name, trials, seed)]
-    serial = engine == "local" and (workers <= 1 or len(jobs) <= 1)
+    serial = options.engine == "local" and (options.workers <= 1 or len(jobs) <= 1)
     job = TrialJob(cfg if serial else replace(cfg, arms={}),  # the arm cache does not pickle
                    jobs, [TrialEvaluator()], {"trials_s": 0.0}, progress)
-    (ev,), _, _ = execute(job, workers=workers, engine=engine, address=address)
-    return ev.rows
+    (ev,), _, _ = execute(job, workers=options.workers, engine=options.engine, address=options.address)
+    return ev.result()
 
 
-def _mean(vals):
-    v = [float(x) for x in vals if x is not None and math.isfinite(float(x))]
-    return (round(float(np.mean(v)), 4) if v else None), len(v)
+def run_trials(cfg: TrialConfig, set_name: str, trials: int, seed: int, *, options: EngineOptions = LOCAL,
+               progress: bool = False) -> list[dict]:
+    """The per-trial rows of :func:`trials_result`."""
+    return trials_result(cfg, set_name, trials, seed, options=options, progress=progress).rows
 
 
-def summarise(rows: list[dict]) -> dict:
-    """Success rate, Wilson interval, times, final errors, switch times and failure counts of trial rows."""
-    n = len(rows)
-    if n == 0:
-        raise ValueError("no trials to summarise")
-    k = sum(r["success"] for r in rows)
-    lo, hi = wilson(k, n)
-    ok = [r for r in rows if r["success"]]
-    out = {"n": n, "successes": k, "success_rate": round(k / n, 4), "ci95": [round(lo, 4), round(hi, 4)]}
-    out["mean_time_s"], _ = _mean(r["harvest_time_s"] for r in ok)
-    out["mean_servo_time_s"], _ = _mean(r["time_s"] for r in ok)
-    out["time_over"] = "successful trials; harvest time = servo time + mechanism time (sleeve stroke / cup)"
-    for key in ("pos_err_mm", "phi_err_deg", "theta_err_deg", "est_err_mm", "switch_ibvs_s", "switch_cut_s",
-                "acquired_s", "switch_observe1_s", "switch_grasp_s"):
-        m, cnt = _mean(r[key] for r in rows)
-        if cnt:
-            out[f"mean_{key}"] = m
-    fails: dict[str, int] = {}
-    for r in rows:
-        if not r["success"]:
-            fails[r["failure"]] = fails.get(r["failure"], 0) + 1
-    out["failures"] = fails
-    return out
-
-
-def evaluate(controller: str, trials: int, seed: int, out, *, mode: str = "fast", perception: str = "estimators",
-             set_name: str | None = None, noise_scale: float = 1.0, handeye_deg: float = 0.0,
-             model: str | None = None, position_method: str | None = None, plots: bool = True,
-             sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, workers: int = 1,
-             progress: bool = False, scenario_kw: dict | None = None, engine: str = "local",
-             address: str | None = None) -> dict:
-    """Run the evaluation and write its files to ``out``; returns the metrics dict (also metrics.json)."""
-    return run_control(controller, trials, seed, out, mode=mode, perception=perception, set_name=set_name,
-                       noise_scale=noise_scale, handeye_deg=handeye_deg, model=model,
-                       position_method=position_method, plots=plots, sweeps=sweeps, sweep_trials=sweep_trials,
-                       workers=workers, progress=progress, scenario_kw=scenario_kw, engine=engine,
-                       address=address).metrics
-
-
-def run_control(controller: str, trials: int, seed: int, out, *, mode: str = "fast", perception: str = "estimators",
-                set_name: str | None = None, noise_scale: float = 1.0, handeye_deg: float = 0.0,
-                model: str | None = None, position_method: str | None = None, plots: bool = True,
-                sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, workers: int = 1,
-                progress: bool = False, scenario_kw: dict | None = None, engine: str = "local",
-                address: str | None = None) -> "ControlResult":
-    """:func:`evaluate` returning the :class:`ControlResult` (its files written to ``out``)."""
-    if controller not in CONTROLLERS:
-        raise ValueError(f"unknown controller {controller!r}; known: {CONTROLLERS}")
-    if mode not in MODES or perception not in PERCEPTIONS:
+def run_control(cfg: TrialConfig, trials: int, seed: int, out, *, set_name: str | None = None, plots: bool = True,
+                sweeps: tuple[str, ...] = (), sweep_trials: int | None = None, options: EngineOptions = LOCAL,
+                progress: bool = False) -> "ControlResult":
+    """``trials`` trials of ``cfg`` (controller, mode, perception, noise, model ...) on its scenario set, with the
+    paper's figures beside ours, example plots and the sweeps; writes its files to ``out``."""
+    if cfg.controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {cfg.controller!r}; known: {CONTROLLERS}")
+    if cfg.mode not in MODES or cfg.perception not in PERCEPTIONS:
         raise ValueError(f"mode must be one of {MODES} and perception one of {PERCEPTIONS}")
     if int(trials) < 1:
         raise ValueError(f"trials must be >= 1, got {trials}")
-    set_name = set_name or default_set(controller)
-    if set_name != default_set(controller):
-        raise ValueError(f"controller {controller!r} runs on the {default_set(controller)!r} set, not {set_name!r}")
+    set_name = set_name or default_set(cfg.controller)
+    if set_name != default_set(cfg.controller):
+        raise ValueError(f"controller {cfg.controller!r} runs on the {default_set(cfg.controller)!r} set, not "
+                         f"{set_name!r}")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
-                      position_method=position_method, model=model, handeye_deg=handeye_deg,
-                      scenario_kw=dict(scenario_kw or {}))
     from ..engine.ray_engine import session
 
-    with session(engine, address, workers):  # one Ray connection for the trials and every sweep
-        return _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, noise_scale, handeye_deg,
-                         scenario_kw, plots, sweeps, sweep_trials, workers, progress, engine, address)
-
-
-def _evaluate(cfg, controller, trials, seed, out, set_name, mode, perception, noise_scale, handeye_deg, scenario_kw,
-              plots, sweeps, sweep_trials, workers, progress, engine, address) -> "ControlResult":
-    t0 = time.perf_counter()
-    rows = run_trials(cfg, set_name, trials, seed, workers=workers, progress=progress, engine=engine, address=address)
-    wall = time.perf_counter() - t0
-    metrics = {"controller": controller, "set": set_name, "mode": mode, "perception": perception,
-               "seed": seed, "noise_scale": noise_scale, "handeye_error_deg": handeye_deg,
-               "scenario_kw": dict(scenario_kw or {}), **summarise(rows),
-               "wall_s": round(wall, 2), "episodes_per_min": round(60 * trials / max(wall, 1e-9), 1)}
-    metrics["by_variant"] = {v: summarise([r for r in rows if r["variant"] == v])
-                             for v in sorted({r["variant"] for r in rows})}
-    metrics["paper"] = paper_beside(controller, set_name, metrics)
-    metrics["environment"] = environment_record()
-    if plots:
-        metrics["plots"] = [str(Path(q).relative_to(out)) for q in example_plots(cfg, set_name, seed, out / "plots")]
-    for name in sweeps:
-        n_sw = int(sweep_trials or min(trials, 60))
-        metrics[f"sweep_{name}"] = sweep(cfg, set_name, name, n_sw, seed, out, workers=workers, engine=engine,
-                                         address=address)
+    with session(options.engine, options.address, options.workers):  # one Ray connection for trials and sweeps
+        t0 = time.perf_counter()
+        res = trials_result(cfg, set_name, trials, seed, options=options, progress=progress)
+        wall = time.perf_counter() - t0
+        rows = res.rows
+        metrics = {"controller": cfg.controller, "set": set_name, "mode": cfg.mode, "perception": cfg.perception,
+                   "seed": seed, "noise_scale": cfg.noise_scale, "handeye_error_deg": cfg.handeye_deg,
+                   "scenario_kw": dict(cfg.scenario_kw or {}), **res.metrics,
+                   "wall_s": round(wall, 2), "episodes_per_min": round(60 * trials / max(wall, 1e-9), 1)}
+        metrics["by_variant"] = {v: summarise([r for r in rows if r["variant"] == v])
+                                 for v in sorted({r["variant"] for r in rows})}
+        metrics["paper"] = paper_beside(cfg.controller, set_name, metrics)
+        metrics["environment"] = environment_record()
+        if plots:
+            metrics["plots"] = [str(Path(q).relative_to(out)) for q in example_plots(cfg, set_name, seed,
+                                                                                       out / "plots")]
+        for name in sweeps:
+            metrics[f"sweep_{name}"] = sweep(cfg, set_name, name, int(sweep_trials or min(trials, 60)), seed, out,
+                                             options=options)
     res = ControlResult(metrics, rows)
-    res.timing = {"wall_s": round(wall, 3), "engine": engine, "workers": workers}
+    res.timing = {"wall_s": round(wall, 3), "engine": options.engine, "workers": options.workers}
     res.save(out, plots=False)  # per_trial.csv, metrics.json, report.txt, timing.json
     return res
 
@@ -308,7 +188,7 @@ def example_plots(cfg: TrialConfig, set_name: str, seed: int, plot_dir: Path) ->
 
 
 def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, out: Path, *,
-          workers: int = 1, engine: str = "local", address: str | None = None) -> list[dict]:
+          options: EngineOptions = LOCAL) -> list[dict]:
     """Success rate against depth-noise scale (``noise``), start distance (``distance``) or the hand-eye
     calibration error (``handeye``: the believed camera pose rotated about a random axis across the optical
     axis, which moves every estimate across the line of sight by about distance x angle)."""
@@ -318,21 +198,21 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     if name == "noise":
         for s in NOISE_SCALES:
             c = TrialConfig(**{**cfg.__dict__, "noise_scale": s, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, workers=workers, engine=engine, address=address))
+            r = summarise(run_trials(c, set_name, trials, seed, options=options))
             rows.append({"noise_scale": s, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "noise_scale", "depth-noise scale (x the camera's RMS)"
     elif name == "distance":
         key = "depth_range" if set_name == "growth-angle" else "distance_range"
         for lo, hi in DISTANCE_BINS[set_name]:
             c = TrialConfig(**{**cfg.__dict__, "scenario_kw": {**cfg.scenario_kw, key: (lo, hi)}, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, workers=workers, engine=engine, address=address))
+            r = summarise(run_trials(c, set_name, trials, seed, options=options))
             rows.append({"distance_m": round(0.5 * (lo + hi), 3), "range_m": [lo, hi],
                          **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "distance_m", "start distance (m)" if set_name == "grasp" else "start depth (m)"
     elif name == "handeye":
         for d in HANDEYE_DEG:
             c = TrialConfig(**{**cfg.__dict__, "handeye_deg": d, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, workers=workers, engine=engine, address=address))
+            r = summarise(run_trials(c, set_name, trials, seed, options=options))
             rows.append({"handeye_deg": d, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "handeye_deg", "hand-eye rotation error (deg)"
     else:
@@ -346,5 +226,4 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     return rows
 
 
-__all__ = ["PAPER", "ControlResult", "TrialEvaluator", "evaluate", "run_control", "run_trials", "summarise", "sweep",
-           "wilson"]
+__all__ = ["PAPER", "paper_beside", "run_control", "run_trials", "sweep", "trials_result"]

@@ -84,8 +84,16 @@ class Result(ABC):
 
 
 class Evaluator(ABC):
-    """``reset()`` / ``process(item, ...)`` / ``merge(other)`` / ``result()``; ``evaluate()`` gives the flat
-    scalars. ``context`` (dataset, split, mask source ...) is set by the runner and copied into the metrics."""
+    """The contract every evaluator keeps (detectron2's DatasetEvaluator shape, with a merge for split runs):
+
+    * ``bind(ds, model, score_threshold)``: called once by the runner before the first item, with the dataset
+      split, the model (None: ground-truth masks) and the operating threshold; refuse what cannot be scored;
+    * ``reset()``: forget every processed item (also run by ``__init__``; what it creates is the merged state);
+    * ``process(item, ...)``: score one item (a frame with its masks, or one control trial's row);
+    * ``merge(other)``: fold in a copy that processed the following items (workers, Ray tasks);
+    * ``result()``: the :class:`Result` of the items processed so far; ``evaluate()`` its flat scalars.
+
+    ``context`` (dataset, split, mask source ...) is set by the runner and copied into the metrics."""
 
     task = ""
     counters: tuple[str, ...] = ()  # numeric attributes that ``merge`` adds up
@@ -102,6 +110,9 @@ class Evaluator(ABC):
         before = set(vars(self))
         self.reset()
         self._state = tuple(k for k in vars(self) if k not in before)  # what reset() creates: merged
+
+    def bind(self, ds, model=None, score_threshold: float | None = None) -> None:
+        """Check, before the first item, that ``ds`` can be scored with ``model``'s masks (default: anything)."""
 
     @abstractmethod
     def reset(self) -> None:

@@ -6,7 +6,6 @@ from __future__ import annotations
 import time
 import weakref
 from dataclasses import dataclass, replace
-from pathlib import Path
 from typing import Iterable
 
 import numpy as np
@@ -18,6 +17,7 @@ from ..data.provenance import provenance
 from ..matching import gt_masks, matched_masks
 from .base import Evaluator, Result
 from .execute import Job, execute
+from .options import LOCAL, EngineOptions, MaskSource, as_mask_source, operating_threshold
 
 
 _WARMED: "weakref.WeakSet" = weakref.WeakSet()  # models this process has called once (not shipped with them)
@@ -114,27 +114,48 @@ def require_labels(ds: Dataset) -> None:
                            f"output on it, or label its frames in 'tomatovision review {root}'")
 
 
-def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
-    """A Dataset (or a folder / card name, resolved and loaded) cut to ``split``; and its context for reports."""
+@dataclass
+class OpenDataset:
+    """A dataset opened once for a run (loaded, verified, its provenance computed once): every pass over its
+    frames and every stage of the run shares it (``run(..., data=OpenDataset)``)."""
+
+    whole: Dataset
+    name: str
+    provenance: dict
+
+    def split(self, split: str | None) -> tuple[Dataset, dict]:
+        """The split cut (None / "all": every image) and its context for reports."""
+        ds = self.whole
+        if split not in (None, "all") and not any("split" in r for r in ds.images):
+            raise DatasetError(ds.annotations_path, "images[].split", f"the dataset has no splits; use --split all "
+                                                                       f"instead of {split!r}")
+        info = ds.doc.get("info", {})
+        try:
+            label_protocol = sweep.protocol_of(info)
+        except ValueError as e:
+            raise DatasetError(ds.annotations_path, "info.label_protocol", str(e)) from None
+        ctx = {"dataset": info.get("card") or self.name, "dataset_path": str(ds.root), "split": split or "all",
+               "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0)),
+               "dataset_classes": sorted(set(ds.cat_names.values())),
+               "label_protocol": label_protocol, "provenance": self.provenance}
+        return ds.split(split), ctx
+
+
+def open_run_dataset(data) -> OpenDataset:
+    """``data`` (an OpenDataset, a Dataset, or a folder / card name, resolved and loaded) opened once."""
+    if isinstance(data, OpenDataset):
+        return data
     if isinstance(data, Dataset):
         ds, name = data, str(data.root)
     else:
         path = resolve(data).resolve()  # absolute: the loader joins a relative root twice
         ds, name = load(path, check_images=False), str(data)  # bad files still raise DatasetError on read
-    if split not in (None, "all") and not any("split" in r for r in ds.images):
-        raise DatasetError(ds.annotations_path, "images[].split", f"the dataset has no splits; use --split all "
-                                                                   f"instead of {split!r}")
-    sub = ds.split(split)
-    info = ds.doc.get("info", {})
-    try:
-        label_protocol = sweep.protocol_of(info)
-    except ValueError as e:
-        raise DatasetError(ds.annotations_path, "info.label_protocol", str(e)) from None
-    ctx = {"dataset": info.get("card") or name, "dataset_path": str(ds.root), "split": split or "all",
-           "camera": info.get("camera"), "noise_scale": float(info.get("noise_scale", 1.0)),
-           "dataset_classes": sorted(set(ds.cat_names.values())),
-           "label_protocol": label_protocol, "provenance": provenance(ds.root, name)}
-    return sub, ctx
+    return OpenDataset(ds, name, provenance(ds.root, name))
+
+
+def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
+    """A Dataset (or a folder / card name, resolved and loaded) cut to ``split``; and its context for reports."""
+    return open_run_dataset(data).split(split)
 
 
 def load_model(name: str, weights=None, classes=None):
@@ -171,52 +192,58 @@ def predictions_model(path, ds: Dataset, classes=None, score_threshold: float | 
     return m
 
 
-def is_predictions_file(masks) -> bool:
-    return isinstance(masks, (str, Path)) and str(masks).lower().endswith(".json")
+def source_model(source: MaskSource, ds: Dataset, whole: Dataset):
+    """The model behind a mask source over the split ``ds`` (None for the ground truth): a zoo model loaded with
+    its weights and class map, a predictions file checked against the dataset, or the model object itself."""
+    kind = source.kind
+    if kind == "gt":
+        return None
+    if kind == "file":
+        return predictions_model(source.masks, ds, source.classes, source.score_threshold, whole.images,
+                                 source.match_by)
+    if kind == "model":
+        return load_model(source.masks, source.weights, source.classes)
+    return source.masks
 
 
-def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt", limit: int | None = None,
-        progress: bool = False, score_threshold: float | None = None, workers: int = 1,
-        classes=None, weights=None, engine: str = "local", address: str | None = None,
-        chunk_size: int | None = None, match_by: str = "id") -> list[Result]:
-    """Feed every frame of ``data`` (Dataset, folder or card) to each evaluator; returns their results.
+def run(evaluators: Iterable[Evaluator], data, *, split: str | None = "test", masks="gt",
+        options: EngineOptions = LOCAL, limit: int | None = None, progress: bool = False,
+        chunk_size: int | None = None) -> list[Result]:
+    """Feed every frame of ``data`` (an :class:`OpenDataset`, a Dataset, a folder or a card) to each evaluator;
+    returns their results.
 
-    masks: "gt" (the ground-truth masks), a model name for ``tomatovision.models.get``, a COCO results file
-    (``*.json``; ``classes`` maps its categories: tomatovision.models.predictions), a model name with
-    ``weights`` (a checkpoint path; ``classes`` maps a yolo-seg / mask-rcnn checkpoint's), or a model object with
-    ``predict(frame) -> Instances``; model predictions are matched to the ground truth (:mod:`.matching`) at
-    ``score_threshold`` (default: the model's ``score_threshold``, else 0.5). limit: only the first N frames.
-    workers: processes; the frames are split in order and the evaluators merged, so results equal a serial run.
-    engine: "local" (processes) or "ray" (tasks on the cluster at ``address``; None: a local Ray), same results.
-    match_by: how a predictions file names images ("id" or "file_name", :mod:`tomatovision.models.predictions`).
+    masks: a :class:`~.options.MaskSource` (or just its ``masks``: "gt", a model name, a COCO results file, a
+    model object with ``predict(frame) -> Instances``); model predictions are matched to the ground truth
+    (:mod:`tomatovision.matching`) at :func:`~.options.operating_threshold`. options: how the frames are
+    executed (:class:`~.options.EngineOptions`: serial, local processes or Ray; the frames are split in order and
+    the evaluators merged, so results equal a serial run). limit: only the first N frames.
     An evaluator with ``needs_labels`` refuses a dataset without annotations (:func:`require_labels`); each
     evaluator's ``bind(ds, model, score_threshold)`` checks first that it can score the dataset.
     """
     evaluators = list(evaluators)
-    ds, ctx = open_dataset(data, split)
+    source = as_mask_source(masks)
+    opened = open_run_dataset(data)
+    ds, ctx = opened.split(split)
     if any(getattr(e, "needs_labels", False) for e in evaluators):
         require_labels(ds)
-    model, source = None, "gt"
-    if not (isinstance(masks, str) and masks == "gt"):
-        if is_predictions_file(masks):
-            model = predictions_model(masks, ds, classes, score_threshold, ds.doc.get("images"), match_by)
-            source = f"predictions:{Path(masks).name}"
-        else:
-            model = load_model(masks, weights, classes) if isinstance(masks, str) else masks
-            source = masks if isinstance(masks, str) else (getattr(model, "name", "") or type(model).__name__)
-        thr = score_threshold if score_threshold is not None else float(getattr(model, "score_threshold", 0.5))
+    options.apply_threads()
+    model = source_model(source, ds, opened.whole)
+    thr = None
+    if model is not None:
+        thr, thr_source = operating_threshold(model, source.score_threshold)
         ctx["score_threshold"] = thr
         describe = getattr(model, "describe", None)
-        if callable(describe):
-            ctx["model"] = describe()
+        if callable(describe):  # the threshold in use, not the model's default beside it
+            ctx["model"] = {**describe(), "score_threshold": thr, "score_threshold_source": thr_source}
     for e in evaluators:
         e.reset()
         e.context = dict(ctx)
-        e.bind(ds, model, thr if model is not None else None)
+        e.bind(ds, model, thr)
     records = ds.images if limit is None else ds.images[: int(limit)]
     clock = {"decode_s": 0.0, "predict_s": 0.0, "predict_match_s": 0.0, **{f"{e.task}_s": 0.0 for e in evaluators}}
-    job = FrameJob(ds, records, evaluators, model, source, thr if model is not None else None, clock, progress)
-    evaluators, clock, how = execute(job, workers=workers, engine=engine, address=address, chunk_size=chunk_size)
+    job = FrameJob(ds, records, evaluators, model, source.name, thr, clock, progress)
+    evaluators, clock, how = execute(job, workers=options.workers, engine=options.engine, address=options.address,
+                                     chunk_size=chunk_size)
     results = []
     for e in evaluators:
         t0 = time.perf_counter()

@@ -12,7 +12,8 @@ from .bootstrap import Interval, bootstrap_ci, bootstrap_stats, mean_of_groups_c
 from ..matching import FrameMasks, greedy_match, gt_masks, mask_iou, matched_masks
 from .pose import PoseEvaluation, PoseEvaluator
 from .position import PositionEvaluation, PositionEvaluator
-from .runner import MasksUnavailable, evaluate_approach, evaluate_pose, evaluate_position, open_dataset, run
+from .api import evaluate_approach, evaluate_pose, evaluate_position
+from ..engine.frames import MasksUnavailable, open_dataset, run
 
 __all__ = [
     "ApproachEvaluation", "ApproachEvaluator", "EvaluationResult", "Evaluator", "FrameMasks", "Interval",

@@ -1,11 +1,10 @@
-"""Convenience entry points for one estimator task each; the frame runner itself is
-:mod:`tomatovision.engine.frames` (re-exported here)."""
+"""One call per estimator task: ``evaluate_approach / evaluate_pose / evaluate_position(data, ...)``, each a
+single evaluator fed by the frame runner (:func:`tomatovision.engine.frames.run`)."""
 from __future__ import annotations
 
 from pathlib import Path
 
-from ..engine.frames import (FrameJob, MasksUnavailable, is_predictions_file, load_model, open_dataset,  # noqa: F401
-                             predictions_model, run)
+from ..engine.frames import run
 from .approach import ApproachEvaluator
 from .base import EvaluationResult, Evaluator
 from .pose import PoseEvaluator

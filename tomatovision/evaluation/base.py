@@ -19,7 +19,7 @@ import pandas as pd
 from .. import engine
 from ..data import DatasetError
 from ..data.sample import Sample
-from ..engine import Result, flatten, jsonable  # noqa: F401  (re-exported: older imports)
+from ..engine import Result
 from ..instances import Instances
 from ..labels import FruitLabel
 from ..matching import FrameMasks, FruitMask, gt_masks, matched_masks

@@ -11,10 +11,10 @@ import numpy as np
 
 from ..data import DatasetError
 from ..engine import Evaluator, Result
-from .coco import coco_evaluate, not_scored, results_from_instances
-from .confusion import confusion_matrix, plot_confusion
 from ..matching import Matches, match_image
-from .precision_recall import (confidence_curves, plot_confidence, plot_pr, pr_curve, precision_recall,
+from ..metrics.coco import coco_evaluate, not_scored, results_from_instances
+from ..metrics.confusion import confusion_matrix, plot_confusion
+from ..metrics.precision_recall import (confidence_curves, plot_confidence, plot_pr, pr_curve, precision_recall,
                                recall_by_attribute)
 
 TASKS = {"segmentation": "segm", "detection": "bbox"}  # task -> IoU type of the operating point
@@ -68,18 +68,17 @@ class CocoEvaluator(Evaluator):
     """COCO scoring of a model (``process(sample, fms)`` with the frame's raw predictions in ``fms.predictions``):
     box and mask AP, the operating point, confusion, PR and confidence curves, per-ripeness AP, latency.
 
-    task: "segmentation" (operating point on mask IoU) or "detection" (box IoU); threshold: the operating
-    score threshold (default: the runner's, i.e. the model's ``score_threshold``); only: the classes scored
-    (default: every model class that is a dataset category)."""
+    task: "segmentation" (operating point on mask IoU) or "detection" (box IoU); the operating score threshold
+    is the runner's (``bind``; one rule: :func:`tomatovision.engine.options.operating_threshold`); only: the
+    classes scored (default: every model class that is a dataset category)."""
 
     local_only = ("_gt",)  # the dataset's COCO dict: needed by result() only, never shipped to a worker
     needs_labels = True  # a dataset without annotations is refused first (engine.frames.require_labels)
 
-    def __init__(self, task: str = "segmentation", threshold: float | None = None,
-                 only: tuple[str, ...] | None = None):
+    def __init__(self, task: str = "segmentation", only: tuple[str, ...] | None = None):
         if task not in TASKS:
             raise ValueError(f"task must be one of {sorted(TASKS)}, got {task!r}")
-        self.task, self.iou_type, self.threshold = task, TASKS[task], threshold
+        self.task, self.iou_type, self.threshold = task, TASKS[task], None
         self.only = only  # score only these classes (e.g. ("fruit",) on a fruit-only real set)
         self.classes: list[str] = []
         self._gt: dict | None = None
@@ -107,10 +106,14 @@ class CocoEvaluator(Evaluator):
         self.has_masks = getattr(ds, "has_masks", True)
         if not self.has_masks:  # box-only ground truth: the operating point on box IoU, no mask metric
             self.iou_type = "bbox"
-        self.model_name, self.model_info = model.name, model.describe()
+        self.model_name = model.name
+        self.model_info = self.context.get("model") or model.describe()  # with the threshold in use
         self.device = str(getattr(model, "device", "cpu"))
-        self.threshold = float(self.threshold if self.threshold is not None else
-                               (score_threshold if score_threshold is not None else model.score_threshold))
+        if score_threshold is None:
+            from ..engine.options import operating_threshold
+
+            score_threshold = operating_threshold(model)[0]
+        self.threshold = float(score_threshold)
         self._gt = ds.coco_dict()
 
     def process(self, sample, fms) -> None:
@@ -286,14 +289,21 @@ def summary_lines(m: dict) -> list[str]:
 
 def evaluate_model(model, data, split: str | None = "test", out: str | Path | None = None,
                    task: str = "segmentation", threshold: float | None = None, progress: bool = True,
-                   max_images: int | None = None, plots: bool = True, workers: int = 1, engine: str = "local",
-                   address: str | None = None) -> dict:
-    """Run ``model.predict`` on every image of ``split`` of ``data`` (DIR|CARD) and score it (see module doc):
-    one :class:`CocoEvaluator` driven by the frame runner; writes its files to ``out``; returns the metrics."""
-    from ..engine.frames import run
+                   max_images: int | None = None, plots: bool = True, options=None) -> dict:
+    """Run a model (a model object, a zoo name, or a :class:`~tomatovision.engine.options.MaskSource`) on every
+    image of ``split`` of ``data`` (DIR|CARD) and score it (see module doc) at ``threshold`` (None: the model's
+    own): one :class:`CocoEvaluator` driven by the frame runner with ``options`` (EngineOptions); writes its
+    files to ``out``; returns the metrics."""
+    from dataclasses import replace
 
-    (res,) = run([CocoEvaluator(task, threshold)], data, split=split, masks=model, limit=max_images,
-                 progress=progress, score_threshold=threshold, workers=workers, engine=engine, address=address)
+    from ..engine.frames import run
+    from ..engine.options import LOCAL, MaskSource
+
+    source = model if isinstance(model, MaskSource) else MaskSource(model)
+    if threshold is not None:
+        source = replace(source, score_threshold=threshold)
+    (res,) = run([CocoEvaluator(task)], data, split=split, masks=source, limit=max_images,
+                 progress=progress, options=options or LOCAL)
     if out is not None:
         res.save(out, plots=plots)
     return res.metrics

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from ..metrics.coco import coco_evaluate
-from ..metrics.model_eval import CocoResult, _dt_items
+from .coco import CocoResult, _dt_items
 from ..metrics.precision_recall import curve_threshold
 
 RECALL_AT_PRECISION = 0.90

@@ -11,7 +11,8 @@ from collections import Counter
 
 from .. import sweep
 from .approach import ApproachEvaluator
-from .runner import open_dataset, run
+from ..engine.frames import open_run_dataset, run
+from ..engine.options import EngineOptions
 
 RADII_M = (0.020, 0.030, 0.040, 0.050)
 
@@ -37,13 +38,14 @@ def label_protocol_sensitivity(data, *, split: str | None = "val", radii=RADII_M
                                seed: int = 0, workers: int = 1, limit: int | None = None) -> list[dict]:
     """One row per radius: the label mix of the scored-visible fruits and each method's accuracy (mean of
     I / II / III with its interval, and per category)."""
-    ds, _ = open_dataset(data, split)
-    info = ds.doc.get("info", {})
+    opened = open_run_dataset(data)  # once: every radius scores the same frames
+    opened.split(split)  # a split the dataset lacks fails here, before any work
+    info = opened.whole.doc.get("info", {})
     rows = []
     for r in radii:
         prot = sweep.protocol(r, sweep_length_m)
         ev = RelabelledApproachEvaluator(methods, info=info, label_protocol=prot, n_resamples=n_resamples, seed=seed)
-        (res,) = run([ev], ds, split=None, workers=workers, limit=limit)
+        (res,) = run([ev], opened, split=split, options=EngineOptions(workers=workers), limit=limit)
         m = res.metrics
         row = {"ee_radius_m": r, "n_scored": m["protocol"]["n_scored"], "n_blocked": m["protocol"]["n_blocked"],
                "label_mix": _mix(res), "methods": {}}

@@ -1,5 +1,5 @@
-"""Model metrics: COCO AP (``coco``), matching, precision / recall and PR curves, confusion matrix, and the
-model evaluation that writes ``metrics.json`` + ``predictions.json`` (``model_eval``)."""
+"""Model metrics: COCO AP (``coco``), matching, precision / recall and PR curves, confusion matrix. The evaluator
+that scores a model with them is :class:`tomatovision.evaluation.coco.CocoEvaluator`."""
 from .coco import coco_evaluate, results_from_instances
 from .confusion import confusion_matrix
 from ..matching import Matches, match_image

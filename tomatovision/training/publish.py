@@ -6,9 +6,10 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..data import load
+from ..engine.frames import open_run_dataset
+from ..engine.options import EngineOptions
 from ..data.cards import resolve
-from ..metrics.model_eval import evaluate_model
+from ..evaluation.coco import evaluate_model
 from ..metrics.precision_recall import curve_threshold
 from ..models import get, model_class
 from ..models import weights as W
@@ -150,21 +151,23 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     # everything is read and checked before anything in weights/ changes: the checkpoint itself (loaded from
     # where it is: zip CRCs, kind, classes), then the datasets and their splits
     m = get(model, weights=src)
-    paths = [resolve(d) for d in (data, *also)]  # every dataset is there...
-    for d, p in zip((data, *also), paths):  # ...with the splits it is scored on
-        ds = load(p, check_images=False)  # the scoring below reads (and checks) the images
+    names = (data, *also)
+    opened = [open_run_dataset(resolve(d)) for d in names]  # every dataset is there, opened once for the run...
+    for d, o in zip(names, opened):  # ...with the splits it is scored on (the scoring reads and checks the images)
         for sp in (("val", "test") if d == data else ("test",)):
-            ds.split(sp)  # DatasetError naming the missing split
+            o.whole.split(sp)  # DatasetError naming the missing split
+    opts = EngineOptions(workers=workers)
     wdir = W.writable_dir()
     dst = wdir / f"{name}.pt"
     eval_dir = Path(eval_dir or cache_root() / "eval" / name)
-    val = evaluate_model(m, data, "val", eval_dir / "val", task=task, progress=progress, workers=workers)
+    val = evaluate_model(m, opened[0], "val", eval_dir / "val", task=task, progress=progress, options=opts)
     cls = "fruit" if "fruit" in val["pr_curves"] else next(iter(val["pr_curves"]))
     thr = threshold_from_curve(val["pr_curves"][cls], target_precision)
-    test = evaluate_model(m, data, "test", eval_dir / "test", task=task, threshold=thr, progress=progress,
-                          workers=workers)
-    more = {str(d): summary(evaluate_model(m, d, "test", eval_dir / f"test-{Path(str(d)).name}", task=task,
-                                           threshold=thr, progress=progress, workers=workers)) for d in also}
+    test = evaluate_model(m, opened[0], "test", eval_dir / "test", task=task, threshold=thr, progress=progress,
+                          options=opts)
+    more = {str(d): summary(evaluate_model(m, o, "test", eval_dir / f"test-{Path(str(d)).name}", task=task,
+                                           threshold=thr, progress=progress, options=opts))
+            for d, o in zip(also, opened[1:])}
     meta = getattr(m, "meta", None) or run_record(src)
     rec = recipe(meta)
     cmd_file = src.parent / "command.txt"
