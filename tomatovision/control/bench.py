@@ -12,7 +12,7 @@ import time
 
 TARGET_EPISODES_PER_MIN = 1000.0
 TARGET_RENDER_TRIALS_PER_MIN = 6.0
-RENDER_MODEL = "unet-seg"  # the zoo's model whose masks the estimators measure best (docs/control.md)
+RENDER_MODEL = "two-stage"  # the default fruit detector (faster-rcnn) with masks from stem-seg's fruit pixels
 
 
 def _rate(cfg, set_name: str, n: int, seed: int) -> dict:
