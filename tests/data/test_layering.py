@@ -139,3 +139,17 @@ def test_no_import_circles():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
     circles = _cycles(_module_graph())
     assert not circles, "import circles:\n" + "\n".join(" <-> ".join(c) for c in circles)
+
+
+def test_names_say_what_they_hold():
+    """``*Result`` is an evaluator's result (``engine.base.Result``); a per-fruit output of an estimator is an
+    ``*Estimate``. No class in ``tomatovision.estimators`` is called ``...Result``."""
+    bad = []
+    for path in sorted((PKG / "estimators").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.ClassDef) and node.name.endswith("Result"):
+                bad.append(f"{path.name}:{node.lineno} {node.name}")
+    assert not bad, bad
+    from tomatovision.engine.base import Result
+    from tomatovision.evaluation import coco, control
+    assert issubclass(coco.CocoResult, Result) and issubclass(control.ControlResult, Result)

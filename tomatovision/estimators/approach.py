@@ -33,7 +33,7 @@ OUTLINES = ("largest", "hull")
 
 
 @dataclass
-class ApproachResult:
+class ApproachEstimate:
     """Outcome of :func:`classify_approach`; ellipses are OpenCV RotatedRect tuples ((cx, cy), (w, h), angle)."""
 
     label: str  # "left" | "front" | "right" | "unknown" (fit failed)
@@ -195,7 +195,7 @@ def classify_approach(fruit_mask: np.ndarray, peduncle_mask: np.ndarray, *, dept
                       intrinsics: CameraIntrinsics | None = None, method: str = "ellipse", shrink: float = 0.15,
                       grow: float = 0.15, fit: str = "fitEllipse", neighbourhood: str = "class",
                       min_in_px: int = 1, min_in_frac: float = 0.0, depth_margin_m: float = 0.005,
-                      tie_label: str = "right", outline: str = "largest") -> ApproachResult:
+                      tie_label: str = "right", outline: str = "largest") -> ApproachEstimate:
     """Approach direction of one fruit by the ellipse rule of approach-direction-ellipse-yolov8.txt sec. 2.2.
 
     fruit_mask: bool (H, W) mask of the target fruit; E_base is fitted to its largest external contour with
@@ -227,7 +227,7 @@ def classify_approach(fruit_mask: np.ndarray, peduncle_mask: np.ndarray, *, dept
         raise ValueError(f"tie_label must be 'left' or 'right', got {tie_label!r}")
     fruit = np.asarray(fruit_mask).astype(bool)
     ped = np.asarray(peduncle_mask).astype(bool)
-    res = ApproachResult("unknown", False, "", "none", method=method, fit=fit)
+    res = ApproachEstimate("unknown", False, "", "none", method=method, fit=fit)
     if fruit.ndim != 2 or ped.shape != fruit.shape:
         res.reason = f"fruit_mask {fruit.shape} and peduncle_mask {ped.shape} must be the same 2-D shape"
         return res

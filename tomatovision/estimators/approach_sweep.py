@@ -36,7 +36,7 @@ from numpy.lib.stride_tricks import sliding_window_view
 from .. import sweep
 from ..camera import CAMERA_MODELS, CameraIntrinsics
 from ..depth_noise import DepthNoiseModel
-from .approach import ApproachResult, hull_mask
+from .approach import ApproachEstimate, hull_mask
 
 SQRT_HALF = math.sqrt(0.5)
 GENERIC_NOISE = dict(baseline_m=0.050, subpixel_px=0.08)  # a camera of unknown model: a D435-like stereo pair
@@ -283,7 +283,7 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
                             radius: float = sweep.EE_RADIUS_M, length: float = sweep.SWEEP_LENGTH_M,
                             allow_blocked: bool = False, k: int = 2, margin: float = 0.0,
                             noise_k: float = 1.0, occlusion: bool = True, noise_scale: float = 1.0,
-                            occ_rho: float = 0.8) -> ApproachResult:
+                            occ_rho: float = 0.8) -> ApproachEstimate:
     """Approach direction by the end-effector sweep on observed stem points (see the module docstring).
 
     stem_mask: bool (H, W) peduncle | main_stem pixels; or pass ``points`` once per frame: a
@@ -296,7 +296,7 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
     with that much to spare (stems partly hidden, depth noise and the estimated centre make the observed gap
     uncertain). occlusion: stem pixels inside the fruit's silhouette are put in front of its surface.
     """
-    res = ApproachResult("unknown", False, "", "none", method="sweep-3d", fit="-")
+    res = ApproachEstimate("unknown", False, "", "none", method="sweep-3d", fit="-")
     fruit_mask = np.asarray(fruit_mask, bool)
     est, sil = _fruit_centre(fruit_mask, depth, intrinsics, True, True)
     if est is None:

@@ -67,7 +67,7 @@ def depth_refusal(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrins
 
 
 @dataclass
-class PoseResult:
+class PoseEstimate:
     """Pose of one fruit; angles in degrees (0.0 and ok=False when it cannot be estimated, never NaN)."""
 
     phi_deg: float
@@ -108,8 +108,8 @@ def largest_contour(mask: np.ndarray) -> tuple[np.ndarray | None, str]:
     return c, ""
 
 
-def _fail(reason: str, theta_mode: str, **kw) -> PoseResult:
-    return PoseResult(0.0, 0.0, kw.pop("centroid", None), None, None, 0.0, 0.0, 0.0, 0.0, False, reason,
+def _fail(reason: str, theta_mode: str, **kw) -> PoseEstimate:
+    return PoseEstimate(0.0, 0.0, kw.pop("centroid", None), None, None, 0.0, 0.0, 0.0, 0.0, False, reason,
                       theta_mode, **kw)
 
 
@@ -152,7 +152,7 @@ def _sample_depth(depth_ok: np.ndarray, depth: np.ndarray, p: np.ndarray, c: np.
 def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
                   theta_mode: str = "metric", inset_px: float = 3, endpoints: str = "refined", window_px: int = 2,
                   erode_px: int = 1, max_points: int = 1500, peduncle_mask: np.ndarray | None = None,
-                  other_fruits_mask: np.ndarray | None = None, conjugate_kwargs: dict | None = None) -> PoseResult:
+                  other_fruits_mask: np.ndarray | None = None, conjugate_kwargs: dict | None = None) -> PoseEstimate:
     """phi and theta of one fruit by eqs. (1), (2), (7) of hybrid-visual-servo-cherry-tomato.txt (see module doc).
 
     fruit_mask: bool (H, W); depth: float metres (H, W), 0 = invalid; theta_mode: "metric" | "eq7" |
@@ -224,7 +224,7 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     ls = {"metric": zc * math.hypot(du / intrinsics.fx, dv / intrinsics.fy), "eq7": zc * abs(dv) / intrinsics.fy,
           "eq2-pixels": abs(dv)}
     thetas = {m: math.degrees(math.atan2(d_e, ls[m])) for m in ls}  # l >= 0; l = 0 gives +-90 (or 0)
-    res = PoseResult(phi_img, thetas.get(theta_mode, thetas["metric"]), centroid, (float(p1[0]), float(p1[1])),
+    res = PoseEstimate(phi_img, thetas.get(theta_mode, thetas["metric"]), centroid, (float(p1[0]), float(p1[1])),
                      (float(p2[0]), float(p2[1])), z1, z2, zc, ls.get(theta_mode, ls["metric"]), True, "",
                      theta_mode, phi_img, thetas, truncated=truncated)
     res.sample1, res.sample2 = tuple(float(x) for x in s1[1]), tuple(float(x) for x in s2[1])

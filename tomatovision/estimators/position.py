@@ -39,7 +39,7 @@ CAP_MEDIAN = 1.0 - math.sqrt(0.5)  # median depth of a sphere's visible cap, beh
 
 
 @dataclass
-class PositionResult:
+class PositionEstimate:
     """Estimated fruit centre (x, y, z) metres and radius; ``center`` is None when ok is False."""
 
     center: tuple[float, float, float] | None
@@ -54,8 +54,8 @@ class PositionResult:
     extra: dict = field(default_factory=dict)
 
 
-def _fail(method, region, reason, n=0, truncated=False) -> PositionResult:
-    return PositionResult(None, 0.0, n, 0, False, reason, method, region, truncated)
+def _fail(method, region, reason, n=0, truncated=False) -> PositionEstimate:
+    return PositionEstimate(None, 0.0, n, 0, False, reason, method, region, truncated)
 
 
 def box_radius(bbox, z: float, intrinsics, shape) -> tuple[float, bool]:
@@ -559,7 +559,7 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
                       loss: str = "soft_l1", f_scale_m: float | None = None, ransac_threshold_m: float | None = None,
                       ransac_iters: int = 500, radius_range: tuple[float, float] = TOMATO_RADIUS_M,
                       max_points: int | None = None, fit_points: int | None = FIT_POINTS,
-                      cache: dict | None = None) -> PositionResult:
+                      cache: dict | None = None) -> PositionEstimate:
     """Centre of one fruit from the depth of ``frame`` (paper sec. III.B and sphere fits; see module doc).
 
     region: "mask" uses the pixels of ``mask``; "box" the COCO xywh ``bbox`` (default: the mask's tight box).
@@ -602,7 +602,7 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         m = pts.mean(0)
         shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
         c = m + shift * m / np.linalg.norm(m)
-        return PositionResult(tuple(float(t) for t in c), r_est, n_all, len(pts), True, "", method, region,
+        return PositionEstimate(tuple(float(t) for t in c), r_est, n_all, len(pts), True, "", method, region,
                               truncated, extra)
 
     all_pts = pts
@@ -654,4 +654,4 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
         return out
     if c[2] <= float(np.median(all_pts[:, 2])):
         return _fail(method, region, "fitted centre in front of the measured surface", n_all, truncated)
-    return PositionResult(tuple(float(t) for t in c), r, n_all, n_in, True, "", method, region, truncated, extra)
+    return PositionEstimate(tuple(float(t) for t in c), r, n_all, n_in, True, "", method, region, truncated, extra)

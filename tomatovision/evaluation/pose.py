@@ -2,7 +2,7 @@
 
 Scored fruits: :class:`~.protocol.PoseProtocol` (elongated, >= 90 % visible, |theta| <= 60 deg). theta_mode
 variants: "metric" (default), "eq7", "eq2-pixels" (the literal eq. 2, what it costs) come from one estimator
-call (``PoseResult.theta_modes``); "spheroid" (ours) is a second call. Errors:
+call (``PoseEstimate.theta_modes``); "spheroid" (ours) is a second call. Errors:
 
 * phi: ``conventions.axial_diff_deg(pred, label)`` (180-degree periodic), in [0, 90];
 * theta: both axes are sign-normalised to point down the image (a_y > 0; the estimator's P1 is the lower
@@ -110,7 +110,7 @@ class PoseEvaluator(Evaluator):
         self.worst = {m: WorstK(self.gallery_k) for m in self.modes}
 
     def _estimate(self, crop, mask_c, peduncle_c=None, others_c=None) -> dict:
-        """mode -> (phi, theta, PoseResult): one call for all paper modes, one per 3-D axis mode."""
+        """mode -> (phi, theta, PoseEstimate): one call for all paper modes, one per 3-D axis mode."""
         out = {}
         kw = dict(self.estimator_kwargs)
         paper_modes = [m for m in self.modes if m in PAPER_MODES]
