@@ -4,6 +4,8 @@ import os
 import re
 import shutil
 import subprocess
+from collections import Counter
+from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
@@ -26,12 +28,38 @@ def run(tmp_path_factory):
                            "position": {"methods": ["bbox-mean", "cap-mean"], "regions": ["mask"]}},
                control={"controllers": ["pbvs", "hvsc-fuzzy"], "perception": ["oracle"], "trials": 6},
                real={"data": "tomato-real-v1", "models": ["cr-threshold"], "resamples": 20, "gallery": 3})
-    path, doc, errors = evaluate_all(cfg, root / "reports", "r1", progress=False)
-    return root, path, doc, errors
+    from tomatovision.data import loader, provenance
+
+    opened = {"load": Counter(), "provenance": Counter()}  # per dataset folder: issue 24, each opened once per run
+    read, prov = loader.read_coco_json, provenance.dataset_provenance
+
+    def counted_read(path, *a, **kw):
+        opened["load"][Path(path).resolve().parent] += 1
+        return read(path, *a, **kw)
+
+    def counted_prov(ds_root, *a, **kw):
+        opened["provenance"][Path(ds_root).resolve()] += 1
+        return prov(ds_root, *a, **kw)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(loader, "read_coco_json", counted_read)
+        mp.setattr(provenance, "dataset_provenance", counted_prov)
+        path, doc, errors = evaluate_all(cfg, root / "reports", "r1", progress=False)
+    return root, path, doc, errors, opened
+
+
+def test_each_dataset_is_opened_once_per_run(run):
+    """One evaluate all (models, real photos, estimators, control): the run's dataset and the real set are each
+    read once and their provenance computed once, shared by every stage and pass (issue 24)."""
+    root, opened = run[0], run[4]
+    ds = (root / "ds").resolve()
+    assert opened["load"][ds] == 1 and opened["provenance"][ds] == 1, opened
+    assert all(n == 1 for n in opened["load"].values()), opened["load"]
+    assert all(n == 1 for n in opened["provenance"].values()), opened["provenance"]
 
 
 def test_report_folder_is_complete_and_moved_into_place(run):
-    root, path, doc, errors = run
+    root, path, doc, errors = run[:4]
     assert errors == {}
     assert path == root / "reports" / "r1" and not list((root / "reports").glob(".*partial"))
     for f in ("metrics.json", "index.html", "summary.txt"):
@@ -61,7 +89,7 @@ def test_index_html_is_self_contained(run):
 
 
 def test_summary_box_and_rows_follow_the_run(run):
-    root, path, doc, _ = run
+    root, path, doc, _ = run[:4]
     html = (path / "index.html").read_text()
     assert html.index("id=summary") < html.index("<nav>")
     text = (path / "summary.txt").read_text()
@@ -86,7 +114,7 @@ def test_summary_box_and_rows_follow_the_run(run):
 
 
 def test_an_existing_run_is_never_overwritten(run):
-    root, path, doc, _ = run
+    root, path, doc, _ = run[:4]
     with pytest.raises(FileExistsError):
         evaluate_all(load_config().updated(data=str(root / "ds")), root / "reports", "r1", progress=False)
 

@@ -118,10 +118,10 @@ def labels_digest(fp: dict) -> str:
     return hashlib.sha256(json.dumps(lab, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def fingerprint(root: str | Path, frames: bool = True, workers: int = 4) -> dict:
+def fingerprint(root: str | Path, frames: bool = True, workers: int = 4, dataset=None) -> dict:
     """The fingerprint of a built dataset folder (validated by ``load`` first); ``frames=False`` leaves out the
-    image statistics (no image is decoded)."""
-    ds = load(root, check_images=frames)
+    image statistics (no image is decoded). ``dataset``: the folder's Dataset, already loaded (not read again)."""
+    ds = dataset if dataset is not None else load(root, check_images=frames)
     names = dict(ds.cat_names)
     images = {str(r["id"]): {"file_name": r["file_name"], "split": r.get("split"), "width": r["width"],
                              "height": r["height"], "depth_file": r.get("depth_file"),

@@ -62,9 +62,10 @@ def verify_cached(root: Path, reference: Path, name: str | None = None,
     return v
 
 
-def dataset_provenance(root: str | Path, name: str | None = None, warn: bool = True) -> dict:
+def dataset_provenance(root: str | Path, name: str | None = None, warn: bool = True, dataset=None) -> dict:
     """The dataset's record for metrics.json: path, annotations sha256, labels sha256, its card and whether it
-    matches the card's fingerprint (``card_match``: True, False, or None when there is no card to match)."""
+    matches the card's fingerprint (``card_match``: True, False, or None when there is no card to match).
+    ``dataset``: the folder's Dataset when the caller has loaded it (it is not read again)."""
     from .fingerprint import fingerprint
 
     root = Path(root)
@@ -85,15 +86,15 @@ def dataset_provenance(root: str | Path, name: str | None = None, warn: bool = T
     else:
         if ref is not None:
             rec["verify"] = f"card {rec['card']!r} has no fingerprint file ({ref})"
-        rec["labels_sha256"] = fingerprint(root, frames=False)["labels_sha256"]
+        rec["labels_sha256"] = fingerprint(root, frames=False, dataset=dataset)["labels_sha256"]
     if warn and rec["card_match"] is False:
         print(f"warning: {root} does not match the fingerprint of its card {rec['card']!r}: its figures are not "
               f"the benchmark's; run 'tomatovision dataset verify {root}' to see what differs", file=sys.stderr)
     return rec
 
 
-def provenance(root: str | Path, name: str | None = None) -> dict:
+def provenance(root: str | Path, name: str | None = None, dataset=None) -> dict:
     """``{"dataset": dataset_provenance(...), "environment": environment_record()}`` for a metrics.json."""
     from ..environment import environment_record
 
-    return {"dataset": dataset_provenance(root, name), "environment": environment_record()}
+    return {"dataset": dataset_provenance(root, name, dataset=dataset), "environment": environment_record()}

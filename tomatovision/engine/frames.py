@@ -150,7 +150,7 @@ def open_run_dataset(data) -> OpenDataset:
     else:
         path = resolve(data).resolve()  # absolute: the loader joins a relative root twice
         ds, name = load(path, check_images=False), str(data)  # bad files still raise DatasetError on read
-    return OpenDataset(ds, name, provenance(ds.root, name))
+    return OpenDataset(ds, name, provenance(ds.root, name, dataset=ds))
 
 
 def open_dataset(data, split: str | None = "test") -> tuple[Dataset, dict]:
