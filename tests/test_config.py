@@ -52,3 +52,19 @@ def test_updated_revalidates():
 def test_address_needs_the_ray_engine(tmp_path):
     res = CliRunner().invoke(main, ["evaluate", "all", "--address", "auto", "--out", str(tmp_path / "r")])
     assert res.exit_code == 2 and "--engine ray" in res.output
+
+
+def test_the_engines_are_named_once():
+    """The config's engine field, the command line's --engine and the executor take their names from
+    ``engine.options.ENGINES``."""
+    import typing
+
+    from tomatovision.cli.run import evaluate_all_cmd
+    from tomatovision.config import RunConfig
+    import importlib
+    from tomatovision.engine.options import ENGINES
+
+    assert typing.get_args(RunConfig.model_fields["engine"].annotation) == ENGINES
+    assert importlib.import_module("tomatovision.engine.execute").ENGINES is ENGINES
+    engine_opt = next(p for p in evaluate_all_cmd.params if p.name == "engine")
+    assert tuple(engine_opt.type.choices) == ENGINES

@@ -5,12 +5,14 @@ import sys
 
 import click
 
+from ..engine.options import ENGINES
+
 
 @click.command("all")
 @click.option("--config", "config", type=click.Path(dir_okay=False), default=None,
               help="Run config (TOML); default eval/configs/all.toml.")
 @click.option("--workers", type=click.IntRange(1), default=None, help="Processes (overrides the config).")
-@click.option("--engine", type=click.Choice(["local", "ray"]), default=None,
+@click.option("--engine", type=click.Choice(ENGINES), default=None,
               help="Where the frames and trials run: local processes or Ray tasks (overrides the config).")
 @click.option("--address", default=None, help="Ray cluster address with --engine ray (default: a local Ray).")
 @click.option("--out", "reports", default="reports", show_default=True, type=click.Path(file_okay=False),

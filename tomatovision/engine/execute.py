@@ -7,10 +7,10 @@ gives exactly the serial result (timings add up the workers' time).
 from __future__ import annotations
 
 from .job import EngineInfo, Job, chunks, run_chunk
+from .options import ENGINES
 
 __all__ = ["ENGINES", "EngineInfo", "Job", "chunks", "execute", "run_chunk"]
 
-ENGINES = ("local", "ray")
 LOCAL_CHUNKS_PER_WORKER = 4  # a few chunks per process, handed out as they finish: uneven items balance
 
 
