@@ -102,3 +102,13 @@ def test_visibility_bins(f, label):
     from tomatovision.evaluation.coco import visibility_bin
 
     assert visibility_bin(f) == label
+
+
+def test_one_threshold_in_metrics(synth_ds):
+    """The operating threshold is worked out once (engine.options.operating_threshold): a caller's threshold
+    is the one the model, the operating point and the confusion matrix report (issue 24: 0.5 beside 0.3)."""
+    m = evaluate_model(get("cr-threshold"), synth_ds, "all", None, progress=False, threshold=0.3, plots=False)
+    assert m["model"]["score_threshold"] == m["operating_point"]["threshold"] == m["confusion"]["threshold"] == 0.3
+    assert m["model"]["score_threshold_source"] == "--score-threshold"
+    own = evaluate_model(get("cr-threshold"), synth_ds, "all", None, progress=False, plots=False)
+    assert own["model"]["score_threshold"] == own["operating_point"]["threshold"] != 0.3
