@@ -71,13 +71,31 @@ class EstimatorsConfig(_Strict):
     position: PositionConfig = PositionConfig()
 
 
-class ControlConfig(_Strict):
-    """Each controller with each perception: ``trials`` Monte Carlo trials in ``mode``."""
+ControllerNames = _names("controller", "control.episode_factory", "CONTROLLERS")
 
-    controllers: _names("controller", "control.episode_factory", "CONTROLLERS") = []
+
+def _model_name(value: str | None) -> str | None:
+    """A model the control trials can put in the loop (None: none)."""
+    if value is not None:
+        known = importlib.import_module("tomatovision.models").available()
+        if value not in known:
+            raise ValueError(f"unknown model {value!r}; known: {sorted(known)}")
+    return value
+
+
+class ControlConfig(_Strict):
+    """Each controller with each perception: ``trials`` Monte Carlo trials in ``mode`` under ``conditions``
+    ("lab": the papers'; "greenhouse": tomatovision.control.greenhouse); with ``model``, also each of
+    ``model_controllers`` with that model in the loop (render mode), ``model_trials`` trials."""
+
+    controllers: ControllerNames = []
     perception: list[Literal["oracle", "estimators"]] = ["oracle"]
     trials: int = Field(100, ge=1)
     mode: Literal["fast", "render"] = "fast"
+    conditions: Literal["lab", "greenhouse"] = "lab"
+    model: Annotated[str | None, AfterValidator(_model_name)] = None
+    model_trials: int = Field(12, ge=1)
+    model_controllers: ControllerNames = ["pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy"]
 
 
 class RunConfig(_Strict):

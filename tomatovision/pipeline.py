@@ -233,12 +233,21 @@ def stage_control(cfg: RunConfig, out: Path, progress: bool, res: RunResult) -> 
     from .control.evaluate import run_control
 
     c = cfg.control
+    opts = cfg.engine_options()
+    threads = opts.threads or 1  # torch threads inside a trial (trials in parallel go to the workers)
     for ctrl in c.controllers:
         for perception in c.perception:
-            r = run_control(TrialConfig(ctrl, mode=c.mode, perception=perception), c.trials, cfg.seed,
-                            out / f"{ctrl}-{perception}", plots=False, options=cfg.engine_options(),
-                            progress=progress)
+            r = run_control(TrialConfig(ctrl, mode=c.mode, perception=perception, conditions=c.conditions,
+                                        threads=threads), c.trials, cfg.seed, out / f"{ctrl}-{perception}",
+                            plots=False, options=opts, progress=progress)
             res.control.setdefault(ctrl, {})[perception] = r
+    if c.model is None:
+        return
+    for ctrl in c.model_controllers:  # the model in the loop: render mode, its masks into the estimators
+        r = run_control(TrialConfig(ctrl, mode="render", perception="estimators", model=c.model,
+                                    conditions=c.conditions, threads=threads), c.model_trials, cfg.seed,
+                        out / f"{ctrl}-model-{c.model}", plots=False, options=opts, progress=progress)
+        res.control.setdefault(ctrl, {})[f"model:{c.model}"] = r
 
 
 def run_stage_results(cfg: RunConfig, out_dir: Path, progress: bool = False, fail_fast: bool = False,

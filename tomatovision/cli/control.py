@@ -31,13 +31,17 @@ CONTROLLER_CHOICES = ("pbvs", "ibvs", "ibvs-fuzzy", "hvsc", "hvsc-fuzzy", "l1va"
 @click.option("--sweep-trials", type=click.IntRange(min=1), default=None, help="Trials per sweep point.")
 @click.option("--keep-path-occluders", is_flag=True,
               help="growth-angle set: keep leaves and fruits that come between camera and target on the way.")
+@click.option("--conditions", type=click.Choice(("lab", "greenhouse")), default="lab", show_default=True,
+              help="lab: the papers' still plants in plain view; greenhouse: a swinging truss touched at random, "
+                   "a swaying leaf, depth holes, a 10 s time limit (docs/control.md).")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write the PNG figures.")
 @click.option("--progress/--no-progress", default=True, show_default=True, help="Show a progress bar.")
 @click.option("--out", "out", type=click.Path(file_okay=False), required=True, help="Output directory.")
 @click.option("--overwrite", is_flag=True, help="Replace a non-empty --out folder (whole).")
 @engine_options
 def control(controller, trials, seed, mode, perception, set_name, noise_scale, handeye_error_deg, position_method,
-            model, sweeps, sweep_trials, keep_path_occluders, plots, progress, out, overwrite, options) -> None:
+            model, sweeps, sweep_trials, keep_path_occluders, conditions, plots, progress, out, overwrite,
+            options) -> None:
     """Monte Carlo evaluation of a controller: success rate (95 % Wilson), time, errors, paper comparison."""
     from ..control.episode_factory import TrialConfig
     from ..control.evaluate import run_control
@@ -53,7 +57,8 @@ def control(controller, trials, seed, mode, perception, set_name, noise_scale, h
             try:
                 cfg = TrialConfig(controller, mode=mode, perception=perception, noise_scale=noise_scale,
                                   position_method=position_method, model=model, handeye_deg=handeye_error_deg,
-                                  scenario_kw={"clear_path": False} if keep_path_occluders else {})
+                                  scenario_kw={"clear_path": False} if keep_path_occluders else {},
+                                  conditions=conditions, threads=options.threads or 1)
                 m = run_control(cfg, trials, seed, tmp, set_name=set_name, plots=plots, sweeps=tuple(sweeps),
                                 sweep_trials=sweep_trials, options=options, progress=progress).metrics
             except ValueError as e:
@@ -62,8 +67,12 @@ def control(controller, trials, seed, mode, perception, set_name, noise_scale, h
         raise click.UsageError(str(e)) from None
     lo, hi = m["ci95"]
     t = "n/a" if m["mean_time_s"] is None else f"{m['mean_time_s']:.2f} s"
+    if m.get("median_time_ci95"):
+        t += f", median {m['median_time_s']:.2f} s ({m['median_time_ci95'][0]:.2f}-{m['median_time_ci95'][1]:.2f})"
     click.echo(f"{controller} on {m['set']} ({mode}, {perception}): success {m['successes']}/{m['n']} = "
                f"{100 * m['success_rate']:.1f} % (95 % CI {100 * lo:.1f}-{100 * hi:.1f} %), mean time {t}")
     for v, s in m["by_variant"].items():
         click.echo(f"  {v:>8}: {s['successes']}/{s['n']} = {100 * s['success_rate']:.1f} %  failures {s['failures']}")
+    if m["causes"]["counts"]:
+        click.echo("  failure causes: " + ", ".join(f"{c} {k}" for c, k in m["causes"]["counts"].items()))
     click.echo(f"wrote {out}/metrics.json, {out}/per_trial.csv")

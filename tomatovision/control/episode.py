@@ -81,10 +81,13 @@ class VisualServo(ABC):
 
     def run(self) -> Outcome:
         status = None
+        world = getattr(self.camera, "world", None)
         while status is None:
             if self.t >= self.T_max - 1e-9:
                 status = "timeout"
                 break
+            if world is not None:
+                world.t = self.t  # a moving plant (greenhouse conditions) is seen where it is now
             status = self.step()
             self.k += 1
             self.t = self.k * self.dt

@@ -14,6 +14,7 @@ from ..camera import CameraIntrinsics
 from ..depth_noise import DepthNoiseModel
 from .arm import Arm
 from .grasp import PROCEDURES, GraspServo
+from .greenhouse import DepthFaults, Greenhouse, Leaf, PlantMotion, greenhouse_from
 from .harvest import HARVEST_CONTROLLERS, HarvestServo, make_controller
 from .ibvs import HarvestGoal
 from .pbvs import rot_x, rot_z, transl
@@ -61,7 +62,18 @@ class TrialConfig:
     roi: bool = True  # render mode: render and segment a window around the target (CameraSim)
     detect_every: int = 3  # render mode with a model: the model every k-th frame (10 Hz), tracked between
     threads: int | None = 1  # torch threads while the model runs
+    conditions: str | dict = "lab"  # "lab" (the papers') | "greenhouse" | a dict of greenhouse.Greenhouse fields
     arms: dict = field(default_factory=dict, repr=False)  # cache of Arm objects (rtb models are slow to build)
+
+    def __post_init__(self) -> None:
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"unknown controller {self.controller!r}; known: {CONTROLLERS}")
+        self.greenhouse  # checks conditions
+
+    @property
+    def greenhouse(self) -> Greenhouse | None:
+        """The greenhouse conditions (None: the lab's)."""
+        return greenhouse_from(self.conditions)
 
     def arm(self, model: str, dt: float = 1.0 / 30.0) -> Arm:
         if model not in self.arms:
@@ -82,17 +94,39 @@ def make_episode(cfg: TrialConfig, sc: Scenario, seed: int):
     region = "box" if grasping and cfg.mode == "render" else "mask"
     rng = np.random.default_rng([int(seed), 7])
     T_err = handeye_error(cfg.handeye_deg, rng)
+    gh = cfg.greenhouse
     cam = CameraSim(sc.world, intr, noise, mode=cfg.mode, perception=cfg.perception, position_method=method,
                     position_region=region, model=cfg.model, seed=seed, roi=cfg.roi,
-                    detect_every=cfg.detect_every, threads=cfg.threads, T_cam_error=T_err)
+                    detect_every=cfg.detect_every, threads=cfg.threads, T_cam_error=T_err,
+                    faults=DepthFaults.of(gh) if gh is not None and cfg.mode == "fast" else None)
     if grasping:
         return GraspServo(arm, cam, cfg.controller, T_flange_gripper=T_FLANGE_GRIPPER, T_cam_error=T_err)
     ctrl = make_controller(cfg.controller, intr, HarvestGoal.centre_of(intr), arm.dt, decouple=cfg.decouple)
-    return HarvestServo(arm, cam, ctrl, T_cam_error=T_err, record_truth=cfg.record_truth)
+    kw = {} if gh is None else {"T_max": gh.time_limit_s}
+    return HarvestServo(arm, cam, ctrl, T_cam_error=T_err, record_truth=cfg.record_truth, **kw)
+
+
+def greenhouse_scenario(sc: Scenario, gh: Greenhouse, seed: int, k: int, horizon_s: float = 30.0) -> Scenario:
+    """Put the greenhouse's moving plant and leaf into a scenario (seeded by the trial)."""
+    rng = np.random.default_rng([int(seed), int(k), 41])
+    c, _ = sc.world.target_base()
+    sc.world.motion = PlantMotion.sample(gh, c, rng, horizon_s)
+    r = float(np.mean(sc.world.fruit.semi_axes))
+    sc.world.leaf = Leaf.sample(gh, c, r, sc.T_start[:3, 3], rng)
+    sc.meta.update({"conditions": "greenhouse", "pendulum_m": round(sc.world.motion.length_m, 4),
+                    "touches": len(sc.world.motion.swings) - 1, "leaf": sc.world.leaf is not None})
+    return sc
 
 
 def run_trial(cfg: TrialConfig, set_name: str, variant: str, seed: int, k: int):
     """Build and run trial k of a scenario set; returns (scenario, episode, outcome)."""
-    sc = build(set_name, variant, seed, k, **cfg.scenario_kw)
+    gh = cfg.greenhouse
+    kw = dict(cfg.scenario_kw)
+    if gh is not None and set_name == "growth-angle":  # the trolley stops wherever the row puts it
+        kw.setdefault("uv_frac", gh.uv_frac)
+        kw.setdefault("depth_range", gh.depth_range_m)
+    sc = build(set_name, variant, seed, k, **kw)
+    if gh is not None:
+        sc = greenhouse_scenario(sc, gh, seed, k)
     ep = make_episode(cfg, sc, seed * 100003 + k)
     return sc, ep, ep.run()

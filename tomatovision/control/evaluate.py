@@ -16,7 +16,7 @@ from pathlib import Path
 
 
 from ..engine import Job, execute
-from ..evaluation.control import ControlResult, TrialEvaluator, summarise
+from ..evaluation.control import ATTRIBUTION_KEYS, ControlResult, TrialEvaluator, attribute, summarise
 from ..engine.options import LOCAL, EngineOptions
 from ..environment import environment_record
 from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
@@ -52,7 +52,7 @@ def trial_row(k: int, variant: str, sc, out) -> dict:
     """One per_trial.csv row."""
     f, m, s = out.final, sc.meta, out.switch_times
     pos = f.get("pos_err_m")
-    return {"trial": k, "variant": variant, "success": int(out.success), "failure": out.failure,
+    row = {"trial": k, "variant": variant, "success": int(out.success), "failure": out.failure,
             "detail": out.detail, "time_s": _r(out.time_s, 3), "harvest_time_s": _r(out.harvest_time_s, 3),
             "steps": out.steps, "switch_ibvs_s": _r(s.get("ibvs"), 3), "switch_cut_s": _r(s.get("cut"), 3),
             "acquired_s": _r(s.get("move-view", s.get("move-pregrasp")), 3),
@@ -61,7 +61,11 @@ def trial_row(k: int, variant: str, sc, out) -> dict:
             "est_err_mm": _r(None if f.get("est_err_m") is None else 1000 * f["est_err_m"], 2),
             "growth_angle_deg": m.get("growth_angle_deg"), "phi0_deg": _r(m.get("phi0_deg"), 2),
             "theta0_deg": _r(m.get("theta0_deg"), 2), "start_depth_m": _r(m.get("start_depth_m"), 3),
-            "placement": m.get("placement"), "distance_m": _r(m.get("distance_m"), 3)}
+            "placement": m.get("placement"), "distance_m": _r(m.get("distance_m"), 3),
+            "in_view": f.get("in_view"), "blocked_by": f.get("blocked_by", ""), "limit_steps": f.get("limit_steps", 0),
+            **{key: _r(f.get(key), 2) for key in ATTRIBUTION_KEYS}}
+    row["cause"] = attribute(row)
+    return row
 
 
 def _one(cfg: TrialConfig, set_name: str, seed: int, variant: str, k: int) -> dict:
@@ -136,7 +140,7 @@ def run_control(cfg: TrialConfig, trials: int, seed: int, out, *, set_name: str 
         wall = time.perf_counter() - t0
         rows = res.rows
         metrics = {"controller": cfg.controller, "set": set_name, "mode": cfg.mode, "perception": cfg.perception,
-                   "seed": seed, "noise_scale": cfg.noise_scale, "handeye_error_deg": cfg.handeye_deg,
+                   "model": cfg.model, "conditions": cfg.conditions, "seed": seed, "noise_scale": cfg.noise_scale, "handeye_error_deg": cfg.handeye_deg,
                    "scenario_kw": dict(cfg.scenario_kw or {}), **res.metrics,
                    "wall_s": round(wall, 2), "episodes_per_min": round(60 * trials / max(wall, 1e-9), 1)}
         metrics["by_variant"] = {v: summarise([r for r in rows if r["variant"] == v])

@@ -143,6 +143,7 @@ class GraspServo(VisualServo):
         if len(self.run_buf) >= self.n_obs:
             est = np.mean(self.run_buf, 0)
             self.run_buf = []
+            self.est_t = self.t  # when the estimate was made (the fruit may move after: greenhouse)
             return est
         if self.t - self.phase_t0 >= self.obs_timeout:
             self.detail = f"target not acquired in {self.phase} ({m.reason or 'inconsistent estimates'})"
@@ -209,11 +210,15 @@ class GraspServo(VisualServo):
         w = self.camera.world
         c, R = w.target_base()
         T_G = self.arm.flange_pose() @ self.T_fg
-        v_ref = w.T_base_ref[:3, :3].T @ self.v_grasp
+        v_ref = w.pose()[:3, :3].T @ self.v_grasp
         gap = stem_contact(w.scene, w.target, v_ref, sweep_m=self.cup.sweep_m)
         ok, reason, info = self.cup.grasp(c, R, w.fruit.semi_axes, T_G[:3, 3], self.v_grasp, stem_gap_m=gap)
         est = self.estimates.get("observe1", self.estimates.get("observe0"))
         info["est_err_m"] = float(np.linalg.norm(est - c)) if est is not None else math.nan
+        if est is not None and getattr(self, "est_t", None) is not None:  # the estimate's own error, the motion
+            c_then, _ = w.target_base(self.est_t)
+            info["est_pos_err_mm"] = round(1000 * float(np.linalg.norm(est - c_then)), 3)
+            info["motion_mm"] = round(1000 * float(np.linalg.norm(c - c_then)), 3)
         self.final, self.detail = info, reason
         self.switch_times["grasp"] = self.t
         return "success" if ok else "missed"

@@ -4,15 +4,20 @@ centre at the stretched-out sleeve's opening (sec. 3.4, step 3) -- and the captu
 
 Failures: ``lost`` when the target is not measured for ``lost_frames`` consecutive frames while the controller
 needs it, ``timeout`` when the operation position is not reached by ``T_max`` (or the cut move by
-``cut_timeout``), ``missed`` when the sleeve does not capture the fruit.
+``cut_timeout``), ``missed`` when the sleeve does not capture the fruit. For the failure's cause
+(:func:`tomatovision.evaluation.control.attribute`) the episode records, against the ground truth: whether a
+lost target was truly in view, whether the true errors were inside the tolerances at a timeout while the
+estimates were not, the steps a joint spent stopped at its limit, and for a miss the three parts of the final
+error (:meth:`HarvestServo.decompose`).
 """
 from __future__ import annotations
 
 import numpy as np
 
+from ..conventions import axial_diff_deg, phi_theta_from_axis, wrap_axial_deg
 from .episode import Outcome, VisualServo
 from .hvsc import HVSC, Single
-from .ibvs import HarvestGoal, HarvestIBVS, default_gains
+from .ibvs import HarvestGoal, HarvestIBVS, default_gains, harvest_errors
 from .pbvs import PBVS, move_toward, transl
 from .perception import fast_measurement
 from .sleeve import Sleeve
@@ -52,6 +57,10 @@ class HarvestServo(VisualServo):
         self.T_cut: np.ndarray | None = None
         self.final: dict = {}
         self.detail = ""
+        self.limit_steps = 0
+        self._first = None  # (measurement, t, true camera pose) of the first estimate with a centre
+        self._last_at = None  # the same for the last usable measurement
+        self._err = None  # the controller's last errors
         controller.reset()
 
     def believed_pose(self) -> np.ndarray:
@@ -78,17 +87,24 @@ class HarvestServo(VisualServo):
         if self.phase == "approach":
             if self.t >= self.T_approach:
                 self.detail = "operation position not reached in time"
+                self._timeout_truth(T_true)
                 return "timeout"
             m = self.camera.observe(T_true)
             if m.ok:
                 self._lost, self._last = 0, m
+                self._last_at = (m, self.t, T_true)
+                if self._first is None and m.center is not None:
+                    self._first = self._last_at
             else:
                 self._lost += 1
             cmd = self.controller.command(m, T_bel, self.t)
+            if cmd.errors is not None:
+                self._err = np.asarray(cmd.errors, float)
             feats = np.array([m.u, m.v, m.zc, m.phi_deg, m.theta_deg]) if m.ok else None
             self.record(cmd.mode, cmd.twist, m.ok, feats, cmd.errors, self._truth(T_true))
             if self._lost > self.lost_frames:
                 self.detail = f"target lost from view ({m.reason})"
+                self.final["in_view"] = self._oracle(T_true).ok
                 return "lost"
             if cmd.done and self._last is not None and self._last.center is not None:
                 self.switch_times.update(self.controller.switch_times)
@@ -98,7 +114,7 @@ class HarvestServo(VisualServo):
                 self.phase = "cut"
                 self.arm.step(np.zeros(6))
                 return None
-            self.arm.step(cmd.twist)
+            self._arm_step(cmd.twist)
             return None
         # cut: blind PBVS move, then the sleeve stretches out
         cmd = move_toward(T_bel, self.T_cut, 2.0, 0.001, 0.5, "cut")
@@ -108,12 +124,83 @@ class HarvestServo(VisualServo):
             ok, reason, info = self.sleeve.capture(c, R, self.camera.world.fruit.semi_axes)
             self.final = info
             self.detail = reason
+            if not ok:
+                info.update(self.decompose(T_true, reason))
             return "success" if ok else "missed"
         if self.t - self.switch_times["cut"] > self.T_max - self.T_approach:
             self.detail = "cut move not finished in time"
             return "timeout"
-        self.arm.step(cmd.twist)
+        self._arm_step(cmd.twist)
         return None
+
+    # ---- the record the failure's cause is read from (evaluation.control.attribute) ----------------------
+    def _arm_step(self, twist) -> None:
+        info = self.arm.step(twist)
+        self.limit_steps += int(bool(getattr(info, "at_limit", False)))
+
+    def _oracle(self, T_true, t: float | None = None):
+        w = self.camera.world
+        c, R = w.target_in(T_true, t)
+        return fast_measurement(c, R, w.fruit.semi_axes, self.camera.intrinsics, self.camera.noise, None,
+                                oracle=True)
+
+    def _timeout_truth(self, T_true) -> None:
+        """At a timeout: were the true errors inside the IBVS tolerances while the estimates were not?"""
+        tol = np.asarray(self.controller_goal_tol(), float)
+        o = self._oracle(T_true)
+        if not o.ok or self._err is None:
+            return
+        e_true = np.abs(harvest_errors(o, self.controller_goal()))
+        e_est = np.abs(self._err)
+        held = (e_est > tol) & (e_true <= tol)
+        if np.all(e_true <= tol) and held.any():
+            self.final["blocked_by"] = "position" if held[:3].any() else "axis"
+
+    def controller_goal_tol(self):
+        inner = getattr(self.controller, "ibvs", None) or getattr(self.controller, "inner", None)
+        return getattr(inner, "tol", (4.0, 4.0, 0.006, 3.0, 3.0))
+
+    def decompose(self, T_end, reason: str) -> dict:
+        """A miss's final error in three parts (the sleeve's axes; mm and deg): the estimate's own error at
+        the measurement the controller acted on (``est_*``), the fruit's motion since (``motion_*``) and what
+        the servo and cut left (``control_*``). Position: the last measurement (the cut's); axis: the first
+        estimate for point-to-point PBVS (its goal), else the last."""
+        w = self.camera.world
+        out: dict = {}
+        if self._last_at is None:
+            return out
+        m, t_m, T_m = self._last_at
+        R_end = T_end[:3, :3]
+        if m.center is not None:
+            p_true, _ = w.target_in(T_m, t_m)
+            e_est = R_end.T @ T_m[:3, :3] @ (np.asarray(m.center, float) - p_true)
+            c_end, _ = w.target_base()
+            c_m, _ = w.target_base(t_m)
+            mot = R_end.T @ (c_end - c_m)
+            c_cam, _ = w.target_in(T_end)
+            d = c_cam - np.asarray(self.sleeve.offset, float)
+            ctl = d + e_est - mot  # where a perfect estimate of a still fruit would have ended
+            axes = [2] if "blades" in reason else [0, 1] if "opening" in reason else [0, 1, 2]
+            out.update({"est_pos_err_mm": 1000 * float(np.linalg.norm(e_est[axes])),
+                        "motion_mm": 1000 * float(np.linalg.norm(mot[axes])),
+                        "control_pos_mm": 1000 * float(np.linalg.norm(ctl[axes]))})
+        pbvs = isinstance(getattr(self.controller, "inner", None), PBVS) and self.controller.inner.update == "once"
+        ma, t_a, T_a = self._first if (pbvs and self._first is not None) else self._last_at
+        _, R_true_a = w.target_in(T_a, t_a)
+        phi_a, th_a = phi_theta_from_axis(R_true_a[:, 0])
+        _, R_end_a = w.target_in(T_end, t_a)  # the fruit as it was then, seen from the final camera
+        _, R_end_now = w.target_in(T_end)
+        phi_ea, th_ea = phi_theta_from_axis(R_end_a[:, 0])
+        phi_en, th_en = phi_theta_from_axis(R_end_now[:, 0])
+        if "tilted" in reason:
+            eps = ma.theta_deg - th_a
+            out.update({"est_axis_err_deg": abs(eps), "motion_axis_deg": abs(th_en - th_ea),
+                        "control_axis_deg": abs(th_ea + eps)})
+        else:
+            eps = wrap_axial_deg(ma.phi_deg - phi_a)
+            out.update({"est_axis_err_deg": abs(eps), "motion_axis_deg": axial_diff_deg(phi_en, phi_ea),
+                        "control_axis_deg": abs(wrap_axial_deg(phi_ea + eps))})
+        return {k: round(float(v), 3) for k, v in out.items()}
 
     def outcome(self, status: str) -> Outcome:
         out = super().outcome(status)
@@ -121,4 +208,5 @@ class HarvestServo(VisualServo):
         out.final = dict(self.final)
         out.switch_times.update(self.controller.switch_times)
         out.extra_time_s = self.sleeve.cut_time_s if status in ("success", "missed") else 0.0
+        out.final["limit_steps"] = self.limit_steps
         return out

@@ -69,11 +69,15 @@ def _phi_theta(p1, p2, z1, z2, zc, intr: CameraIntrinsics) -> tuple[float, float
 
 def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: CameraIntrinsics,
                      noise: DepthNoiseModel, rng: np.random.Generator | None, *, method: str = "cap-mean",
-                     n_samples: int = 48, inset_px: float = 4.0, oracle: bool = False) -> Measurement:
+                     n_samples: int = 48, inset_px: float = 4.0, oracle: bool = False, leaf=None,
+                     faults=None) -> Measurement:
     """Features of an ellipsoidal fruit (camera frame) without rendering; see the module doc.
 
     ``rng=None`` or ``oracle=True`` gives noise-free readings; ``oracle=True`` also replaces the estimates by
-    the ground truth (centroid = projected centre, true phi/theta, true centre).
+    the ground truth (centroid = projected centre, true phi/theta, true centre). Greenhouse conditions
+    (:mod:`.greenhouse`, with ``rng``): ``leaf`` (centre, normal, radius in the camera frame) hides the samples
+    behind it (the mask is what stays visible: centroid and feature points from it); ``faults``
+    (``DepthFaults``) drops depth samples and mixes a feature point's depth with the background.
     """
     source = "oracle" if oracle else "fast"
     if method not in FAST_METHODS:
@@ -95,19 +99,30 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
         truncated = n_in < n_samples
         if truncated:
             pix = pix[inside]
+    leaf = None if (oracle or rng is None) else leaf
+    faults = None if (oracle or rng is None) else faults
+    occluded = False
+    if leaf is not None:  # the samples a leaf hides are not on the mask
+        vis = ~(_leaf_z(pix, leaf, intr) < ray_depth(pix, c, M, intr))
+        if not vis.all():
+            occluded, pix = True, pix[vis]
+            n_in = int(vis.sum())
     n_pix = area * n_in / n_samples
     if n_pix < MIN_AREA_PX or n_in < 3:
-        return _fail("target not in view", source)
+        return _fail("target occluded" if occluded else "target not in view", source)
     z = ray_depth(pix, c, M, intr)
     ok = np.isfinite(z)
     if not ok.all():
         pix, z = pix[ok], z[ok]
+    cen_mask = pix.mean(0)  # the visible mask's centroid (before depth holes: the mask is the colour image's)
     noisy = rng is not None and not oracle and not noise.ideal
     if noisy:
         k = noise.subpixel_px / (noise.fx * noise.baseline_m) * math.sqrt(len(z) / max(n_pix, len(z)))
         z = z + rng.standard_normal(len(z)) * (z * z * k)
-    if not noise.ideal:
-        valid = (z >= noise.min_z) & (z <= noise.max_z)
+    if not noise.ideal or faults is not None:
+        valid = np.ones(len(z), bool) if noise.ideal else (z >= noise.min_z) & (z <= noise.max_z)
+        if faults is not None and faults.hole_frac > 0:
+            valid &= rng.random(len(z)) >= faults.hole_frac
         if valid.sum() < 3:
             return _fail("no valid depth on the target", source)
         if not valid.all():
@@ -116,9 +131,12 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
 
     # feature points: the ends of the outline's major axis; for a truncated outline, found on the clipped
     # outline as the estimator finds them on the mask contour (farthest from the centroid, nearest its mirror)
-    if truncated:
+    if truncated or occluded:
         ring = np.clip(ol.points(unit_circle(64)), -0.5, [W - 0.5, H - 0.5])
-        cen = pix.mean(0)
+        if occluded:  # the visible outline and the samples next to the leaf's edge
+            ring = np.concatenate([ring[~(_leaf_z(ring, leaf, intr) < c[2])],  # rim rays: no fruit depth
+                                   pix])
+        cen = cen_mask if occluded else pix.mean(0)
         d1 = ring - cen
         p1 = ring[int(np.argmax((d1 * d1).sum(1)))]
         d2 = ring - (2 * cen - p1)
@@ -137,9 +155,14 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
         if n == 0:
             return _fail("feature points coincide with the centroid", source)
         cand.append(p + np.outer(np.minimum(steps, 0.6 * n), d / n))
-    zz = ray_depth(np.concatenate(cand), c, M, intr).reshape(2, -1)
+    cand = np.concatenate(cand)
+    zz = ray_depth(cand, c, M, intr)
+    if leaf is not None:
+        zz = np.where(_leaf_z(cand, leaf, intr) < zz, np.nan, zz)
+    if faults is not None and faults.hole_frac > 0:
+        zz = np.where(rng.random(len(zz)) < faults.hole_frac, np.nan, zz)
     zs = []
-    for row in zz:
+    for row in zz.reshape(2, -1):
         fin = np.flatnonzero(np.isfinite(row))
         if len(fin) == 0:
             return _fail("no depth near a feature point", source)
@@ -147,6 +170,8 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
         if noisy:  # sigma_z of a 5x5 median
             val += float(rng.standard_normal()) * val * val * noise.subpixel_px / (noise.fx * noise.baseline_m) \
                 * (1.2533 / 5.0)
+        if faults is not None and faults.flying_prob > 0 and rng.uniform() < faults.flying_prob:
+            val += float(rng.uniform(*faults.flying_m))  # mixed with what lies behind the rim
         zs.append(val)
     z1, z2 = zs
     if oracle:
@@ -163,7 +188,15 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
     est = m + shift * m / math.sqrt(float(m @ m))
     phi, theta = _phi_theta(p1, p2, z1, z2, zc, intr)
     return Measurement(True, "", float(cen[0]), float(cen[1]), zc, phi, theta, tuple(p1), tuple(p2), z1, z2, est,
-                       r_est, n_pix, truncated, source)
+                       r_est, n_pix, truncated, source, {"occluded": True} if occluded else {})
+
+
+def _leaf_z(pix: np.ndarray, leaf, intr: CameraIntrinsics) -> np.ndarray:
+    """Depth at which the rays of pixels ``pix`` meet the leaf disc (inf: they miss it)."""
+    from .greenhouse import leaf_depth
+
+    d = np.stack([(pix[:, 0] - intr.cx) / intr.fx, (pix[:, 1] - intr.cy) / intr.fy, np.ones(len(pix))], -1)
+    return leaf_depth(d, leaf)
 
 
 def _box_radius():

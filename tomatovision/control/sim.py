@@ -9,7 +9,9 @@ in the robot base frame. From a camera pose ``T_base_cam`` the scene is moved in
 * ``mode="fast"``: measured from the target's exact ellipsoid with the same intrinsics and depth-noise model
   (:func:`.perception.fast_measurement`); no other object exists for it (no occlusion, no segmentation error).
 
-The scene is rigid: fruits do not swing, leaves do not move. Render mode keeps the world's sun direction; its
+Under the lab conditions the scene is rigid: fruits do not swing, leaves do not move. With ``World.motion``
+(:mod:`.greenhouse`) the plant swings about a pivot above the target (``World.pose()`` at the episode's time
+``World.t``) and ``World.leaf`` sways in front of it, hiding what lies behind it in both modes. Render mode keeps the world's sun direction; its
 background is a plane facing the camera at the distance where the reference background plane meets the
 current optical axis (the renderer supports only a fronto-parallel background).
 """
@@ -55,25 +57,43 @@ class World:
     """A scene (in its reference frame) placed in the base frame, with the index of the target fruit."""
 
     scene: Scene
-    T_base_ref: np.ndarray
+    T_base_ref: np.ndarray  # the plant at rest
     target: int
+    motion: object | None = None  # greenhouse.PlantMotion: the plant's swing (None: rigid, still)
+    leaf: object | None = None  # greenhouse.Leaf: a swaying leaflet in front of the target
+    t: float = 0.0  # the episode's time (s), set by the episode before it observes
+    _pose: tuple = field(default=(None, None), repr=False)
 
     @property
     def fruit(self) -> Fruit:
         return self.scene.fruits[self.target]
 
-    def target_in(self, T_base_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(centre, rotation) of the target fruit in the camera frame at ``T_base_cam``."""
-        T = rigid_inv(T_base_cam) @ self.T_base_ref
+    def pose(self, t: float | None = None) -> np.ndarray:
+        """The plant's pose (base from {R}) at time ``t`` (default: ``self.t``)."""
+        t = self.t if t is None else float(t)
+        if self.motion is None:
+            return self.T_base_ref
+        if self._pose[0] != t:
+            self._pose = (t, self.motion.pose(t) @ self.T_base_ref)
+        return self._pose[1]
+
+    def target_in(self, T_base_cam: np.ndarray, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, rotation) of the target fruit in the camera frame at ``T_base_cam`` (at time ``t``)."""
+        T = rigid_inv(T_base_cam) @ self.pose(t)
         return T[:3, :3] @ self.fruit.center + T[:3, 3], T[:3, :3] @ self.fruit.rotation
 
-    def target_base(self) -> tuple[np.ndarray, np.ndarray]:
-        """(centre, rotation) of the target in the base frame."""
-        R, t = self.T_base_ref[:3, :3], self.T_base_ref[:3, 3]
-        return R @ self.fruit.center + t, R @ self.fruit.rotation
+    def target_base(self, t: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, rotation) of the target in the base frame (at time ``t``)."""
+        P = self.pose(t)
+        R, p = P[:3, :3], P[:3, 3]
+        return R @ self.fruit.center + p, R @ self.fruit.rotation
+
+    def leaf_in(self, T_base_cam: np.ndarray):
+        """The leaf disc (centre, normal, radius) in the camera frame now, or None."""
+        return None if self.leaf is None else self.leaf.in_camera(T_base_cam, self.t)
 
     def scene_in(self, T_base_cam: np.ndarray) -> Scene:
-        T = rigid_inv(T_base_cam) @ self.T_base_ref
+        T = rigid_inv(T_base_cam) @ self.pose()
         sc = transform_scene(self.scene, T)
         # background plane z = background_z of {R}, intersected with the current optical axis
         n = T[:3, :3] @ np.array([0.0, 0.0, 1.0])
@@ -113,6 +133,7 @@ class CameraSim:
     detect_every: int = 3
     threads: int | None = 1
     T_cam_error: np.ndarray | None = field(default=None, repr=False)  # believed hand-eye offset (tracker)
+    faults: object | None = None  # greenhouse.DepthFaults: fast mode's depth holes, glare, mixed pixels
     last_frame: RGBDFrame | None = field(default=None, repr=False)  # the last rendered window (its intrinsics)
     last_gt_mask: np.ndarray | None = field(default=None, repr=False)
     last_roi: tuple[int, int, int, int] | None = field(default=None, repr=False)
@@ -146,10 +167,13 @@ class CameraSim:
         c, R = self.world.target_in(T_base_cam)
         axes = self.world.fruit.semi_axes
         if self.perception == "oracle" or self.mode == "fast":
-            return fast_measurement(c, R, axes, self.intrinsics, self.noise,
-                                    None if self.perception == "oracle" else self.rng,
+            oracle = self.perception == "oracle"
+            if not oracle and self.faults is not None and self.faults.glare(self.rng):
+                return Measurement(False, "no valid depth on the target (glare)", source="fast")
+            return fast_measurement(c, R, axes, self.intrinsics, self.noise, None if oracle else self.rng,
                                     method=self.position_method if self.position_method in FAST_METHODS
-                                    else "cap-mean", oracle=self.perception == "oracle")
+                                    else "cap-mean", oracle=oracle,
+                                    leaf=None if oracle else self.world.leaf_in(T_base_cam), faults=self.faults)
         return self._observe_render(T_base_cam)
 
     # ---- render mode -------------------------------------------------------------------------------------
@@ -168,9 +192,11 @@ class CameraSim:
                    roi=None if full else roi)
         intr = self.intrinsics if full else replace(self.intrinsics, cx=self.intrinsics.cx - x0,
                                                     cy=self.intrinsics.cy - y0, width=w, height=h)
+        gt = r.object_ids == self._gid
+        if self.world.leaf is not None:
+            _leaf_over(r, gt, self.world.leaf_in(self.world.pose() @ T_ref_cam), intr)
         frame = RGBDFrame(r.rgb, r.depth, intr)
         self.last_frame, self.last_roi = frame, tuple(roi)
-        gt = r.object_ids == self._gid
         self.last_gt_mask = gt
         st = self.stats
         st["render_s"] += time.perf_counter() - t0
@@ -198,7 +224,7 @@ class CameraSim:
             self._caster = Caster(self.world.scene)
             self._gid = self._caster.objects.index(("fruit", self.world.target))
         self.stats["frames"] += 1
-        T_ref_cam = rigid_inv(self.world.T_base_ref) @ T_base_cam
+        T_ref_cam = rigid_inv(self.world.pose()) @ T_base_cam
         sc = self.world.scene_in(T_base_cam)  # shading and background in the camera frame
         W, H = self._size
         if self._predictor is None:
@@ -289,6 +315,25 @@ class CameraSim:
             if o > best_iou:
                 best, best_iou = m, o
         return best
+
+
+LEAF_RGB = np.array([62, 104, 38], np.uint8)  # a tomato leaflet's green in the renderer's sRGB
+
+
+def _leaf_over(r, gt: np.ndarray, leaf_cam, intr: CameraIntrinsics) -> None:
+    """Draw the greenhouse leaf disc over a render (window intrinsics): its pixels take the leaf's depth and
+    colour and leave the target's mask."""
+    from .greenhouse import leaf_depth
+
+    h, w = gt.shape
+    u, v = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+    d = np.stack([(u - intr.cx) / intr.fx, (v - intr.cy) / intr.fy, np.ones_like(u)], -1).reshape(-1, 3)
+    zl = leaf_depth(d, leaf_cam).reshape(h, w)
+    hit = zl < r.depth_clean
+    if hit.any():
+        r.depth[hit] = zl[hit].astype(r.depth.dtype)
+        r.rgb[hit] = LEAF_RGB
+        gt[hit] = False
 
 
 def _clip_box(box, W: int, H: int):
