@@ -116,6 +116,47 @@ def test_union_peduncles_simulate_a_model(tmp_path_factory):
     res = evaluate_pose(path, split=None, theta_modes=("conjugate",), n_resamples=100, peduncle_source="union")
     own = evaluate_pose(path, split=None, theta_modes=("conjugate",), n_resamples=100)
     assert len(res.per_fruit) == len(own.per_fruit) > 0
-    assert res.metrics["modes"]["conjugate"]["n_ok"] == own.metrics["modes"]["conjugate"]["n_ok"]
+    a, b = res.metrics["modes"]["conjugate"], own.metrics["modes"]["conjugate"]
+    assert a["n_ok"] + a["n_refused"] == b["n_ok"] + b["n_refused"]  # only the refusals may differ
     with pytest.raises(ValueError, match="peduncle_source"):
         PoseEvaluator(peduncle_source="nearest")
+
+
+def test_flips_and_refusals_in_the_result():
+    # a constructed per-fruit table: 5 answered (one a 75-deg flip), 2 refused ("ambiguous"; one guess a flip),
+    # 1 failed for depth; counts, shares, coverage and the refusals-as-misses MAE follow from it
+    from tomatovision.evaluation.pose import MISS_DEG, _mode_metrics
+
+    amb = "ambiguous: the attachment (peduncle or calyx) and the depth gradient disagree (prolate / oblate)"
+    phi = [1.0, 2.0, 3.0, 4.0, 75.0]
+    rows = [{"c.ok": True, "c.reason": "", "c.refused": False, "c.phi_err_deg": p, "c.theta_err_deg": 2.0 * p,
+             "c.phi_pred": 0.0, "c.theta_pred": 1.0, "c.theta_flipped": False, "theta_label": 1.0}
+            for p in phi]
+    rows += [{"c.ok": False, "c.reason": amb, "c.refused": True, "c.guess_phi_err_deg": g,
+              "c.guess_theta_err_deg": 5.0} for g in (88.0, 3.0)]
+    rows += [{"c.ok": False, "c.reason": "too little valid depth", "c.refused": False}]
+    df = pd.DataFrame(rows)
+    df["fruit_shape"], df["fruit_type"], df["distance_m"] = "prolate", "cherry", 0.3
+    m = _mode_metrics(df, "c", dict(n_resamples=200, seed=0))
+    assert m["n"] == 8 and m["n_ok"] == 5 and m["n_flips"] == 1 and m["flip_share"] == pytest.approx(0.2)
+    assert m["n_refused"] == 2 and m["refusal_share"] == pytest.approx(0.25) and m["coverage"] == pytest.approx(5 / 8)
+    assert m["refusal_reasons"] == {amb: 2} and m["failure_reasons"][amb] == 2
+    assert m["phi_mae_deg"] == pytest.approx(17.0)
+    assert m["phi_mae_refused_as_miss_deg"] == pytest.approx((85.0 + 2 * MISS_DEG) / 7)
+    assert m["phi_mae_guessed_deg"] == pytest.approx((85.0 + 91.0) / 7)
+    assert m["n_flips_refused"] == 1
+    lo, hi = m["ci95"]["refusal_share"]
+    assert 0 < lo < 0.25 < hi < 1
+
+
+def test_refusals_reported_on_a_run(result):
+    _, out, res = result
+    m = json.loads((out / "metrics.json").read_text())
+    df = pd.read_csv(out / "per_fruit.csv")
+    for mode, mm in m["modes"].items():
+        ref = df[f"{mode}.refused"].eq(True) if f"{mode}.refused" in df else pd.Series(False, index=df.index)
+        assert mm["n_refused"] == ref.sum() and mm["refusal_share"] == pytest.approx(ref.mean())
+        assert mm["coverage"] == pytest.approx(mm["n_ok"] / mm["n"])
+    for k in ("n_flips", "refusal_share", "coverage", "phi_mae_refused_as_miss_deg"):
+        assert k in m
+    assert "refusals ('ambiguous'" in str(res) and "coverage" in str(res)

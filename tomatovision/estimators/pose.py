@@ -152,7 +152,8 @@ def _sample_depth(depth_ok: np.ndarray, depth: np.ndarray, p: np.ndarray, c: np.
 def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics, *,
                   theta_mode: str = "metric", inset_px: float = 3, endpoints: str = "refined", window_px: int = 2,
                   erode_px: int = 1, max_points: int = 1500, peduncle_mask: np.ndarray | None = None,
-                  other_fruits_mask: np.ndarray | None = None, conjugate_kwargs: dict | None = None) -> PoseEstimate:
+                  other_fruits_mask: np.ndarray | None = None, conjugate_kwargs: dict | None = None,
+                  calyx_mask: np.ndarray | None = None) -> PoseEstimate:
     """phi and theta of one fruit by eqs. (1), (2), (7) of hybrid-visual-servo-cherry-tomato.txt (see module doc).
 
     fruit_mask: bool (H, W); depth: float metres (H, W), 0 = invalid; theta_mode: "metric" | "eq7" |
@@ -162,7 +163,8 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     nearest the fruit): in "conjugate" mode the point where it meets the fruit decides prolate vs oblate,
     steadies phi of near-round silhouettes and, back-projected with its depth, gives the tilt a prior.
     other_fruits_mask: bool (H, W), the other fruits' masks: a peduncle piece nearer one of them is not this
-    fruit's (needed with a model's union of peduncles).
+    fruit's (needed with a model's union of peduncles). calyx_mask: bool (H, W), the fruit's own calyx: where no
+    peduncle is in reach, its centre stands in for the attachment (image direction only; "conjugate" mode).
     ok=False with a reason (never a made-up angle) for an empty mask, a contour of < 5 points, or depth on less
     than MIN_VALID_FRACTION of the mask (or MIN_VALID_PX pixels) inside the camera model's [min_z, max_z]
     (``intrinsics.model`` in ``CAMERA_MODELS``; readings outside it are treated as invalid).
@@ -231,13 +233,17 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
     if theta_mode in ("conjugate", "spheroid"):  # ours: phi and theta of a 3-D axis fitted to the depth
         if theta_mode == "conjugate":
             from .pose_conjugate import conjugate_axis
-            from .pose_peduncle import attachment_point
+            from .pose_peduncle import attachment_point, calyx_point
 
             att = attachment_point(comp, peduncle_mask, other_fruits=other_fruits_mask, depth=dep,
                                    intrinsics=intrinsics)
+            if att is None:  # no peduncle in reach: the calyx marks the same end of the axis
+                att = calyx_point(comp, calyx_mask)
             fit = conjugate_axis(comp, dep, intrinsics, erode_px=erode_px,
                                  attachment=None if att is None else att["uv"],
-                                 attachment_xyz=None if att is None else att["xyz"], **(conjugate_kwargs or {}))
+                                 attachment_xyz=None if att is None else att["xyz"],
+                                 attachment_source="peduncle" if att is None else att.get("source", "peduncle"),
+                                 **(conjugate_kwargs or {}))
             why = "too few depth pixels for the fit"
             if fit is not None:
                 fit["attachment"] = att
@@ -250,6 +256,9 @@ def estimate_pose(fruit_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraI
         res.axis = tuple(float(x) for x in fit["axis"])
         res.phi_deg, res.theta_deg = phi_theta_from_axis(fit["axis"])
         res.spheroid = {k: v for k, v in fit.items() if k != "axis"}
+        if fit.get("ambiguous"):  # refused: the cues cannot tell prolate from oblate; the guess kept apart
+            res.spheroid.update(guess_phi_deg=res.phi_deg, guess_theta_deg=res.theta_deg)
+            res.ok, res.reason, res.phi_deg, res.theta_deg, res.axis = False, fit["ambiguous"], 0.0, 0.0, None
     return res
 
 

@@ -14,11 +14,16 @@ as ``d_e / l`` (its tan(theta_hat)); inverting it gives the tilt itself:
 
     tan(theta) = |g| h^2 / (h^2 - b^2).
 
-The in-plane direction is the silhouette's long side (prolate) or short side (oblate). Which one is decided,
-in this order, by: the point where the fruit's peduncle meets it (:mod:`.pose_peduncle`; it lies on the axis'
-projection, so the hypothesis whose direction is nearer the centroid-to-attachment direction wins); else the
-gradient (``g`` runs along the axis' projection, so the hypothesis it is more nearly parallel to wins, when
-``g`` is clear of noise); else a prior (the hypothesis whose axis is nearer the vertical: fruit hang). Where
+The in-plane direction is the silhouette's long side (prolate) or short side (oblate). Two cues vote: the point
+where the fruit's peduncle meets it (:mod:`.pose_peduncle`; it lies on the axis' projection, so the hypothesis
+whose direction is nearer the centroid-to-attachment direction wins), or, with no peduncle in reach, the
+fruit's calyx (the same end of the axis); and the gradient (``g`` runs along the axis' projection, so the
+hypothesis it is more nearly parallel to wins, when ``g`` is clear of noise and at least ``MIN_SLOPE``: a
+fruit's cross-section is not quite round, and a few percent of asymmetry makes a slope of about 0.06 with no
+tilt at all). When both vote and disagree the estimate is refused as ambiguous (``AMBIGUOUS_CONFLICT``: on
+train a wrong peduncle association, the cause of most prolate / oblate flips with a model's masks); with one
+vote it decides; with none a prior does (the hypothesis whose axis is nearer the vertical: fruit hang), or,
+with ``refuse_prior_aniso``, an elongated silhouette is refused (``AMBIGUOUS_NO_CUE``). Where
 the silhouette is nearly round its axes say little about phi: the in-plane direction is then blended with the
 attachment direction, with the silhouette's weight ``k^2 / (k^2 + blend_k^2)``, k = (l1 - l2) / (l1 + l2) of
 its covariance eigenvalues.
@@ -45,6 +50,8 @@ import numpy as np
 from ..camera import CameraIntrinsics
 from ..conventions import normalise_axis
 
+MIN_SLOPE = 0.12  # a depth gradient below this slope does not vote prolate vs oblate (train split; module doc)
+
 
 def los_frame(c: np.ndarray) -> np.ndarray:
     """Rotation whose columns are x', y', z' with z' along the line of sight to ``c`` and x' horizontal."""
@@ -58,7 +65,9 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
                    prior: str = "hanging", min_sigmas: float = 3.0, decide_sigmas: float = 3.0,
                    attachment: tuple[float, float] | None = None, min_attach_frac: float = 0.3,
                    blend_k: float = 0.1, max_tilt_deg: float = 90.0, theta_fit: str = "grid",
-                   grid_kw: dict | None = None, attachment_xyz=None) -> dict | None:
+                   grid_kw: dict | None = None, attachment_xyz=None, min_slope: float = MIN_SLOPE,
+                   on_conflict: str = "refuse", refuse_prior_aniso: float = math.inf,
+                   attachment_source: str = "peduncle", weak_vs_prior: str = "refuse") -> dict | None:
     """The 3-D growth axis (camera frame) and the fit's facts; None when there is too little depth.
 
     prior: what decides prolate vs oblate when the depth gradient cannot: "hanging" (the hypothesis whose axis
@@ -72,7 +81,11 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
     error scales (:func:`_grid_tilt`; rel_h 0.03, rel_t 0.1, min_s_sd 0.03, t_scale 1.05, att_sd_deg 7 chosen
     on the train split; att_sd_deg 0 turns the attachment prior off). attachment_xyz: the attachment in 3-D
     (camera frame, metres), the grid fit's prior; used when its distance from the centre is between
-    ``att_min`` silhouette half-widths and ``att_max`` half-lengths (0.5 and 3).
+    ``att_min`` silhouette half-widths and ``att_max`` half-lengths (0.5 and 3). attachment_source: "peduncle"
+    or "calyx" (``decided_by``). min_slope: the gradient votes only at this slope or more. on_conflict: the
+    attachment and the gradient disagree: "refuse" (``ambiguous`` holds the reason; the axis is the
+    attachment's guess), "peduncle" (the attachment wins, the old rule) or "gradient". refuse_prior_aniso: with
+    neither cue, refuse a silhouette of anisotropy above this (inf: the prior decides). Module doc.
     """
     m = np.asarray(mask, bool)
     k = 2 * erode_px + 1
@@ -125,16 +138,16 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
             att = da / np.linalg.norm(da)
             for name, e in (("prolate", e_major), ("oblate", e_minor)):
                 hyps[name]["attach_cos"] = abs(float(att @ e))
-    if att is not None:
-        choice, why = max(hyps, key=lambda n: hyps[n]["attach_cos"]), "peduncle"
-    elif g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd:
-        choice, why = min(hyps, key=lambda n: hyps[n]["perp"]), "gradient"
-    elif prior == "hanging":  # a fruit hangs from its peduncle: its axis is nearer the vertical than not
-        choice, why = max(hyps, key=lambda n: abs(hyps[n]["axis"][1])), "prior"
-    else:
-        choice, why = prior, "prior"
-    axis, tan_t = hyps[choice]["axis"], hyps[choice]["tan_theta"]
     aniso = float((lam[1] - lam[0]) / (lam[1] + lam[0]))
+    g_angle = _angle_to_major(g, e_major)
+    grad_sig = g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd
+    grad_clear = grad_sig and g_norm >= min_slope
+    choice, why, ambiguous = _decide(hyps, att is not None, grad_clear, aniso, prior, on_conflict,
+                                     refuse_prior_aniso, attachment_source)
+    if why == "prior" and grad_sig and weak_vs_prior == "refuse" and not ambiguous:
+        if min(hyps, key=lambda n: hyps[n]["perp"]) != choice:  # a weak gradient against the prior: a guess
+            ambiguous = AMBIGUOUS_WEAK
+    axis, tan_t = hyps[choice]["axis"], hyps[choice]["tan_theta"]
     w_sil = 1.0
     if att is not None and blend_k > 0:  # near-round silhouette: its axes say little, the attachment more
         w_sil = aniso * aniso / (aniso * aniso + blend_k * blend_k)
@@ -156,7 +169,42 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
     return {"axis": axis, "tan_theta": tan_t, "hypothesis": choice, "decided_by": why, "gradient": g.tolist(),
             "gradient_sd": g_sd, "anisotropy": aniso, "silhouette_weight": w_sil,
             "semi_axes_m": (float(semi_major), float(semi_minor)), "n_points": int(len(x)),
-            "center": None if center is None else [float(t) for t in center], "attachment_prior": att_info}
+            "center": None if center is None else [float(t) for t in center], "attachment_prior": att_info,
+            "gradient_angle_deg": g_angle, "gradient_norm": g_norm, "gradient_clear": bool(grad_clear),
+            "attach_angle_deg": None if att is None else _angle_to_major(att, e_major), "ambiguous": ambiguous}
+
+
+AMBIGUOUS_CONFLICT = "ambiguous: the attachment (peduncle or calyx) and the depth gradient disagree (prolate / oblate)"
+AMBIGUOUS_WEAK = "ambiguous: a depth gradient below the slope floor and the hanging prior disagree (prolate / oblate)"
+AMBIGUOUS_NO_CUE = "ambiguous: no attachment (peduncle or calyx) and no clear depth gradient (prolate / oblate)"
+
+
+def _decide(hyps: dict, have_att: bool, grad_clear: bool, aniso: float, prior: str, on_conflict: str,
+            refuse_prior_aniso: float, att_source: str = "peduncle") -> tuple[str, str, str]:
+    """Prolate or oblate: (choice, decided_by, ambiguous reason or ""). The peduncle's attachment and a clear
+    depth gradient each vote; when both vote and disagree, ``on_conflict`` says: "refuse" (ambiguous),
+    "peduncle" or "gradient" wins. With neither, the prior decides; a silhouette with anisotropy above
+    ``refuse_prior_aniso`` (where the two hypotheses' phi differ by 90 deg) is then refused as ambiguous."""
+    ped = max(hyps, key=lambda n: hyps[n]["attach_cos"]) if have_att else None
+    grad = min(hyps, key=lambda n: hyps[n]["perp"]) if grad_clear else None
+    if ped is not None and grad is not None and ped != grad:
+        if on_conflict == "gradient":
+            return grad, "gradient", ""
+        return ped, att_source, AMBIGUOUS_CONFLICT if on_conflict == "refuse" else ""
+    if ped is not None:
+        return ped, att_source, ""
+    if grad is not None:
+        return grad, "gradient", ""
+    if prior == "hanging":  # a fruit hangs from its peduncle: its axis is nearer the vertical than not
+        choice = max(hyps, key=lambda n: abs(hyps[n]["axis"][1]))
+    else:
+        choice = prior
+    return choice, "prior", AMBIGUOUS_NO_CUE if aniso > refuse_prior_aniso else ""
+
+
+def _angle_to_major(d, e_major) -> float:
+    n = float(np.linalg.norm(d))
+    return float(np.degrees(np.arccos(min(1.0, abs(float(d @ e_major)) / n)))) if n > 0 else 45.0
 
 
 def _tilted_axis(e: np.ndarray, sig: np.ndarray, g: np.ndarray, rot: np.ndarray, prolate: bool,

@@ -121,3 +121,25 @@ def _is_end(piece: np.ndarray, u0: float, v0: float, radius: float, share: float
     if len(t) == 0:
         return True
     return min((t > 0).sum(), (t < 0).sum()) <= share * len(t)
+
+
+def calyx_point(fruit_mask: np.ndarray, calyx_mask: np.ndarray | None, *, max_gap_px: float = MAX_GAP_PX,
+                min_px: int = 5) -> dict | None:
+    """The calyx's centre (u, v): the stem end of the growth axis, so it lies on the axis' projection like the
+    peduncle's attachment (module doc); None without a calyx on or within ``max_gap_px`` of the fruit mask.
+
+    calyx_mask: bool (H, W), the fruit's own calyx instance (a model's masks carry no calyx class). Its pixels
+    within reach are averaged (at least ``min_px`` of them). Returns dict(uv, n_pixels, gap_px, source="calyx")."""
+    if calyx_mask is None:
+        return None
+    fruit = np.asarray(fruit_mask, bool)
+    cal = np.asarray(calyx_mask, bool)
+    if cal.shape != fruit.shape or not cal.any() or not fruit.any():
+        return None
+    dist = cv2.distanceTransform((~fruit).astype(np.uint8), cv2.DIST_L2, 5)
+    near = cal & (dist <= max_gap_px)
+    if int(near.sum()) < min_px:
+        return None
+    v, u = np.nonzero(near)
+    return {"uv": (float(u.mean()), float(v.mean())), "n_pixels": int(near.sum()), "gap_px": float(dist[v, u].min()),
+            "xyz": None, "source": "calyx"}
