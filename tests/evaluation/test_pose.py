@@ -160,3 +160,17 @@ def test_refusals_reported_on_a_run(result):
     for k in ("n_flips", "refusal_share", "coverage", "phi_mae_refused_as_miss_deg"):
         assert k in m
     assert "refusals ('ambiguous'" in str(res) and "coverage" in str(res)
+
+
+def test_report_rows_show_flips_and_refusals_beside_the_mae(result, tmp_path):
+    from tomatovision.report.estimators import pose_section
+
+    _, _, res = result
+    rows = {r.metric: r for r in pose_section("gt", res, tmp_path).rows}
+    mm = res.metrics["modes"]["conjugate"]
+    flip = rows["conjugate: flip share (phi error > 45 deg)"]
+    ref = rows["conjugate: refusal share ('ambiguous')"]
+    miss = rows["conjugate: phi_mae_deg, refusals as 90-deg misses"]
+    assert flip.ours == mm["flip_share"] and flip.n == mm["n_ok"]
+    assert ref.ours == mm["refusal_share"] and ref.target == "<= 0.10" and ref.n == mm["n"]
+    assert miss.ours == pytest.approx(mm["phi_mae_refused_as_miss_deg"]) and miss.ours >= mm["phi_mae_deg"] - 1e-9

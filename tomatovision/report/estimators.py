@@ -70,13 +70,15 @@ def pose_section(masks: str, r, root: Path, ctx: Ctx = Ctx()) -> Section:
                                 ci_of(mm.get("ci95"), key), mm.get("n_ok"), "not reported", tgt, digits=2, todo=todo,
                                 more=ctx.more_frames(_per_frame(m, mm.get("n_ok"))), unit="fruits"))
         if mode == primary:  # flips (phi error > 45 deg) and refusals ("ambiguous") beside the MAE
-            sec.rows.append(Row(f"{mode}: flip share (phi error > 45 deg; {mm.get('n_flips', 0)} flips)",
-                                mm.get("flip_share"), ci_of(mm.get("ci95"), "flip_share"), mm.get("n_ok"),
-                                "not reported", digits=3, unit="fruits"))
-            sec.rows.append(Row(f"{mode}: refusal share ('ambiguous'; {mm.get('n_refused', 0)} refused; phi MAE "
-                                f"with refusals as 90-deg misses {mm.get('phi_mae_refused_as_miss_deg') or 0:.2f})",
-                                mm.get("refusal_share"), ci_of(mm.get("ci95"), "refusal_share"), mm.get("n"),
-                                "-", "<= 0.10" if masks == "gt" else "", digits=3, todo=todo, unit="fruits"))
+            sec.rows.append(Row(f"{mode}: flip share (phi error > 45 deg)", mm.get("flip_share"),
+                                ci_of(mm.get("ci95"), "flip_share"), mm.get("n_ok"), "not reported", digits=3,
+                                unit="fruits"))
+            sec.rows.append(Row(f"{mode}: refusal share ('ambiguous')", mm.get("refusal_share"),
+                                ci_of(mm.get("ci95"), "refusal_share"), mm.get("n"), "-",
+                                "<= 0.10" if masks == "gt" else "", digits=3, todo=todo, unit="fruits"))
+            sec.rows.append(Row(f"{mode}: phi_mae_deg, refusals as 90-deg misses", mm.get("phi_mae_refused_as_miss_deg"),
+                                ci_of(mm.get("ci95"), "phi_mae_refused_as_miss_deg"),
+                                (mm.get("n_ok") or 0) + (mm.get("n_refused") or 0), "-", digits=2, unit="fruits"))
     sec.about = _about("pose", f"phi / theta errors of {', '.join(r.modes)}", masks, m, ctx)
     return _finish(sec, r, root, "pose", masks, ctx)
 
