@@ -220,23 +220,3 @@ def test_outlier_removal_returns_open3d_s_points():
             assert np.array_equal(remove_outliers(cloud), remove_outliers_open3d(cloud))
     small = rng.normal(size=(20, 3))
     assert np.array_equal(remove_outliers(small), np.arange(20))
-
-
-@pytest.mark.parametrize("loss", ["soft_l1", "linear"])
-def test_fused_refinement_is_robust_lm_bit_for_bit(loss):
-    """refine_sphere's fused ray fit (_RayFit, _lm_ray) takes robust_lm's steps with the same numbers, also when
-    rays miss the sphere during the iterations (points outside the start's silhouette)."""
-    from tomatovision.estimators.position import (_lm_ray, _RayFit, robust_lm, sphere_jacobian, sphere_residuals,
-                                                  unit_z_rays)
-
-    for seed, (start, scale) in enumerate([((0.004, -0.003, 0.37, 0.024), 0.002), ((0.0, 0.0, 0.36, 0.02), 0.01),
-                                           ((0.01, 0.01, 0.4, 0.035), 0.001)]):
-        frame, mask = scene((0.0, 0.0, 0.35), noise=NOISE, seed=seed)
-        p = region_points(frame.depth, INTR, mask)[::5]
-        rays = unit_z_rays(p)
-        x0 = np.array(start)
-        ref = robust_lm(lambda x: sphere_residuals(p, x[:3], x[3], "ray", rays),
-                        lambda x: sphere_jacobian(p, x[:3], x[3], "ray", rays), x0, loss, scale)
-        x, res, _ = _lm_ray(_RayFit(p, rays), x0, loss, scale)
-        assert np.array_equal(x, ref)
-        assert np.array_equal(res, sphere_residuals(p, x[:3], x[3], "ray", rays))

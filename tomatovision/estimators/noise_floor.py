@@ -63,11 +63,16 @@ def transverse_basis(axis) -> np.ndarray:
     transverse semi-axes differ (a few % for the synthetic fruit).
     """
     a = normalise_axis(axis)
-    t = np.cross(a, [0.0, 1.0, 0.0])
+    t = _cross(a, np.array([0.0, 1.0, 0.0]))
     if np.linalg.norm(t) < 1e-9:
-        t = np.cross(a, [1.0, 0.0, 0.0])
+        t = _cross(a, np.array([1.0, 0.0, 0.0]))
     t /= np.linalg.norm(t)
-    return np.stack([a, t, np.cross(a, t)], -1)
+    return np.stack([a, t, _cross(a, t)], -1)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``np.cross`` of two 3-vectors, the same products and differences (without its general-shape overhead)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
 
 
 def ellipsoid_quadric(semi_axes, axis) -> np.ndarray:

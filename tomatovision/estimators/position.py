@@ -19,6 +19,7 @@ statistical outlier removal, then 1-D clustering of depth by gaps (gap > max(4 m
 """
 from __future__ import annotations
 
+import inspect
 import math
 from dataclasses import dataclass, field
 
@@ -240,42 +241,71 @@ def robust_lm(fun, jac, x0: np.ndarray, loss: str = "soft_l1", f_scale: float = 
     return x
 
 
-class _RayFit:
-    """The ray residuals of one point set (:func:`sphere_residuals`) and their Jacobian
-    (:func:`sphere_jacobian`) for a free centre and radius, sharing what the two have in common (the rays'
-    products with the centre, the discriminant) and skipping the missed-ray branch when every ray hits: the
-    same arithmetic, so the same numbers bit for bit, with about half the array operations."""
+class _RayBatch:
+    """The ray residuals (:func:`sphere_residuals`) and Jacobians (:func:`sphere_jacobian`) of several point sets,
+    each with its own free centre and radius, their points concatenated: the element-wise arithmetic serves all
+    the fits at once, while each fit's products and sums (its rays' dot products with its centre, its cost, its
+    normal equations) are computed on its own rows by the same calls as for one fit alone, so a fit's numbers
+    are its numbers alone bit for bit (and :func:`robust_lm`'s)."""
 
-    def __init__(self, p: np.ndarray, rays):
-        self.p, self.rays = p, rays
-        self.z = p[:, 2]
-        self.d, self.qa = rays
-        self.nd = -self.d / self.qa[:, None]  # the hit derivative's constant part
+    def __init__(self, sets: list[np.ndarray]):
+        p = np.concatenate(sets)
+        d = p / p[:, 2:3]
+        self._rows(np.array([len(s) for s in sets]), p[:, 2].copy(), d, (d * d).sum(1))
+
+    def _rows(self, sizes: np.ndarray, z: np.ndarray, d: np.ndarray, qa: np.ndarray) -> None:
+        self.sizes, self.z, self.d, self.qa = sizes, z, d, qa
+        ends = np.cumsum(sizes)
+        self.spans = [slice(int(e - n), int(e)) for e, n in zip(ends, sizes)]
+        self.nd = -d / qa[:, None]  # the hit derivative's constant part
+
+    def take(self, fits: np.ndarray) -> "_RayBatch":
+        """The batch of the fits ``fits`` (indices), in that order."""
+        sub = object.__new__(_RayBatch)
+        rows = self.rows_of(fits)
+        sub._rows(self.sizes[fits], self.z[rows], self.d[rows], self.qa[rows])
+        return sub
+
+    def rows_of(self, fits) -> np.ndarray:
+        """The row indices of the fits ``fits``."""
+        return np.concatenate([np.arange(self.spans[k].start, self.spans[k].stop) for k in fits])
+
+    def spread(self, a: np.ndarray) -> np.ndarray:
+        """Per-fit values (K,) or (K, n) onto the fits' rows (M,) or (M, n)."""
+        return np.repeat(a, self.sizes, axis=0)
 
     def residuals(self, x: np.ndarray):
-        c, r = x[:3], x[3]
+        """Residuals at the fits' (K, 4) centres and radii, and what the Jacobian reuses."""
         d, qa, z = self.d, self.qa, self.z
-        qb = d @ c
-        qc = float(c @ c - r * r)
-        disc = qb * qb - qa * qc
+        qb = np.empty(len(z))
+        qc = np.empty(len(x))
+        for k, sl in enumerate(self.spans):
+            c = x[k, :3]
+            np.matmul(d[sl], c, out=qb[sl])
+            qc[k] = float(c @ c - x[k, 3] * x[k, 3])
+        disc = qb * qb - qa * self.spread(qc)
         t0 = qb / qa
         sq = np.sqrt(np.abs(disc)) / qa
         hit = disc >= 0
-        every = bool(hit.all())
-        res = z - (t0 - sq) if every else np.where(hit, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq)
-        return res, (c, r, qb, disc, hit, every)
+        res = z - (t0 - sq)
+        if not hit.all():
+            m = ~hit
+            res[m] = np.sqrt((z[m] - t0[m]) ** 2 + sq[m] * sq[m]) + sq[m]
+        return res, (qb, disc, hit)
 
-    def jacobian(self, state) -> np.ndarray:
-        c, r, qb, disc, hit, every = state
+    def jacobian(self, x: np.ndarray, state) -> np.ndarray:
+        """(M, 4) derivatives at ``x`` from the state :meth:`residuals` returned there (sphere_jacobian's
+        closed form)."""
+        qb, disc, hit = state
         d, qa = self.d, self.qa
         root = np.sqrt(np.maximum(np.abs(disc), 1e-12))
-        g = qb[:, None] * d - qa[:, None] * c
+        g = qb[:, None] * d - qa[:, None] * self.spread(x[:, :3])
         gq = g / (qa * root)[:, None]
-        rr = r / root
+        rr = self.spread(x[:, 3]) / root
         j = np.empty((len(qa), 4))
         j[:, :3] = self.nd + gq
         j[:, 3] = rr
-        if not every:  # the rays that miss: sphere_jacobian's closest-approach branch on those rows only
+        if not hit.all():  # the rays that miss: the closest-approach branch on those rows only
             m = ~hit
             qam = qa[m]
             a = self.z[m] - qb[m] / qam
@@ -286,62 +316,129 @@ class _RayFit:
             j[m, 3] = b * dbr / hyp + dbr
         return j
 
-
-def _lm_ray(fit: _RayFit, x0: np.ndarray, loss: str, f_scale: float, start=None, *, max_iter: int = 100,
-            xtol: float = 1e-8, ftol: float = 1e-8):
-    """:func:`robust_lm` on a :class:`_RayFit` (step for step the same iterations and numbers); returns the
-    minimum, its residuals and the fit's state there. ``start``: the residuals and state at ``x0``, if known."""
-    x = np.asarray(x0, float).copy()
-    f2 = f_scale * f_scale
-
-    def cost(r):
-        s = r * r / f2
+    def cost(self, res: np.ndarray, f2: np.ndarray, loss: str):
+        """Per-fit robust cost 0.5 f^2 sum rho((r / f)^2) and the IRLS weights rho' = 1 / sqrt(1 + s)."""
+        s = res * res / self.spread(f2)
         if loss == "linear":
-            return 0.5 * f2 * float(s.sum()), None
-        q = np.sqrt(1.0 + s)
-        return 0.5 * f2 * float((2.0 * (q - 1.0)).sum()), q
+            rho, w = s, np.ones_like(s)
+        else:
+            q = np.sqrt(1.0 + s)
+            rho, w = 2.0 * (q - 1.0), 1.0 / q
+        return np.array([0.5 * f * float(rho[sl].sum()) for f, sl in zip(f2.tolist(), self.spans)]), w
 
-    r, state = start if start is not None else fit.residuals(x)
-    c, q = cost(r)
-    lam = 1e-3
-    for _ in range(max_iter):
-        j = fit.jacobian(state)
-        jw = j * (1.0 / q)[:, None] if q is not None else j * np.ones_like(r)[:, None]
-        a = jw.T @ j
-        g = jw.T @ r
-        diag = np.maximum(np.diag(a), 1e-30)
-        while True:
+    def normal_equations(self, j: np.ndarray, w: np.ndarray, res: np.ndarray):
+        """Per fit, ``J^T W J`` (K, 4, 4) and ``J^T W r`` (K, 4)."""
+        jw = j * w[:, None]
+        a = np.empty((len(self.spans), 4, 4))
+        g = np.empty((len(self.spans), 4))
+        for k, sl in enumerate(self.spans):
+            a[k] = jw[sl].T @ j[sl]
+            g[k] = jw[sl].T @ res[sl]
+        return a, g
+
+
+def _solve_steps(a: np.ndarray, g: np.ndarray, lam: np.ndarray):
+    """LM steps -(A + lam diag(A))^-1 g of K fits; a fit whose matrix is singular gets a NaN row."""
+    m = a + lam[:, None, None] * (np.eye(4) * np.maximum(np.diagonal(a, axis1=1, axis2=2), 1e-30)[:, None, :])
+    try:
+        return -np.linalg.solve(m, g[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        out = np.full(g.shape, np.nan)
+        for k in range(len(g)):
             try:
-                step = -np.linalg.solve(a + lam * np.diag(diag), g)
+                out[k] = -np.linalg.solve(m[k], g[k])
             except np.linalg.LinAlgError:
-                lam *= 10.0
-                if lam > 1e12:
-                    return x, r, state
-                continue
-            xn = x + step
-            rn, sn = fit.residuals(xn)
-            cn, qn = cost(rn)
-            if np.isfinite(cn) and cn <= c:
-                x, r, state, q, c_old, c = xn, rn, sn, qn, c, cn
-                lam = max(lam / 3.0, 1e-9)
-                break
-            lam *= 4.0
-            if lam > 1e12:
-                return x, r, state
-        if np.linalg.norm(step) <= xtol * (xtol + np.linalg.norm(x)) or c_old - c <= ftol * c_old:
-            return x, r, state
-    return x, r, state
+                pass
+        return out
+
+
+def _lm_rays(batch: _RayBatch, x0: np.ndarray, loss: str, f_scale: np.ndarray, r_max: np.ndarray, *,
+             max_iter: int = 100, xtol: float = 1e-8, ftol: float = 1e-8) -> np.ndarray:
+    """:func:`robust_lm` for every fit of ``batch`` at once, each fit its own damping, steps and stop: the same
+    iterations and numbers as alone. Returns the (K, 4) minima. A fit whose radius passes ``r_max`` stops there
+    (it is running off to a plane, a refusal whatever its end)."""
+    x = np.array(x0, float)
+    todo = np.flatnonzero(x[:, 3] <= r_max)  # the fits still iterating; ``b`` holds their rows
+    if not len(todo):
+        return x
+    b = batch if len(todo) == len(x) else batch.take(todo)
+    f2, r_max = (np.asarray(f_scale, float) ** 2)[todo], np.asarray(r_max, float)[todo]
+    res, state = b.residuals(x[todo])
+    c, w = b.cost(res, f2, loss)
+    lam = np.full(len(x), 1e-3)
+    iters = np.zeros(len(x), int)
+    while len(todo):
+        a, g = b.normal_equations(b.jacobian(x[todo], state), w, res)
+        lam_t = lam[todo]
+        step = _solve_steps(a, g, lam_t)
+        singular = ~np.isfinite(step).all(1)
+        xn = x[todo] + np.where(singular[:, None], 0.0, step)
+        rn, sn = b.residuals(xn)
+        cn, wn = b.cost(rn, f2, loss)
+        ok = ~singular & np.isfinite(cn) & (cn <= c)
+        lam_t = np.where(ok, np.maximum(lam_t / 3.0, 1e-9), lam_t * np.where(singular, 10.0, 4.0))
+        lam[todo] = lam_t
+        x[todo[ok]] = xn[ok]
+        if ok.all():
+            res, state, w = rn, sn, wn
+        else:  # keep the rejected fits' rows
+            rows = b.spread(ok)
+            res, w = np.where(rows, rn, res), np.where(rows, wn, w)
+            state = tuple(np.where(rows, new, old) for new, old in zip(sn, state))
+        c_old, c = c, np.where(ok, cn, c)
+        iters[todo[ok]] += 1
+        stop = lam_t > 1e12
+        for i in np.flatnonzero(ok):  # robust_lm's tests (scipy's), with its norms
+            k = todo[i]
+            stop[i] |= bool(np.linalg.norm(step[i]) <= xtol * (xtol + np.linalg.norm(x[k]))
+                            or c_old[i] - c[i] <= ftol * c_old[i] or iters[k] >= max_iter or x[k, 3] > r_max[i])
+        if stop.any():
+            keep = np.flatnonzero(~stop)
+            todo, c, f2, r_max = todo[keep], c[keep], f2[keep], r_max[keep]
+            if len(todo):
+                rows = b.rows_of(keep)
+                res, w, state = res[rows], w[rows], tuple(t[rows] for t in state)
+                b = b.take(keep)
+    return x
+
+
+def _fit_medians(batch: _RayBatch, a: np.ndarray) -> np.ndarray:
+    """The median of ``a`` over each fit's rows."""
+    return np.array([np.median(a[sl]) for sl in batch.spans])
+
+
+def refine_spheres_ray(sets: list[np.ndarray], x0: np.ndarray, loss: str = "soft_l1", f_scale_m: float | None = None,
+                       r_max=np.inf) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refine_sphere` (ray residuals, free radius, no prior, a loss of ``ROBUST_LOSSES``) of many point
+    sets at once, one vectorised Levenberg-Marquardt iteration for all (:func:`_lm_rays`); ``x0`` (K, 4) the
+    starts (centre, radius); a fit stops when its radius passes ``r_max`` (scalar or per fit). Returns the
+    (K, 4) fits and their robust residual SDs."""
+    batch = _RayBatch(sets)
+    x = np.asarray(x0, float).reshape(-1, 4)
+    r_max = np.broadcast_to(np.asarray(r_max, float), len(x))
+    res, _ = batch.residuals(x)
+    sig = np.maximum(1.4826 * _fit_medians(batch, np.abs(res)), 2e-4)
+    for _ in range(2):  # second pass with the residual scale of the first
+        fs = np.full(len(x), f_scale_m) if f_scale_m is not None else 3.0 * sig
+        x = _lm_rays(batch, x, loss, fs, r_max)
+        res, _ = batch.residuals(x)
+        sig = np.maximum(1.4826 * _fit_medians(batch, np.abs(res)), 1e-5)
+    return x, sig
 
 
 def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: float | None = None,
                   prior_sigma_m: float = 0.003, residual: str = "ray", loss: str = "soft_l1",
                   f_scale_m: float | None = None) -> tuple[np.ndarray, float, float]:
-    """Geometric sphere refinement (robust Levenberg-Marquardt, :func:`robust_lm`; scipy least_squares for other
-    losses); returns (centre, radius, robust residual SD).
+    """Geometric sphere refinement (robust Levenberg-Marquardt: :func:`refine_spheres_ray` for ray residuals
+    without a prior, else :func:`robust_lm`; scipy least_squares for other losses); returns (centre, radius,
+    robust residual SD).
 
     With a radius prior the cost adds ``((r - r_prior) / prior_sigma_m)^2`` (in units of the residual SD);
     ``prior_sigma_m == 0`` fixes the radius at the prior.
     """
+    if radius_prior is None and residual == "ray" and loss in ROBUST_LOSSES:  # the batched path, one fit
+        x, sd = refine_spheres_ray([p], np.r_[c0, r0][None], loss, f_scale_m)
+        return np.asarray(x[0, :3], float), float(x[0, 3]), float(sd[0])
     fixed = radius_prior is not None and prior_sigma_m == 0
     rays = unit_z_rays(p) if residual == "ray" else None
     sig = max(1.4826 * float(np.median(np.abs(sphere_residuals(p, c0, r0, residual, rays)))), 2e-4)
@@ -363,14 +460,6 @@ def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: flo
             j = np.r_[j, [[0.0, 0.0, 0.0, sigma / prior_sigma_m]]]
         return j
 
-    if radius_prior is None and residual == "ray" and loss in ROBUST_LOSSES:  # the fused path: same numbers
-        fit, x, start = _RayFit(p, rays), x0, None
-        for _ in range(2):
-            fs = f_scale_m if f_scale_m is not None else 3.0 * sig
-            x, res, state = _lm_ray(fit, x, loss, fs, start)
-            start = (res, state)  # without a prior the residuals do not depend on the scale
-            sig = max(1.4826 * float(np.median(np.abs(res))), 1e-5)
-        return np.asarray(x[:3], float), float(x[3]), sig
     x = x0
     for _ in range(2):  # second pass with the residual scale of the first
         fs = f_scale_m if f_scale_m is not None else 3.0 * sig
@@ -398,7 +487,12 @@ def _batch_residuals(p: np.ndarray, c: np.ndarray, r: np.ndarray, residual: str)
     disc = qb * qb - qa * qc[:, None]
     t0 = qb / qa
     sq = np.sqrt(np.abs(disc)) / qa
-    return np.abs(np.where(disc >= 0, z - (t0 - sq), np.sqrt((z - t0) ** 2 + sq * sq) + sq))
+    res = z - (t0 - sq)
+    miss = disc < 0
+    if miss.any():  # the closest-approach branch on the rays that miss only
+        t0m, sqm = t0[miss], sq[miss]
+        res[miss] = np.sqrt((np.broadcast_to(z, miss.shape)[miss] - t0m) ** 2 + sqm * sqm) + sqm
+    return np.abs(res, out=res)
 
 
 def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, iters: int,
@@ -475,6 +569,7 @@ class _Prepared:
     sigma: float
     bbox: tuple | None
     z_med: float  # median depth after outlier removal, before the consensus filter
+    z_cons: float  # median depth of the consensus points
 
 
 @dataclass
@@ -524,7 +619,7 @@ def _prepare(frame: RGBDFrame, mask, bbox, region: str, radius_prior, outlier_re
             return _Refusal(why, n_all, truncated)
 
     if outlier_removal:
-        keep_idx = remove_outliers(pts)
+        keep_idx = remove_outliers(pts, pixels=np.stack([pu, pv], axis=1), intrinsics=intr)
         pts, pu, pv = pts[keep_idx], pu[keep_idx], pv[keep_idx]
         if len(pts) < MIN_POINTS:
             return _Refusal(f"{len(pts)} points after outlier removal (< {MIN_POINTS})", n_all,
@@ -550,7 +645,7 @@ def _prepare(frame: RGBDFrame, mask, bbox, region: str, radius_prior, outlier_re
     why = _implausible(frame, sel, region, mask, bbox, pu, pv, z_cons, r_est, radius_prior is None and bbox is not None)
     if why:
         return _Refusal(why, n_all, truncated)
-    return _Prepared(pts, n_all, truncated, r_est, sigma, bbox, z_med)
+    return _Prepared(pts, n_all, truncated, r_est, sigma, bbox, z_med, z_cons)
 
 
 def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=None, method: str = "bbox-mean",
@@ -579,7 +674,63 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
     mask's surface; depth outside the camera's range; an apparent or fitted radius outside tomato sizes
     (``radius_range``, default plausibility.TOMATO_RADIUS_M) or a fit disagreeing with the apparent size by
     more than a factor 2; a fitted centre in front of the surface (tomatovision.estimators.plausibility).
+    :func:`estimate_positions` gives the same estimates for many fruits at once.
     """
+    return estimate_positions([dict(locals())])[0]
+
+
+def estimate_positions(requests: list[dict]) -> list[PositionEstimate]:
+    """:func:`estimate_position` of many fruits, each request a dict of its arguments (``frame`` included, the
+    rest defaulting as there): the same estimates, every sphere refinement among them solved together
+    (:func:`refine_spheres_ray`: one vectorised iteration for a frame's fits instead of one per fit)."""
+    out: list = [_start(**{**_DEFAULTS, **req}) for req in requests]
+    fits = [k for k, o in enumerate(out) if isinstance(o, _Fit)]
+    groups: dict[tuple, list[int]] = {}  # the batchable fits, by the loss and scale they share
+    for k in fits:
+        if out[k].batched:
+            groups.setdefault((out[k].args["loss"], out[k].args["f_scale_m"]), []).append(k)
+    for (loss, f_scale_m), ks in groups.items():
+        x, sd = refine_spheres_ray([out[k].fit_pts for k in ks], np.array([out[k].x0 for k in ks]), loss, f_scale_m,
+                                   [runaway_radius(out[k].args["radius_range"]) for k in ks])
+        for i, k in enumerate(ks):
+            out[k] = _finish(out[k], x[i, :3], float(x[i, 3]), float(sd[i]))
+    for k in fits:  # the others, one by one
+        if isinstance(out[k], _Fit):
+            a, f = out[k].args, out[k]
+            c, r, sig = refine_sphere(f.fit_pts, f.x0[:3], float(f.x0[3]), radius_prior=a["radius_prior"],
+                                      prior_sigma_m=a["prior_sigma_m"], residual=a["residual"], loss=a["loss"],
+                                      f_scale_m=a["f_scale_m"])
+            out[k] = _finish(f, c, r, sig)
+    return out
+
+
+def runaway_radius(radius_range) -> float:
+    """A radius (m) past which a sphere fit is running off to a plane: 1 m (15x the largest tomato's), or 10x
+    the range's top for a wider range; its refinement stops there (refused for its radius either way)."""
+    return max(1.0, 10.0 * float(radius_range[1]))
+
+
+@dataclass
+class _Fit:
+    """A sphere fit waiting for its refinement: its arguments, region, points and start (centre, radius)."""
+
+    args: dict
+    prep: _Prepared
+    fit_pts: np.ndarray
+    x0: np.ndarray
+    threshold: float  # sphere-ransac's inlier band
+    extra: dict
+
+    @property
+    def batched(self) -> bool:
+        """Whether :func:`refine_spheres_ray` can refine it (ray residuals, no radius prior, a robust loss)."""
+        a = self.args
+        return a["radius_prior"] is None and a["residual"] == "ray" and a["loss"] in ROBUST_LOSSES
+
+
+def _start(frame, *, mask, bbox, method, region, radius_prior, seed, outlier_removal, residual, ransac_threshold_m,
+           ransac_iters, radius_range, max_points, fit_points, cache, **fit_args) -> PositionEstimate | _Fit:
+    """An estimate up to the sphere refinement: the mean methods' answer, a refusal, or the :class:`_Fit`."""
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     if region not in REGIONS:
@@ -594,64 +745,85 @@ def estimate_position(frame: RGBDFrame, *, mask: np.ndarray | None = None, bbox=
             cache[key] = prep
     if isinstance(prep, _Refusal):
         return _fail(method, region, prep.reason, prep.n, prep.truncated)
-    pts, n_all, truncated, r_est, sigma = prep.pts, prep.n_all, prep.truncated, prep.r_est, prep.sigma
-    bbox, z_med = prep.bbox, prep.z_med
-
+    pts, r_est, sigma = prep.pts, prep.r_est, prep.sigma
     extra = {"radius_box_m": r_est, "noise_sigma_m": sigma}
     if method in ("bbox-mean", "cap-mean"):
         m = pts.mean(0)
         shift = r_est if method == "bbox-mean" else 2.0 * r_est / 3.0
         c = m + shift * m / np.linalg.norm(m)
-        return PositionEstimate(tuple(float(t) for t in c), r_est, n_all, len(pts), True, "", method, region,
-                              truncated, extra)
-
-    all_pts = pts
-    if fit_points and len(pts) > fit_points:
-        pts = pts[:: -(-len(pts) // int(fit_points))]
-    rng = np.random.default_rng(seed)
+        return PositionEstimate(tuple(float(t) for t in c), r_est, prep.n_all, len(pts), True, "", method, region,
+                                prep.truncated, extra)
+    args = {"method": method, "region": region, "radius_prior": radius_prior, "residual": residual,
+            "radius_range": radius_range, **fit_args}
     thr = ransac_threshold_m if ransac_threshold_m is not None else max(0.001, 2.5 * sigma)
     if method == "sphere-ransac":
-        lo, hi = radius_range
-        if radius_prior is not None:
-            lo, hi = max(lo, 0.5 * radius_prior), min(hi, 1.5 * radius_prior)
-        best = ransac_sphere(all_pts, rng, thr, ransac_iters, (lo, hi), residual)  # scored on all the points
-        if best is None:
-            return _fail(method, region, "RANSAC found no plausible sphere", n_all, truncated)
-        c0, r0, _ = best
-        inl = np.abs(sphere_residuals(all_pts, c0, r0, residual)) <= thr  # the inliers among all the points
-        fit_pts = all_pts[inl]
-        if fit_points and len(fit_pts) > fit_points:
-            fit_pts = fit_pts[:: -(-len(fit_pts) // int(fit_points))]
-        if len(fit_pts) < MIN_POINTS:
-            return _fail(method, region, f"RANSAC kept {len(fit_pts)} inliers (< {MIN_POINTS})", n_all, truncated)
+        start = _ransac_start(prep, np.random.default_rng(seed), thr, ransac_iters, radius_range, radius_prior,
+                              residual, fit_points)
+        if isinstance(start, str):
+            return _fail(method, region, start, prep.n_all, prep.truncated)
+        fit_pts, c0, r0 = start
     else:
-        fit_pts = pts
-        init = algebraic_sphere(pts)
-        if init is None or not (radius_range[0] <= init[1] <= radius_range[1]) or init[0][2] <= z_med:
-            m = pts.mean(0)
-            init = (m + (2.0 * r_est / 3.0) * m / np.linalg.norm(m), r_est)
-            extra["init"] = "cap-mean"
-        else:
-            extra["init"] = "algebraic"
-        c0, r0 = init
-    c, r, sig = refine_sphere(fit_pts, np.asarray(c0, float), float(r0), radius_prior=radius_prior,
-                              prior_sigma_m=prior_sigma_m, residual=residual, loss=loss, f_scale_m=f_scale_m)
+        fit_pts = _thin(pts, fit_points)
+        c0, r0, extra["init"] = _algebraic_start(fit_pts, r_est, radius_range, prep.z_med)
+    return _Fit(args, prep, fit_pts, np.r_[c0, r0], thr, extra)
+
+
+def _thin(p: np.ndarray, n: int | None) -> np.ndarray:
+    """About ``n`` of the points by a fixed stride (all when ``n`` is None or more than there are)."""
+    return p[:: -(-len(p) // int(n))] if n and len(p) > n else p
+
+
+def _ransac_start(prep: _Prepared, rng, thr, iters, radius_range, radius_prior, residual, fit_points):
+    """sphere-ransac's start: (its inliers among all the points, thinned; centre; radius), or why there is none."""
+    lo, hi = radius_range
+    if radius_prior is not None:
+        lo, hi = max(lo, 0.5 * radius_prior), min(hi, 1.5 * radius_prior)
+    best = ransac_sphere(prep.pts, rng, thr, iters, (lo, hi), residual)  # scored on all the points
+    if best is None:
+        return "RANSAC found no plausible sphere"
+    c0, r0, _ = best
+    inl = np.abs(sphere_residuals(prep.pts, c0, r0, residual)) <= thr  # the inliers among all the points
+    fit_pts = _thin(prep.pts[inl], fit_points)
+    if len(fit_pts) < MIN_POINTS:
+        return f"RANSAC kept {len(fit_pts)} inliers (< {MIN_POINTS})"
+    return fit_pts, c0, r0
+
+
+def _algebraic_start(p: np.ndarray, r_est: float, radius_range, z_med: float):
+    """sphere-lsq's start: the algebraic sphere when plausible, else the cap-mean centre with the box radius."""
+    init = algebraic_sphere(p)
+    if init is None or not (radius_range[0] <= init[1] <= radius_range[1]) or init[0][2] <= z_med:
+        m = p.mean(0)
+        return m + (2.0 * r_est / 3.0) * m / np.linalg.norm(m), r_est, "cap-mean"
+    return init[0], init[1], "algebraic"
+
+
+def _finish(fit: _Fit, c: np.ndarray, r: float, sig: float) -> PositionEstimate:
+    """The refined sphere judged: finite, a tomato's radius, agreeing with the apparent size, behind the surface."""
+    a, prep, extra = fit.args, fit.prep, fit.extra
+    method, region, n_all, truncated, radius_range = a["method"], a["region"], prep.n_all, prep.truncated, \
+        a["radius_range"]
     if not (np.all(np.isfinite(c)) and math.isfinite(r)):
         return _fail(method, region, "sphere fit diverged", n_all, truncated)
-    res = np.abs(sphere_residuals(all_pts, c, r, residual))
-    n_in = int((res <= (thr if method == "sphere-ransac" else 3.0 * sig)).sum())
+    res = np.abs(sphere_residuals(prep.pts, c, r, a["residual"]))
+    n_in = int((res <= (fit.threshold if method == "sphere-ransac" else 3.0 * sig)).sum())
     extra["residual_sd_m"] = sig
     if not (radius_range[0] <= r <= radius_range[1]):
         out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm outside [{radius_range[0] * 1000:g}, "
                     f"{radius_range[1] * 1000:g}] mm", n_all, truncated)
         out.extra = extra
         return out
-    if radius_prior is None and bbox is not None and not truncated and \
+    r_est = prep.r_est
+    if a["radius_prior"] is None and prep.bbox is not None and not truncated and \
             not (1 / RADIUS_AGREEMENT <= r / r_est <= RADIUS_AGREEMENT):
         out = _fail(method, region, f"fitted radius {r * 1000:.1f} mm disagrees with the apparent size "
                     f"({r_est * 1000:.1f} mm) by more than a factor {RADIUS_AGREEMENT:g}", n_all, truncated)
         out.extra = extra
         return out
-    if c[2] <= float(np.median(all_pts[:, 2])):
+    if c[2] <= prep.z_cons:
         return _fail(method, region, "fitted centre in front of the measured surface", n_all, truncated)
     return PositionEstimate(tuple(float(t) for t in c), r, n_all, n_in, True, "", method, region, truncated, extra)
+
+
+_DEFAULTS = {k: v.default for k, v in inspect.signature(estimate_position).parameters.items()
+             if v.default is not inspect.Parameter.empty}

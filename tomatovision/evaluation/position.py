@@ -19,7 +19,7 @@ import pandas as pd
 from ..camera import CAMERA_MODELS
 from ..estimators.noise_floor import noise_floor
 from ..estimators.position import METHODS as POSITION_METHODS
-from ..estimators.position import REGIONS, estimate_position
+from ..estimators.position import REGIONS, estimate_positions
 from ..depth_noise import DepthNoiseModel
 from . import paper
 from .base import EvaluationResult, Evaluator, WorstK, fruit_ids, reason_counts
@@ -117,42 +117,51 @@ class PositionEvaluator(Evaluator):
         return self._noise[name], name
 
     def process(self, sample, predictions=None) -> None:
+        """Every method x region of every scored fruit of the frame, the sphere refinements of all of them
+        solved together (:func:`~tomatovision.estimators.position.estimate_positions`)."""
         fms = self._begin_frame(sample, predictions)
         frame = sample.frame
         noise, cam = self.noise_model(frame.intrinsics)
+        fruits, requests = [], []
         for lab in sample.fruits:
             if not self.exclusions.check(self.protocol.rules(lab)):
                 continue
             fm = fms.fruit(lab.fruit_id)
             row = fruit_ids(sample, lab, fm)
-            c_true = np.asarray(lab.center, float)
-            los = c_true / np.linalg.norm(c_true)
             row.update({"x_label": lab.center[0], "y_label": lab.center[1], "z_label": lab.center[2],
                         "radius_label_m": lab.radius_m})
             row.update(self._floor(sample, fms, lab, noise, cam))
             crop = fruit_crop(frame, fm.bbox, grow=0.0, pad=2) if fm.matched else None
-            shared: dict = {}  # this fruit's points per region: prepared once, fitted by every method
-            for m in self.methods:
-                for reg in self.regions:
-                    k = combo(m, reg)
-                    if crop is None:
-                        row.update({f"{k}.ok": False, f"{k}.reason": "no predicted fruit matched (IoU >= 0.5)"})
-                        self.worst[k].offer(1e9, lambda k=k: _gallery_item(sample, lab, None, None, None, k))
-                        continue
-                    r = estimate_position(crop.frame, mask=crop.cut(fm.mask), bbox=crop.box(fm.bbox), method=m,
-                                          region=reg, seed=self.seed, cache=shared, **self.estimator_kwargs)
-                    row.update({f"{k}.ok": bool(r.ok), f"{k}.reason": r.reason})
-                    if not r.ok:
-                        self.worst[k].offer(1e9, lambda k=k, r=r: _gallery_item(sample, lab, fm, crop, r, k))
-                        continue
-                    e = np.asarray(r.center, float) - c_true
-                    err, bias = 1000.0 * float(np.linalg.norm(e)), 1000.0 * float(e @ los)
-                    row.update({f"{k}.x": r.center[0], f"{k}.y": r.center[1], f"{k}.z": r.center[2],
-                                f"{k}.radius_m": r.radius_m, f"{k}.err_mm": round(err, 4),
-                                f"{k}.los_err_mm": round(bias, 4), f"{k}.n_points": r.n_points,
-                                f"{k}.n_inliers": r.n_inliers})
-                    self.worst[k].offer(err, lambda k=k, r=r: _gallery_item(sample, lab, fm, crop, r, k))
+            fruits.append((lab, fm, row, crop, len(requests)))
+            if crop is not None:
+                mask, box = crop.cut(fm.mask), crop.box(fm.bbox)
+                shared: dict = {}  # this fruit's points per region: prepared once, fitted by every method
+                requests += [dict(frame=crop.frame, mask=mask, bbox=box, method=m, region=reg, seed=self.seed,
+                                  cache=shared, **self.estimator_kwargs) for m in self.methods for reg in self.regions]
+        estimates = estimate_positions(requests)
+        for lab, fm, row, crop, first in fruits:
+            for i, k in enumerate(self.combos):
+                if crop is None:
+                    row.update({f"{k}.ok": False, f"{k}.reason": "no predicted fruit matched (IoU >= 0.5)"})
+                    self.worst[k].offer(1e9, lambda k=k, lab=lab: _gallery_item(sample, lab, None, None, None, k))
+                else:
+                    self._record(sample, lab, fm, crop, row, k, estimates[first + i])
             self.rows.append(row)
+
+    def _record(self, sample, lab, fm, crop, row, k, r) -> None:
+        """One method x region's estimate of a fruit: its row's columns and its place in the worst gallery."""
+        row.update({f"{k}.ok": bool(r.ok), f"{k}.reason": r.reason})
+        if not r.ok:
+            self.worst[k].offer(1e9, lambda: _gallery_item(sample, lab, fm, crop, r, k))
+            return
+        c_true = np.asarray(lab.center, float)
+        e = np.asarray(r.center, float) - c_true
+        err, bias = 1000.0 * float(np.linalg.norm(e)), 1000.0 * float(e @ (c_true / np.linalg.norm(c_true)))
+        row.update({f"{k}.x": r.center[0], f"{k}.y": r.center[1], f"{k}.z": r.center[2],
+                    f"{k}.radius_m": r.radius_m, f"{k}.err_mm": round(err, 4),
+                    f"{k}.los_err_mm": round(bias, 4), f"{k}.n_points": r.n_points,
+                    f"{k}.n_inliers": r.n_inliers})
+        self.worst[k].offer(err, lambda: _gallery_item(sample, lab, fm, crop, r, k))
 
     def _floor(self, sample, fms, lab, noise, cam) -> dict:
         """Per-fruit noise floor from the ground-truth visible pixels that have depth."""
