@@ -82,3 +82,9 @@ def test_the_calyx_stands_in_for_a_missing_peduncle():
     r = estimate_pose(mask, depth, INTR, theta_mode="conjugate", calyx_mask=blob(mask, 60) & mask)
     assert r.ok and r.spheroid["decided_by"] == "calyx" and r.spheroid["hypothesis"] == "oblate"
     assert axial_diff_deg(r.phi_deg, 60) < 5.0
+
+
+def test_an_unknown_rule_is_a_clear_error(tilted):
+    mask, depth = tilted
+    with pytest.raises(ValueError, match="on_conflict"):
+        estimate_pose(mask, depth, INTR, theta_mode="conjugate", conjugate_kwargs={"on_conflict": "vote"})

@@ -22,8 +22,9 @@ hypothesis it is more nearly parallel to wins, when ``g`` is clear of noise and 
 fruit's cross-section is not quite round, and a few percent of asymmetry makes a slope of about 0.06 with no
 tilt at all). When both vote and disagree the estimate is refused as ambiguous (``AMBIGUOUS_CONFLICT``: on
 train a wrong peduncle association, the cause of most prolate / oblate flips with a model's masks); with one
-vote it decides; with none a prior does (the hypothesis whose axis is nearer the vertical: fruit hang), or,
-with ``refuse_prior_aniso``, an elongated silhouette is refused (``AMBIGUOUS_NO_CUE``). Where
+vote it decides; with none a prior does (the hypothesis whose axis is nearer the vertical: fruit hang),
+unless a gradient below the floor but clear of noise says otherwise (refused: ``AMBIGUOUS_WEAK``) or, with
+``refuse_prior_aniso``, the silhouette is elongated (refused: ``AMBIGUOUS_NO_CUE``). Where
 the silhouette is nearly round its axes say little about phi: the in-plane direction is then blended with the
 attachment direction, with the silhouette's weight ``k^2 / (k^2 + blend_k^2)``, k = (l1 - l2) / (l1 + l2) of
 its covariance eigenvalues.
@@ -85,7 +86,8 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
     or "calyx" (``decided_by``). min_slope: the gradient votes only at this slope or more. on_conflict: the
     attachment and the gradient disagree: "refuse" (``ambiguous`` holds the reason; the axis is the
     attachment's guess), "peduncle" (the attachment wins, the old rule) or "gradient". refuse_prior_aniso: with
-    neither cue, refuse a silhouette of anisotropy above this (inf: the prior decides). Module doc.
+    neither cue, refuse a silhouette of anisotropy above this (inf: the prior decides). weak_vs_prior:
+    "refuse" (a significant gradient below the floor against the prior) or "off". Module doc.
     """
     m = np.asarray(mask, bool)
     k = 2 * erode_px + 1
@@ -140,13 +142,13 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
                 hyps[name]["attach_cos"] = abs(float(att @ e))
     aniso = float((lam[1] - lam[0]) / (lam[1] + lam[0]))
     g_angle = _angle_to_major(g, e_major)
+    if on_conflict not in ON_CONFLICT or weak_vs_prior not in ("refuse", "off"):
+        raise ValueError(f"on_conflict must be one of {ON_CONFLICT} and weak_vs_prior 'refuse' or 'off', got "
+                         f"{on_conflict!r}, {weak_vs_prior!r}")
     grad_sig = g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd
     grad_clear = grad_sig and g_norm >= min_slope
-    choice, why, ambiguous = _decide(hyps, att is not None, grad_clear, aniso, prior, on_conflict,
-                                     refuse_prior_aniso, attachment_source)
-    if why == "prior" and grad_sig and weak_vs_prior == "refuse" and not ambiguous:
-        if min(hyps, key=lambda n: hyps[n]["perp"]) != choice:  # a weak gradient against the prior: a guess
-            ambiguous = AMBIGUOUS_WEAK
+    choice, why, ambiguous = _decide(hyps, att is not None, grad_sig, grad_clear, aniso, prior, on_conflict,
+                                     refuse_prior_aniso, weak_vs_prior == "refuse", attachment_source)
     axis, tan_t = hyps[choice]["axis"], hyps[choice]["tan_theta"]
     w_sil = 1.0
     if att is not None and blend_k > 0:  # near-round silhouette: its axes say little, the attachment more
@@ -174,19 +176,23 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
             "attach_angle_deg": None if att is None else _angle_to_major(att, e_major), "ambiguous": ambiguous}
 
 
+ON_CONFLICT = ("refuse", "peduncle", "gradient")
 AMBIGUOUS_CONFLICT = "ambiguous: the attachment (peduncle or calyx) and the depth gradient disagree (prolate / oblate)"
 AMBIGUOUS_WEAK = "ambiguous: a depth gradient below the slope floor and the hanging prior disagree (prolate / oblate)"
 AMBIGUOUS_NO_CUE = "ambiguous: no attachment (peduncle or calyx) and no clear depth gradient (prolate / oblate)"
 
 
-def _decide(hyps: dict, have_att: bool, grad_clear: bool, aniso: float, prior: str, on_conflict: str,
-            refuse_prior_aniso: float, att_source: str = "peduncle") -> tuple[str, str, str]:
-    """Prolate or oblate: (choice, decided_by, ambiguous reason or ""). The peduncle's attachment and a clear
-    depth gradient each vote; when both vote and disagree, ``on_conflict`` says: "refuse" (ambiguous),
-    "peduncle" or "gradient" wins. With neither, the prior decides; a silhouette with anisotropy above
-    ``refuse_prior_aniso`` (where the two hypotheses' phi differ by 90 deg) is then refused as ambiguous."""
+def _decide(hyps: dict, have_att: bool, grad_sig: bool, grad_clear: bool, aniso: float, prior: str,
+            on_conflict: str, refuse_prior_aniso: float, refuse_weak: bool,
+            att_source: str = "peduncle") -> tuple[str, str, str]:
+    """Prolate or oblate: (choice, decided_by, ambiguous reason or ""). The attachment and a clear depth
+    gradient (``grad_clear``: significant and above the slope floor) each vote; when both vote and disagree,
+    ``on_conflict`` says: "refuse" (ambiguous), "peduncle" or "gradient" wins. With neither, the prior decides;
+    refused when a significant gradient below the floor says otherwise (``refuse_weak``) or the silhouette's
+    anisotropy exceeds ``refuse_prior_aniso`` (where the two hypotheses' phi differ by 90 deg)."""
     ped = max(hyps, key=lambda n: hyps[n]["attach_cos"]) if have_att else None
-    grad = min(hyps, key=lambda n: hyps[n]["perp"]) if grad_clear else None
+    weak = min(hyps, key=lambda n: hyps[n]["perp"]) if grad_sig else None
+    grad = weak if grad_clear else None
     if ped is not None and grad is not None and ped != grad:
         if on_conflict == "gradient":
             return grad, "gradient", ""
@@ -199,6 +205,8 @@ def _decide(hyps: dict, have_att: bool, grad_clear: bool, aniso: float, prior: s
         choice = max(hyps, key=lambda n: abs(hyps[n]["axis"][1]))
     else:
         choice = prior
+    if refuse_weak and weak is not None and weak != choice:  # a weak gradient against the prior: a guess
+        return choice, "prior", AMBIGUOUS_WEAK
     return choice, "prior", AMBIGUOUS_NO_CUE if aniso > refuse_prior_aniso else ""
 
 
