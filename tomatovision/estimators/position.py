@@ -475,24 +475,42 @@ def refine_sphere(p: np.ndarray, c0: np.ndarray, r0: float, *, radius_prior: flo
 RANSAC_BATCH = 50  # hypotheses scored together (one (batch, N) residual array)
 
 
+RAY_BLOCK = 1024  # points per block of the hypotheses' element-wise arithmetic (cache-sized)
+
+
 def _batch_residuals(p: np.ndarray, c: np.ndarray, r: np.ndarray, residual: str) -> np.ndarray:
-    """(K, N) |residuals| of the points to K spheres (:func:`sphere_residuals`, vectorised over spheres)."""
+    """(K, N) |residuals| of the points to K spheres (:func:`sphere_residuals`, vectorised over spheres; the
+    ray residuals computed in place, ``RAY_BLOCK`` points at a time: the same operations on each element)."""
     if residual == "normal":
         return np.abs(np.linalg.norm(p[None] - c[:, None], axis=2) - r[:, None])
     z = p[:, 2]
     d = p / z[:, None]
     qa = (d * d).sum(1)
-    qb = c @ d.T
-    qc = (c * c).sum(1) - r * r
-    disc = qb * qb - qa * qc[:, None]
-    t0 = qb / qa
-    sq = np.sqrt(np.abs(disc)) / qa
-    res = z - (t0 - sq)
+    res = c @ d.T  # qb, then the residuals in its place
+    qc = ((c * c).sum(1) - r * r)[:, None]
+    for a in range(0, len(z), RAY_BLOCK):
+        _ray_block(res[:, a:a + RAY_BLOCK], qa[a:a + RAY_BLOCK], z[a:a + RAY_BLOCK], qc)
+    return res
+
+
+def _ray_block(qb: np.ndarray, qa: np.ndarray, z: np.ndarray, qc: np.ndarray) -> None:
+    """|z - front intersection| of a block (K, n) in place of its ``qb`` (:func:`sphere_residuals`' arithmetic)."""
+    disc = qb * qb
+    disc -= qa * qc
+    t0 = np.divide(qb, qa, out=qb)
+    sq = np.abs(disc)
+    np.sqrt(sq, out=sq)
+    sq /= qa
     miss = disc < 0
+    far = None
     if miss.any():  # the closest-approach branch on the rays that miss only
         t0m, sqm = t0[miss], sq[miss]
-        res[miss] = np.sqrt((np.broadcast_to(z, miss.shape)[miss] - t0m) ** 2 + sqm * sqm) + sqm
-    return np.abs(res, out=res)
+        far = np.sqrt((np.broadcast_to(z, miss.shape)[miss] - t0m) ** 2 + sqm * sqm) + sqm
+    t0 -= sq
+    res = np.subtract(z, t0, out=t0)
+    if far is not None:
+        res[miss] = far
+    np.abs(res, out=res)
 
 
 def ransac_sphere(p: np.ndarray, rng: np.random.Generator, threshold: float, iters: int,
