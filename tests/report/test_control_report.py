@@ -43,8 +43,8 @@ def test_the_table_of_controllers_causes_and_separation(tmp_path):
     assert table.loc[0, "main_cause"] == "approach direction" and table.loc[0, "time_hi"] == 6.8
     fr = sec.tables[1][1]
     assert fr.loc[0, "approach direction"] == 0.75 and fr.loc[1, "missed fruit"] == round(3 / 7, 3)
-    assert "estimators: success hvsc-fuzzy 0.920 above pbvs 0.600" in sec.text
-    assert "median harvest time hvsc-fuzzy 7.60 s above pbvs 6.70 s" in sec.text
+    assert "estimators: success hvsc-fuzzy 0.920 above pbvs 0.600; median harvest time pbvs 6.70 s faster than " \
+        "hvsc-fuzzy 7.60 s" in sec.text
     # approach direction: 34 of the 55 failures with estimated perception (the oracle row's do not count)
     assert sec.notes == ["The perception error that costs the most harvests: approach direction -- 34 of the 55 "
                          "failures (62%) in 212 trials with estimated perception (the others: time limit 13, "

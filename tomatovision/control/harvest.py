@@ -105,6 +105,8 @@ class HarvestServo(VisualServo):
             if self._lost > self.lost_frames:
                 self.detail = f"target lost from view ({m.reason})"
                 self.final["in_view"] = self._oracle(T_true).ok
+                if not self.final["in_view"]:
+                    self.final.update(self._estimate_errors())
                 return "lost"
             if cmd.done and self._last is not None and self._last.center is not None:
                 self.switch_times.update(self.controller.switch_times)
@@ -159,6 +161,28 @@ class HarvestServo(VisualServo):
     def controller_goal_tol(self):
         inner = getattr(self.controller, "ibvs", None) or getattr(self.controller, "inner", None)
         return getattr(inner, "tol", (4.0, 4.0, 0.006, 3.0, 3.0))
+
+    def _acting(self):
+        """The measurement the controller acts on: the first estimate while point-to-point PBVS drives (its
+        goal), else the last usable one; (measurement, t, true camera pose) or None."""
+        pbvs = isinstance(getattr(self.controller, "inner", None), PBVS) and self.controller.inner.update == "once"
+        if (pbvs or getattr(self.controller, "phase", "") == "pbvs") and self._first is not None:
+            return self._first
+        return self._last_at
+
+    def _estimate_errors(self) -> dict:
+        """The acting estimate's own errors against the truth at its time: axis (deg, the larger of phi and
+        theta) and centre (mm) -- for a target lost from view, whether a wrong estimate sent the camera away."""
+        a = self._acting()
+        if a is None:
+            return {}
+        m, t, T = a
+        c, R = self.camera.world.target_in(T, t)
+        phi, th = phi_theta_from_axis(R[:, 0])
+        out = {"est_axis_err_deg": round(max(axial_diff_deg(m.phi_deg, phi), abs(m.theta_deg - th)), 3)}
+        if m.center is not None:
+            out["est_pos_err_mm"] = round(1000 * float(np.linalg.norm(np.asarray(m.center) - c)), 3)
+        return out
 
     def decompose(self, T_end, reason: str) -> dict:
         """A miss's final error in three parts (the sleeve's axes; mm and deg): the estimate's own error at

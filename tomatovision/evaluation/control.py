@@ -21,6 +21,7 @@ ATTRIBUTION_KEYS = ("est_pos_err_mm", "motion_mm", "control_pos_mm", "est_axis_e
                     "control_axis_deg")
 PERCEPTION_CAUSES = ("missed fruit", "position error", "approach direction")
 CAUSES = PERCEPTION_CAUSES + ("fruit motion", "out of view", "joint limit", "time limit", "control")
+LOST_AXIS_DEG, LOST_POS_MM = 15.0, 10.0  # the sleeve's phi tolerance; 10 mm, the sleeve's x margin
 GRASP_EST_MM = 10.0  # the cup's push threshold (cup.py): half of it decides a grasp's cause
 
 
@@ -36,7 +37,9 @@ def attribute(row: dict) -> str:
     """The cause of a failed trial, read from its record against the ground truth ("" for a success):
 
     * lost -- ``missed fruit`` when the target was truly in view (in the image, in the sensor's range) while
-      perception could not measure it, else ``out of view``;
+      perception could not measure it; out of view, ``approach direction`` / ``position error`` when the
+      estimate the controller was acting on (PBVS's goal) was ``LOST_AXIS_DEG`` / ``LOST_POS_MM`` or more off
+      the truth (it sent the camera away), else ``out of view``;
     * timeout -- ``joint limit`` when a joint was stopped at its limit, else ``position error`` /
       ``approach direction`` when the true errors were inside the tolerances while the estimated position /
       angles were not (perception held the servo back), else ``time limit``;
@@ -51,7 +54,11 @@ def attribute(row: dict) -> str:
         return ""
     f = row["failure"]
     if f == "lost":
-        return "out of view" if row.get("in_view") in (False, "False", 0, "0") else "missed fruit"
+        if row.get("in_view") not in (False, "False", 0, "0"):
+            return "missed fruit"
+        if (_num(row, "est_axis_err_deg") or 0.0) >= LOST_AXIS_DEG:
+            return "approach direction"
+        return "position error" if (_num(row, "est_pos_err_mm") or 0.0) >= LOST_POS_MM else "out of view"
     if f == "timeout":
         if (_num(row, "limit_steps") or 0) > 0:
             return "joint limit"

@@ -52,37 +52,37 @@ def all_perfect_note(rows: list[dict]) -> str:
             f"--keep-path-occluders`.")
 
 
-def separated(rows: list[dict], lo: str = "ci_low", hi: str = "ci_high", value: str = "success_rate") -> list:
-    """Pairs (a, b) of rows with the same perception whose intervals do not overlap (a's above b's)."""
-    out = []
-    for a in rows:
-        for b in rows:
-            if a is not b and a["perception"] == b["perception"] and None not in (a.get(lo), b.get(hi)) \
-                    and a[lo] > b[hi] and a[value] is not None:
-                out.append((a, b))
+def separated(rows: list[dict], lo: str = "ci_low", hi: str = "ci_high") -> list:
+    """Pairs (a, b) of rows whose intervals do not overlap, a's above b's."""
+    return [(a, b) for a in rows for b in rows
+            if a is not b and None not in (a.get(lo), b.get(hi)) and a[lo] > b[hi]]
+
+
+def _grouped(pairs, key: int) -> dict:
+    out: dict = {}
+    for p in pairs:
+        out.setdefault(p[key]["controller"], (p[key], []))[1].append(p[1 - key])
     return out
 
 
 def separation_text(rows: list[dict]) -> str:
-    """Which controllers the success and time intervals tell apart, per perception."""
+    """Which controllers the success and time intervals tell apart, per perception and scenario set."""
     parts = []
-    for p in dict.fromkeys(r["perception"] for r in rows):
-        sub = [r for r in rows if r["perception"] == p]
+    for g in dict.fromkeys((r["perception"], r.get("set")) for r in rows):
+        sub = [r for r in rows if (r["perception"], r.get("set")) == g]
         if len(sub) < 2:
             continue
-        s = separated(sub)
-        t = separated(sub, "time_lo", "time_hi", "median_time_s")
-        label = perception_label(p)
+        label = perception_label(g[0]) + (f" ({g[1]})" if g[1] else "")
+        s = [f"{a['controller']} {a['success_rate']:.3f} above " + ", ".join(
+             f"{b['controller']} {b['success_rate']:.3f}" for b in bs) for a, bs in _grouped(separated(sub), 0).values()]
+        t = [f"{a['controller']} {a['median_time_s']:.2f} s faster than " + ", ".join(
+             f"{b['controller']} {b['median_time_s']:.2f} s" for b in bs)
+             for a, bs in _grouped(separated(sub, "time_lo", "time_hi"), 1).values()]
         if not s and not t:
             parts.append(f"{label}: the success and time intervals of {len(sub)} controllers all overlap")
-            continue
-        if s:
-            parts.append(f"{label}: success " + "; ".join(f"{a['controller']} {a['success_rate']:.3f} above "
-                                                         f"{b['controller']} {b['success_rate']:.3f}" for a, b in s))
-        if t:
-            parts.append(f"{label}: median harvest time " + "; ".join(
-                f"{a['controller']} {a['median_time_s']:.2f} s above {b['controller']} {b['median_time_s']:.2f} s"
-                for a, b in t))
+        else:
+            parts.append(f"{label}: " + "; ".join((["success " + "; ".join(s)] if s else [])
+                                                  + (["median harvest time " + "; ".join(t)] if t else [])))
     return ("Intervals that do not overlap (95 %) -- " + ". ".join(parts) + ".") if parts else ""
 
 
@@ -122,7 +122,8 @@ def control_section(control: dict, root: Path) -> Section:
                                 more=lambda n, c=ctrl, a=args: steps.more_trials(c, a, n), unit="trials"))
             tci = r.get("median_time_ci95") or [None, None]
             cz = r.get("causes") or {}
-            rows.append({"controller": ctrl, "perception": perception, "success_rate": res.success_rate,
+            rows.append({"controller": ctrl, "perception": perception, "set": r.get("set"),
+                         "success_rate": res.success_rate,
                          "ci_low": res.ci95[0], "ci_high": res.ci95[1], "n": r.get("n"),
                          "median_time_s": r.get("median_time_s"), "time_lo": tci[0], "time_hi": tci[1],
                          "mean_time_s": r.get("mean_time_s"), "failures": r.get("failures"),
