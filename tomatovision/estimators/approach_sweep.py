@@ -15,6 +15,8 @@ the scene is nearer than the camera's minimum range (0.28 m for a D435). The est
 * uses occlusion order: a stem pixel inside the (convex hull of the) fruit's mask hides the fruit, so it lies
   *in front of* the fruit's surface there, whatever its measured depth says, and a stem pixel there without any
   depth gets the surface depth (:func:`classify_approach_sweep`);
+* continues a peduncle that disappears behind a fruit to that fruit's surface, where its calyx is
+  (:func:`continue_behind`; the caller gives the frame's fruits): a stem the camera cannot see still blocks;
 * estimates the fruit centre per pixel from a sphere model, so holes in the fruit's depth (a near fruit's front
   cap below the minimum range) do not bias it (:func:`fruit_centre`);
 * needs a margin that grows with the camera's depth noise at the fruit's distance before it calls a direction
@@ -61,13 +63,15 @@ class StemObservation:
 
     ``rays`` (N, 2) are ``((u - cx) / fx, (v - cy) / fy)`` (so a crop's intrinsics project them to its pixels);
     ``z`` (N,) is the (smoothed, hole-filled) depth of the tube's near surface, 0 where nothing gave one;
-    ``half_px`` (N,) the stem mask's local half-width in pixels; ``f`` the focal length (px).
+    ``half_px`` (N,) the stem mask's local half-width in pixels; ``f`` the focal length (px); ``hidden`` (N,)
+    marks points no pixel shows (a peduncle continued behind its fruit, :func:`continue_behind`), None: none.
     """
 
     rays: np.ndarray
     z: np.ndarray
     half_px: np.ndarray
     f: float
+    hidden: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.z)
@@ -150,6 +154,79 @@ def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
     rays = np.stack([(u + x0 - intrinsics.cx) / intrinsics.fx, (v + y0 - intrinsics.cy) / intrinsics.fy], -1)
     return StemObservation(rays, z[v, u], np.maximum(half[v, u] - 0.5, 0.5).astype(np.float64),
                            math.sqrt(intrinsics.fx * intrinsics.fy))
+
+
+def continue_behind(obs: StemObservation, peduncle: np.ndarray, fruits, depth: np.ndarray,
+                    intrinsics: CameraIntrinsics, *, ring_px: int = 4, max_m: float = 0.05,
+                    noise_scale: float = 1.0) -> StemObservation:
+    """``obs`` plus the hidden part of each peduncle that goes behind a fruit: points on the segment from where
+    it disappears to the nearest point of that fruit's surface (a peduncle ends on its fruit's calyx).
+
+    peduncle: bool (H, W) peduncle pixels (those of ``obs`` count). fruits: (mask, centre (3,), radius, (x0, y0))
+    of every fruit of the frame (centre and radius e.g. from :func:`fruit_centre`; the mask a window of the frame
+    whose top-left pixel is (x0, y0), or the whole frame with the offset left out). A peduncle piece (8-connected) touching a fruit
+    (within ``ring_px`` outside its mask) is continued when its median depth there is behind the fruit's
+    sphere surface on that ray by more than 3 sigma_z (the stub is hidden by the fruit, not in front of it) and
+    the segment is at most ``max_m`` long. The points are ``hidden``: the occlusion order leaves them behind.
+    """
+    K = intrinsics
+    ped = np.asarray(peduncle, bool)
+    h, w = ped.shape
+    if not len(obs) or not ped.any() or not fruits:
+        return obs
+    uv = np.stack([obs.rays[:, 0] * K.fx + K.cx, obs.rays[:, 1] * K.fy + K.cy], -1)
+    u, v = np.rint(uv[:, 0]).astype(int), np.rint(uv[:, 1]).astype(int)
+    inb = (u >= 0) & (u < w) & (v >= 0) & (v < h)
+    idx = np.flatnonzero(inb & (obs.z > 0))
+    idx = idx[ped[v[idx], u[idx]]]
+    if not len(idx):
+        return obs
+    _, lab = cv2.connectedComponents(ped.astype(np.uint8), connectivity=8)
+    comp = lab[v[idx], u[idx]]
+    kernel = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
+    extra = []
+    for fruit in fruits:
+        fm, c, r = fruit[:3]
+        ox, oy = fruit[3] if len(fruit) > 3 else (0, 0)
+        fm = np.asarray(fm, bool)
+        rows, cols = np.flatnonzero(fm.any(1)), np.flatnonzero(fm.any(0))
+        if not len(rows):
+            continue
+        y0, x0 = max(0, oy + rows[0] - ring_px), max(0, ox + cols[0] - ring_px)  # frame pixels
+        y1, x1 = min(h, oy + rows[-1] + 1 + ring_px), min(w, ox + cols[-1] + 1 + ring_px)
+        win = np.zeros((y1 - y0, x1 - x0), bool)
+        sy, sx = slice(max(y0 - oy, 0), min(y1 - oy, fm.shape[0])), slice(max(x0 - ox, 0), min(x1 - ox, fm.shape[1]))
+        win[sy.start + oy - y0:sy.stop + oy - y0, sx.start + ox - x0:sx.stop + ox - x0] = fm[sy, sx]
+        ring = cv2.dilate(win.astype(np.uint8), kernel).astype(bool) & ~win
+        near = (v[idx] >= y0) & (v[idx] < y1) & (u[idx] >= x0) & (u[idx] < x1)
+        touch = np.zeros(len(idx), bool)
+        touch[near] = ring[v[idx[near]] - y0, u[idx[near]] - x0]
+        c = np.asarray(c, float)
+        for piece in np.unique(comp[touch]):
+            sel = idx[touch & (comp == piece)]
+            zt = float(np.median(obs.z[sel]))
+            rt = float(np.median(obs.half_px[sel])) * zt / obs.f
+            ray = np.append(obs.rays[sel].mean(0), 1.0)
+            b, a = float(ray @ c), float(ray @ ray)
+            disc = b * b - a * (float(c @ c) - r * r)
+            z_surf = (b - math.sqrt(disc)) / a if disc > 0 else float(c[2])  # the sphere's near side on the ray
+            if zt <= z_surf + 3.0 * float(noise_sigma(zt, K, noise_scale)):
+                continue  # in front of the fruit, or at its rim: not hidden by it
+            e = ray * zt + ray / math.sqrt(a) * rt  # the stub's centre line where it disappears
+            p = c + r * (e - c) / np.linalg.norm(e - c)  # the nearest point of the fruit's surface
+            length = float(np.linalg.norm(p - e))
+            if not 1e-3 < length <= max_m:
+                continue
+            n = max(int(math.ceil(length / max(rt, 1e-3))), 2)
+            extra.append((e + np.linspace(0.0, 1.0, n + 1)[1:, None] * (p - e), rt))
+    if not extra:
+        return obs
+    q = np.concatenate([x[0] for x in extra])
+    rad = np.concatenate([np.full(len(x[0]), x[1]) for x in extra])
+    zs = q[:, 2] - rad  # the tube's near surface: _points pushes it back by the radius
+    hid = np.concatenate([np.zeros(len(obs), bool) if obs.hidden is None else obs.hidden, np.ones(len(q), bool)])
+    return StemObservation(np.concatenate([obs.rays, q[:, :2] / q[:, 2:3]]), np.concatenate([obs.z, zs]),
+                           np.concatenate([obs.half_px, rad * obs.f / zs]), obs.f, hid)
 
 
 def stem_points(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrinsics,
@@ -258,6 +335,12 @@ def _fruit_centre(m: np.ndarray, depth, intrinsics, hull: bool, outline: bool):
     return (c, r, {"front": r, "left": r, "right": r}), sil
 
 
+def place_fruit(fruit_mask: np.ndarray, depth, intrinsics: CameraIntrinsics):
+    """(:func:`fruit_centre`'s result, the silhouette it used): what :func:`classify_approach_sweep` places the
+    fruit by, computed once where a caller needs the centre too (``placed=``)."""
+    return _fruit_centre(np.asarray(fruit_mask, bool), depth, intrinsics, True, True)
+
+
 def _gaps(pts: np.ndarray, c, dirs: dict, extent: dict, radii, length: float, k: int) -> tuple[dict, dict]:
     """:func:`sweep.gap` of every direction up to the fruit's extent, and of the sides up to its centre plane
     (``deep``), with the same arithmetic, sharing the points' offsets and lateral distances."""
@@ -283,7 +366,7 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
                             radius: float = sweep.EE_RADIUS_M, length: float = sweep.SWEEP_LENGTH_M,
                             allow_blocked: bool = False, k: int = 2, margin: float = 0.0,
                             noise_k: float = 1.0, occlusion: bool = True, noise_scale: float = 1.0,
-                            occ_rho: float = 0.8) -> ApproachEstimate:
+                            occ_rho: float = 0.8, placed=None) -> ApproachEstimate:
     """Approach direction by the end-effector sweep on observed stem points (see the module docstring).
 
     stem_mask: bool (H, W) peduncle | main_stem pixels; or pass ``points`` once per frame: a
@@ -295,10 +378,11 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
     points do not block a direction. margin + noise_k * sigma_z(fruit depth): a direction counts as free only
     with that much to spare (stems partly hidden, depth noise and the estimated centre make the observed gap
     uncertain). occlusion: stem pixels inside the fruit's silhouette are put in front of its surface.
+    placed: :func:`place_fruit` of this very mask, depth and intrinsics, when the caller has it already.
     """
     res = ApproachEstimate("unknown", False, "", "none", method="sweep-3d", fit="-")
     fruit_mask = np.asarray(fruit_mask, bool)
-    est, sil = _fruit_centre(fruit_mask, depth, intrinsics, True, True)
+    est, sil = place_fruit(fruit_mask, depth, intrinsics) if placed is None else placed
     if est is None:
         has = fruit_mask & (np.asarray(depth) > 0)
         inner = cv2.erode(fruit_mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
@@ -326,6 +410,8 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
             cv_ = intrinsics.fy * c[1] / c[2] + intrinsics.cy
             rad_px = r * math.sqrt(intrinsics.fx * intrinsics.fy) / c[2]
             over &= np.hypot(pts_uv[:, 0] - cu, pts_uv[:, 1] - cv_) <= occ_rho * rad_px
+            if obs.hidden is not None:  # a stem continued behind this fruit stays behind it
+                over &= ~obs.hidden
             if over.any():
                 # the fruit's sphere surface along each ray: the stem's near surface is in front of it
                 ray = np.concatenate([obs.rays[over], np.ones((int(over.sum()), 1))], 1)

@@ -125,12 +125,13 @@ class ApproachEvaluator(Evaluator):
         root = self.context.get("dataset_path")
         return Path(root) / ANNOTATIONS if root else Path("<samples given to process()>")
 
-    def _classify(self, frame, crop, fm, ped_full, method, stem_points=None):
+    def _classify(self, frame, crop, fm, ped_full, method, stem_points=None, placed=None):
         if method == "sweep-3d":  # 3-D: the crop with shifted intrinsics gives the same centre and gaps
             classify, _ = _sweep_api()
             prot = self.run_protocol()
             return classify(crop.cut(fm.mask), None, crop.depth, crop.intrinsics, points=stem_points(),
-                            radius=prot["ee_radius_m"], length=prot["sweep_length_m"], **self.sweep_kwargs)
+                            radius=prot["ee_radius_m"], length=prot["sweep_length_m"],
+                            placed=placed(fm.fruit_id, crop, fm) if placed else None, **self.sweep_kwargs)
         kw = dict(depth=crop.depth, intrinsics=crop.intrinsics, method=method, **self.estimator_kwargs)
         r = classify_approach(crop.cut(fm.mask), crop.cut(ped_full), **kw)
         if r.e_out is not None:
@@ -149,10 +150,19 @@ class ApproachEvaluator(Evaluator):
         frame = sample.frame
         cache = {}
 
+        def placed(fid, crop, fm):  # each fruit placed once per frame (the continuation and sweep-3d share it)
+            if ("placed", fid) not in cache:
+                from ..estimators.approach_sweep import place_fruit
+
+                cache[("placed", fid)] = place_fruit(crop.cut(fm.mask), crop.depth, crop.intrinsics)
+            return cache[("placed", fid)]
+
         def stem_points():  # the stem pixels with their cleaned depth, once per frame (sweep-3d)
             if "pts" not in cache:
-                cache["pts"] = _sweep_api()[1](fms.class_mask(SWEEP_OBSTACLES), frame.depth, frame.intrinsics,
-                                               noise_scale=float(self.context.get("noise_scale", 1.0)))
+                noise = float(self.context.get("noise_scale", 1.0))
+                obs = _sweep_api()[1](fms.class_mask(SWEEP_OBSTACLES), frame.depth, frame.intrinsics,
+                                      noise_scale=noise)
+                cache["pts"] = _continue_peduncles(obs, sample, fms, noise, placed)
             return cache["pts"]
 
         if self.n_frames == 1:
@@ -174,7 +184,7 @@ class ApproachEvaluator(Evaluator):
                                 f"{m}.rule": "none", f"{m}.reason": "no predicted fruit matched (IoU >= 0.5)"})
                     res = None
                 else:
-                    res = self._classify(frame, crop, fm, obstacles, m, stem_points)
+                    res = self._classify(frame, crop, fm, obstacles, m, stem_points, placed)
                     row.update({f"{m}.pred": res.label, f"{m}.ok": bool(res.ok),
                                 f"{m}.correct": bool(res.ok and res.label == lab.approach), f"{m}.rule": res.rule,
                                 f"{m}.reason": res.reason, f"{m}.n_in": res.n_in, f"{m}.n_left": res.n_left,
@@ -223,6 +233,24 @@ class ApproachEvaluator(Evaluator):
                    "failure_rate": pm["failure_rate"], "methods": methods, "paper": paper.APPROACH}
         return ApproachEvaluation(df, metrics, {m: w.items() for m, w in self.worst.items()},
                                   {"blocked": blocked})
+
+
+def _continue_peduncles(obs, sample, fms, noise_scale: float, placed):
+    """sweep-3d's stems plus each peduncle's part hidden behind a fruit of the frame (every labelled fruit with
+    a mask from the mask source, placed on its crop as sweep-3d places it): ``approach_sweep.continue_behind``."""
+    from ..estimators import approach_sweep
+
+    frame, fruits = sample.frame, []
+    for lab in sample.fruits:
+        fm = fms.fruit(lab.fruit_id)
+        if not fm.matched:
+            continue
+        crop = fruit_crop(frame, fm.bbox)
+        est = placed(lab.fruit_id, crop, fm)[0]
+        if est is not None:
+            fruits.append((crop.cut(fm.mask), est[0], est[1], (crop.x0, crop.y0)))
+    return approach_sweep.continue_behind(obs, fms.class_mask(("peduncle",)), fruits, frame.depth, frame.intrinsics,
+                                          noise_scale=noise_scale)
 
 
 def _gallery_item(sample, lab, fm, crop, res, obstacles, pred) -> dict:
