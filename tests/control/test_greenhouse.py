@@ -162,3 +162,35 @@ def test_a_seeded_greenhouse_trial_point_to_point_pbvs_misses_and_hvsc_harvests(
     assert p["phi_err_deg"] == pytest.approx(34.0, abs=1.5) and p["est_axis_err_deg"] == pytest.approx(31.5, abs=1.5)
     assert p["motion_axis_deg"] < 3 and p["control_axis_deg"] < 1.5
     assert h["success"] == 1 and h["harvest_time_s"] == pytest.approx(8.37, abs=0.2)
+
+
+def test_render_mode_draws_the_leaf_over_the_target():
+    """Render mode: the leaf disc's pixels take its depth and leave the target's ground-truth mask."""
+    from tomatovision.control.greenhouse import Leaf
+    from tomatovision.control.scenarios import growth_angle_scenario
+    from tomatovision.control.sim import CameraSim
+
+    sc = growth_angle_scenario(0, 0, 30.0)
+    intr = CameraIntrinsics.from_model("d435")
+    noise = DepthNoiseModel.for_camera("d435")
+    c, _ = sc.world.target_base()
+    los = sc.T_start[:3, 3] - c
+    los /= np.linalg.norm(los)
+
+    def seen(leaf):
+        sc.world.leaf = leaf
+        cam = CameraSim(sc.world, intr, noise, mode="render", seed=0)
+        m = cam.observe(sc.T_start)
+        return m, int(cam.last_gt_mask.sum()), cam.last_frame
+
+    free, n_free, _ = seen(None)
+    up = np.array([0.0, 0.0, 1.0])
+    part, n_part, frame = seen(Leaf(c + 0.05 * los - 0.012 * up, los, 0.012, 0.0, 0.5, 0.0, up))
+    hidden, _, _ = seen(Leaf(c + 0.05 * los, los, 0.04, 0.0, 0.5, 0.0, up))
+    assert free.ok and part.ok and 0 < n_part < 0.8 * n_free
+    assert part.v < free.v - 2  # the lower part is hidden: the mask's centroid moves up
+    from tomatovision.control.sim import LEAF_RGB
+
+    leafy = np.all(frame.rgb == LEAF_RGB, axis=-1)
+    assert leafy.sum() > 0.2 * n_free and float(np.median(frame.depth[leafy])) < free.zc - 0.03  # nearer
+    assert not hidden.ok and hidden.reason == "target not detected"
