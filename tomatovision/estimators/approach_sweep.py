@@ -156,6 +156,13 @@ def observe_stems(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIn
                            math.sqrt(intrinsics.fx * intrinsics.fy))
 
 
+def _median(x: np.ndarray) -> float:
+    """``np.median`` of a small 1-D array without NaN (the same value, a fraction of its overhead)."""
+    x = np.sort(x)
+    n = len(x)
+    return float((x[(n - 1) // 2] + x[n // 2]) / 2.0)
+
+
 def continue_behind(obs: StemObservation, peduncle: np.ndarray, fruits, depth: np.ndarray,
                     intrinsics: CameraIntrinsics, *, ring_px: int = 4, max_m: float = 0.05,
                     noise_scale: float = 1.0) -> StemObservation:
@@ -164,10 +171,11 @@ def continue_behind(obs: StemObservation, peduncle: np.ndarray, fruits, depth: n
 
     peduncle: bool (H, W) peduncle pixels (those of ``obs`` count). fruits: (mask, centre (3,), radius, (x0, y0))
     of every fruit of the frame (centre and radius e.g. from :func:`fruit_centre`; the mask a window of the frame
-    whose top-left pixel is (x0, y0), or the whole frame with the offset left out). A peduncle piece (8-connected) touching a fruit
-    (within ``ring_px`` outside its mask) is continued when its median depth there is behind the fruit's
-    sphere surface on that ray by more than 3 sigma_z (the stub is hidden by the fruit, not in front of it) and
-    the segment is at most ``max_m`` long. The points are ``hidden``: the occlusion order leaves them behind.
+    whose top-left pixel is (x0, y0), or the whole frame with the offset left out). A peduncle piece (8-connected)
+    touching a fruit (within ``ring_px`` outside its mask) is continued when its median depth there is behind the
+    fruit's sphere surface on that ray by more than 3 sigma_z (the stub is hidden by the fruit, not in front of
+    it) and the segment is at most ``max_m`` long. The points are ``hidden``: the occlusion order leaves them
+    behind the fruit.
     """
     K = intrinsics
     ped = np.asarray(peduncle, bool)
@@ -181,8 +189,12 @@ def continue_behind(obs: StemObservation, peduncle: np.ndarray, fruits, depth: n
     idx = idx[ped[v[idx], u[idx]]]
     if not len(idx):
         return obs
-    _, lab = cv2.connectedComponents(ped.astype(np.uint8), connectivity=8)
-    comp = lab[v[idx], u[idx]]
+    py0, px0 = int(v[idx].min()), int(u[idx].min())  # the pieces' labels on the box of their pixels
+    py1, px1 = int(v[idx].max()) + 1, int(u[idx].max()) + 1
+    rows, cols = np.flatnonzero(ped.any(1)), np.flatnonzero(ped.any(0))
+    py0, px0, py1, px1 = min(py0, rows[0]), min(px0, cols[0]), max(py1, rows[-1] + 1), max(px1, cols[-1] + 1)
+    _, lab = cv2.connectedComponents(ped[py0:py1, px0:px1].astype(np.uint8), connectivity=8)
+    comp = lab[v[idx] - py0, u[idx] - px0]
     kernel = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
     extra = []
     for fruit in fruits:
@@ -204,8 +216,8 @@ def continue_behind(obs: StemObservation, peduncle: np.ndarray, fruits, depth: n
         c = np.asarray(c, float)
         for piece in np.unique(comp[touch]):
             sel = idx[touch & (comp == piece)]
-            zt = float(np.median(obs.z[sel]))
-            rt = float(np.median(obs.half_px[sel])) * zt / obs.f
+            zt = _median(obs.z[sel])
+            rt = _median(obs.half_px[sel]) * zt / obs.f
             ray = np.append(obs.rays[sel].mean(0), 1.0)
             b, a = float(ray @ c), float(ray @ ray)
             disc = b * b - a * (float(c @ c) - r * r)
@@ -239,6 +251,21 @@ def stem_points(stem_mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntr
     """
     obs = observe_stems(stem_mask, depth, intrinsics, edge_m=edge_m, **kw)
     return _points(obs.rays, obs.z, obs.half_px, obs.f)
+
+
+def _obs_points(obs: StemObservation, z: np.ndarray, changed: np.ndarray | None):
+    """:func:`_points` of ``obs`` with depths ``z`` that differ from ``obs.z`` only where ``changed``: the
+    unchanged points are back-projected once per observation (the same points, in another order)."""
+    base = getattr(obs, "_base_points", None)
+    if base is None:
+        base = _points(obs.rays, obs.z, obs.half_px, obs.f)
+        obs._base_points = base
+    if changed is None:
+        return base
+    ok = obs.z > 0
+    rows = np.flatnonzero(~changed[ok])
+    new = _points(obs.rays[changed], z[changed], obs.half_px[changed], obs.f)
+    return np.concatenate([base[0][rows], new[0]]), np.concatenate([base[1][rows], new[1]])
 
 
 def _points(rays: np.ndarray, z: np.ndarray, half_px: np.ndarray, f: float) -> tuple[np.ndarray, np.ndarray]:
@@ -424,7 +451,7 @@ def classify_approach_sweep(fruit_mask: np.ndarray, stem_mask: np.ndarray | None
                 zo = z[over]
                 z[over] = np.where((zo <= 0) | (zo > lim), lim, zo)
                 n_front = int(over.sum())
-        pts, radii = _points(obs.rays, z, obs.half_px, obs.f)
+        pts, radii = _obs_points(obs, z, over if n_front else None)
     else:
         pts, radii = points
     gaps, deep = _gaps(pts, c, sweep.approach_directions(c), extent, radii, length, k)

@@ -241,16 +241,21 @@ def _continue_peduncles(obs, sample, fms, noise_scale: float, placed):
     from ..estimators import approach_sweep
 
     frame, fruits = sample.frame, []
+    ped = fms.class_mask(("peduncle",))
+    h, w = ped.shape
+    ring = 4 + 1  # continue_behind's ring_px, and a pixel of rounding
     for lab in sample.fruits:
         fm = fms.fruit(lab.fruit_id)
         if not fm.matched:
             continue
+        x, y, bw, bh = (int(round(b)) for b in fm.bbox)
+        if not ped[max(0, y - ring):min(h, y + bh + ring), max(0, x - ring):min(w, x + bw + ring)].any():
+            continue  # no peduncle near it: nothing to continue
         crop = fruit_crop(frame, fm.bbox)
         est = placed(lab.fruit_id, crop, fm)[0]
         if est is not None:
             fruits.append((crop.cut(fm.mask), est[0], est[1], (crop.x0, crop.y0)))
-    return approach_sweep.continue_behind(obs, fms.class_mask(("peduncle",)), fruits, frame.depth, frame.intrinsics,
-                                          noise_scale=noise_scale)
+    return approach_sweep.continue_behind(obs, ped, fruits, frame.depth, frame.intrinsics, noise_scale=noise_scale)
 
 
 def _gallery_item(sample, lab, fm, crop, res, obstacles, pred) -> dict:
