@@ -80,3 +80,34 @@ def test_a_bad_label_protocol_is_an_error_naming_the_field(tiny_dataset, tmp_pat
     r = CliRunner().invoke(main, ["evaluate", "approach", "--data", str(root), "--split", "all", "--out",
                                   str(tmp_path / "out"), "--no-plots", "--no-progress"])
     assert r.exit_code == 1 and "info.label_protocol" in r.output and "annotations.json" in r.output, r.output
+
+
+def test_sweep_3d_continues_peduncles_behind_every_fruit_of_the_frame(tiny_dataset, monkeypatch):
+    """The evaluator hands continue_behind the frame's fruits (crop mask, centre, radius, crop offset) once per
+    frame, and each fruit is placed once for the continuation and the sweep together."""
+    import numpy as np
+
+    from tomatovision.data import load
+    from tomatovision.estimators import approach_sweep
+
+    calls, placed = [], []
+    real_continue, real_place = approach_sweep.continue_behind, approach_sweep.place_fruit
+
+    def spy_continue(obs, ped, fruits, depth, intr, **kw):
+        calls.append((ped.shape == depth.shape, fruits))
+        return real_continue(obs, ped, fruits, depth, intr, **kw)
+
+    def spy_place(mask, depth, intr):
+        placed.append(int(np.asarray(mask).sum()))
+        return real_place(mask, depth, intr)
+
+    monkeypatch.setattr(approach_sweep, "continue_behind", spy_continue)
+    monkeypatch.setattr(approach_sweep, "place_fruit", spy_place)
+    root = tiny_dataset().root
+    res = evaluate_approach(root, split=None, out=None, n_resamples=100, methods=["sweep-3d"])
+    ds = load(root)
+    n_frames, n_labelled = len(ds.images), sum(len(ds[i].fruits) for i in range(len(ds.images)))
+    assert len(calls) == n_frames and all(same for same, _ in calls)
+    fruits = [f for _, fs in calls for f in fs]
+    assert fruits and all(len(f) == 4 and np.isfinite(f[1]).all() and f[2] > 0 for f in fruits)
+    assert len(res.per_fruit) <= len(placed) <= n_labelled  # each fruit placed at most once
