@@ -147,7 +147,7 @@ class Predictor(Evaluator):
                 stem_mask |= m
                 if i.class_name == "peduncle":
                     ped |= m
-            stems = stem_observation(frame, stem_mask, self.noise_scale)
+            stems = stem_observation(frame, stem_mask, self.noise_scale, peduncle_mask=ped, fruit_masks=masks)
         union = np.zeros(frame.depth.shape, bool)
         for m in masks:
             union |= m

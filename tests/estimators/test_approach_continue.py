@@ -75,3 +75,17 @@ def test_a_stem_far_behind_the_fruit_is_not_attached_to_it():
 
 def out_is_unchanged(out, obs) -> bool:
     return out is obs and out.hidden is None
+
+
+def test_predict_and_review_continue_peduncles_as_evaluate_does():
+    """estimators.fruit.stem_observation (what predict and the review page use) continues a peduncle hidden
+    behind a fruit, as evaluate approach does; without a peduncle mask it leaves the stems as observed."""
+    from tomatovision.estimators.fruit import stem_observation
+    from tomatovision.frame import RGBDFrame
+
+    intr, fruit, ped, depth, obs, fruits = observe(scene(CALYX, UP_BACK), "d435")
+    frame = RGBDFrame(np.zeros((*depth.shape, 3), np.uint8), depth, intr)
+    got = stem_observation(frame, ped, peduncle_mask=ped, fruit_masks=[fruit])
+    want = continue_behind(obs, ped, fruits, depth, intr)
+    assert len(got) == len(want) > len(obs) and got.hidden.sum() == want.hidden.sum()
+    assert len(stem_observation(frame, ped, fruit_masks=[fruit])) == len(obs)

@@ -28,14 +28,25 @@ def frame_has_depth(frame: RGBDFrame) -> bool:
     return bool(np.any(frame.depth > 0))
 
 
-def stem_observation(frame: RGBDFrame, stem_mask: np.ndarray | None, noise_scale: float = 1.0):
-    """The frame's stem pixels with cleaned depth, once per frame (:func:`approach_sweep.observe_stems`);
-    None without stem pixels or depth."""
-    from .approach_sweep import observe_stems
+def stem_observation(frame: RGBDFrame, stem_mask: np.ndarray | None, noise_scale: float = 1.0, *,
+                     peduncle_mask: np.ndarray | None = None, fruit_masks=()):
+    """The frame's stem pixels with cleaned depth, once per frame (:func:`approach_sweep.observe_stems`), each
+    peduncle hidden behind one of ``fruit_masks`` continued to that fruit's surface
+    (:func:`approach_sweep.continue_behind`, as ``evaluate approach`` does); None without stem pixels or depth."""
+    from .approach_sweep import continue_behind, observe_stems, place_fruit
 
     if stem_mask is None or not stem_mask.any() or not frame_has_depth(frame):
         return None
-    return observe_stems(stem_mask, frame.depth, frame.intrinsics, noise_scale=noise_scale)
+    obs = observe_stems(stem_mask, frame.depth, frame.intrinsics, noise_scale=noise_scale)
+    if peduncle_mask is None or not peduncle_mask.any():
+        return obs
+    fruits = []
+    for m in fruit_masks:  # each fruit placed as sweep-3d places it (the whole frame: no offset)
+        m = np.asarray(m, bool)
+        est = place_fruit(m, frame.depth, frame.intrinsics)[0] if m.any() else None
+        if est is not None:
+            fruits.append((m, est[0], est[1], (0, 0)))
+    return continue_behind(obs, peduncle_mask, fruits, frame.depth, frame.intrinsics, noise_scale=noise_scale)
 
 
 def estimate_fruit(frame: RGBDFrame, fruit_mask: np.ndarray, *, stems=None, peduncle_mask: np.ndarray | None = None,

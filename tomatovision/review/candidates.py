@@ -161,8 +161,11 @@ def fruit_annotation(sample, mask: np.ndarray, pred: Instance, key: str, source:
     stem_mask = union([p for p in kept if p.class_name in STEM_CLASSES], shape)
     ped = [p for p in kept if p.class_name == "peduncle"]
     others = union([p for p in other_fruits], shape) & ~mask
-    est = estimate_fruit(frame, mask, stems=stem_observation(frame, stem_mask),
-                         peduncle_mask=union(ped, shape) if ped else None,
+    ped_mask = union(ped, shape) if ped else None
+    fruit_masks = [mask, *(decode_mask(p.rle) for p in other_fruits)]
+    est = estimate_fruit(frame, mask, stems=stem_observation(frame, stem_mask, peduncle_mask=ped_mask,
+                                                             fruit_masks=fruit_masks),
+                         peduncle_mask=ped_mask,
                          other_fruits_mask=others if others.any() else None, with_stems=source.predicts_stems)
     return {"image_id": int(frame.frame_id),
             "category_id": int(category_id), "segmentation": stored_rle(encode_mask(mask)),
