@@ -3,7 +3,7 @@ with intervals, the failure-cause table, which intervals do not overlap and the 
 from __future__ import annotations
 
 from tomatovision.control.evaluate import paper_beside
-from tomatovision.evaluation.control import ControlResult
+from tomatovision.evaluation.control import CAUSES, PERCEPTION_CAUSES, ControlResult
 from tomatovision.report.control import control_section
 from tomatovision.report.text import render_text
 
@@ -12,7 +12,8 @@ def _res(ctrl, k, n, causes, median, ci, conditions="greenhouse", mode="fast"):
     m = {"controller": ctrl, "n": n, "successes": k, "success_rate": round(k / n, 4), "mode": mode,
          "conditions": conditions, "mean_time_s": median, "median_time_s": median, "median_time_ci95": ci,
          "by_variant": {"30": {"success_rate": k / n, "n": n}}, "failures": {},
-         "causes": {"counts": causes, "fractions": {}, "perception_fraction": 0.0}}
+         "causes": {"counts": causes, "vocabulary": list(CAUSES), "perception": list(PERCEPTION_CAUSES),
+                    "fractions": {}, "perception_fraction": 0.0}}
     from tomatovision.evaluation.control import wilson
 
     m["ci95"] = [round(x, 4) for x in wilson(k, n)]

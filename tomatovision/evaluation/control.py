@@ -109,7 +109,7 @@ def causes(rows: list[dict]) -> dict:
             cnt[c] = cnt.get(c, 0) + 1
     n = sum(cnt.values())
     order = sorted(cnt, key=lambda c: (-cnt[c], CAUSES.index(c) if c in CAUSES else 99))
-    return {"counts": {c: cnt[c] for c in order},
+    return {"counts": {c: cnt[c] for c in order}, "vocabulary": list(CAUSES), "perception": list(PERCEPTION_CAUSES),
             "fractions": {c: round(cnt[c] / n, 4) for c in order},
             "perception_fraction": round(sum(cnt[c] for c in cnt if c in PERCEPTION_CAUSES) / n, 4) if n else 0.0}
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import pandas as pd
 
-from ..evaluation.control import CAUSES, PERCEPTION_CAUSES
 from . import steps
 from .section import Row, Section
 from .util import pngs
@@ -96,10 +95,11 @@ def costliest_text(rows: list[dict]) -> str:
         for c, k in (r.get("cause_counts") or {}).items():
             tot[c] = tot.get(c, 0) + k
             fails += k
-    per = {c: k for c, k in tot.items() if c in PERCEPTION_CAUSES}
+    perception_causes = next((r["perception_causes"] for r in rows if r.get("perception_causes")), [])
+    per = {c: k for c, k in tot.items() if c in perception_causes}
     if not per:
         return ""
-    worst = max(per, key=lambda c: (per[c], -PERCEPTION_CAUSES.index(c)))
+    worst = max(per, key=lambda c: (per[c], -perception_causes.index(c)))
     trials = sum(r["n"] for r in rows if r["perception"] != "oracle")
     other = ", ".join(f"{c} {tot[c]}" for c in sorted(tot, key=lambda c: -tot[c]) if c != worst)
     return (f"The perception error that costs the most harvests: {worst} -- {per[worst]} of the {fails} failures "
@@ -128,12 +128,15 @@ def control_section(control: dict, root: Path) -> Section:
                          "median_time_s": r.get("median_time_s"), "time_lo": tci[0], "time_hi": tci[1],
                          "mean_time_s": r.get("mean_time_s"), "failures": r.get("failures"),
                          "main_cause": next(iter(cz.get("counts") or {}), ""),
-                         "cause_counts": cz.get("counts") or {}, "episodes_per_min": r.get("episodes_per_min")})
+                         "cause_counts": cz.get("counts") or {}, "cause_vocabulary": cz.get("vocabulary") or [],
+                         "perception_causes": cz.get("perception") or [], "episodes_per_min": r.get("episodes_per_min")})
     if rows:
-        table = pd.DataFrame([{k: v for k, v in x.items() if k != "cause_counts"} for x in rows])
+        hidden = ("cause_counts", "cause_vocabulary", "perception_causes")
+        table = pd.DataFrame([{k: v for k, v in x.items() if k not in hidden} for x in rows])
         table["perception"] = [perception_label(p) for p in table["perception"]]
         sec.tables.append(("per controller", table))
-        present = [c for c in CAUSES if any(c in x["cause_counts"] for x in rows)]
+        vocabulary = list(dict.fromkeys(c for x in rows for c in [*x["cause_vocabulary"], *x["cause_counts"]]))
+        present = [c for c in vocabulary if any(c in x["cause_counts"] for x in rows)]
         if present:
             fr = [{"controller": x["controller"], "perception": perception_label(x["perception"]),
                    "failures": sum(x["cause_counts"].values()),
