@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tests.data.bag_messages import message_builders
+
 COLOR = "/camera/color/image_raw"
 DEPTH = "/camera/aligned_depth_to_color/image_raw"
 INFO = "/camera/color/camera_info"
@@ -27,25 +29,10 @@ def write_frames_bag(path: Path, frames, fps: float = 15.0) -> Path:
     from rosbags.typesys import Stores, get_typestore
 
     store = get_typestore(Stores.ROS1_NOETIC)
-    T = store.types
-
-    def header(stamp, seq, frame):
-        return T["std_msgs/msg/Header"](seq=seq, stamp=T["builtin_interfaces/msg/Time"](
-            sec=stamp // 10**9, nanosec=stamp % 10**9), frame_id=frame)
-
-    def image(stamp, k, frame, enc, arr):
-        arr = np.ascontiguousarray(arr)
-        return T["sensor_msgs/msg/Image"](header=header(stamp, k, frame), height=arr.shape[0], width=arr.shape[1],
-                                          encoding=enc, is_bigendian=0, step=arr.strides[0],
-                                          data=arr.view(np.uint8).reshape(-1))
+    header, image, camera_info = message_builders(store)
 
     def info(stamp, k, frame, intr):
-        fx, fy, cx, cy = intr.fx, intr.fy, intr.cx, intr.cy
-        roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        return T["sensor_msgs/msg/CameraInfo"](
-            header=header(stamp, k, frame), height=intr.height, width=intr.width, distortion_model="plumb_bob",
-            D=np.zeros(5), K=np.array([fx, 0, cx, 0, fy, cy, 0, 0, 1.0]), R=np.eye(3).reshape(-1),
-            P=np.array([fx, 0, cx, 0, 0, fy, cy, 0, 0, 0, 1.0, 0]), binning_x=0, binning_y=0, roi=roi)
+        return camera_info(stamp, k, frame, (intr.width, intr.height), intr.fx, intr.fy, intr.cx, intr.cy)
 
     msgs = []
     for k, fr in enumerate(frames):

@@ -17,6 +17,8 @@ from tomatovision.cli import main  # noqa: E402
 from tomatovision.data import DatasetError, load  # noqa: E402
 from tomatovision.data.bag import import_bag  # noqa: E402
 
+from .bag_messages import message_builders  # noqa: E402
+
 W, H = 64, 48
 FX, FY, CX, CY = 60.0, 61.0, 31.5, 23.5
 T0 = 1_700_000_000 * 10**9  # header stamps (ns)
@@ -53,26 +55,10 @@ def write_bag(path: Path, topics: dict = WRAPPER, ros2: bool = False, n: int = 6
     cut short (undecodable); storage: ROS 2 sqlite3 or mcap; lz4: ROS 1 chunks compressed (as RealSense does)."""
     store = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
     T = store.types
-    Time, Header = T["builtin_interfaces/msg/Time"], T["std_msgs/msg/Header"]
-
-    def header(stamp: int, seq: int, frame: str):
-        t = Time(sec=stamp // 10**9, nanosec=stamp % 10**9)
-        return Header(stamp=t, frame_id=frame) if ros2 else Header(seq=seq, stamp=t, frame_id=frame)
-
-    def image(stamp, k, frame, enc, arr):
-        arr = np.ascontiguousarray(arr)
-        return T["sensor_msgs/msg/Image"](header=header(stamp, k, frame), height=arr.shape[0], width=arr.shape[1],
-                                          encoding=enc, is_bigendian=0, step=arr.strides[0],
-                                          data=arr.view(np.uint8).reshape(-1))
+    header, image, info_msg = message_builders(store, ros2)
 
     def camera_info(stamp, k, frame, size):
-        K = np.array([FX, 0, CX, 0, FY, CY, 0, 0, 1.0])
-        names = ("d", "k", "r", "p") if ros2 else ("D", "K", "R", "P")
-        kw = dict(zip(names, (np.zeros(5), K, np.eye(3).reshape(-1), np.array([FX, 0, CX, 0, 0, FY, CY, 0, 0, 0, 1.0,
-                                                                               0]))))
-        roi = T["sensor_msgs/msg/RegionOfInterest"](x_offset=0, y_offset=0, height=0, width=0, do_rectify=False)
-        return T["sensor_msgs/msg/CameraInfo"](header=header(stamp, k, frame), height=size[1], width=size[0],
-                                               distortion_model="plumb_bob", binning_x=0, binning_y=0, roi=roi, **kw)
+        return info_msg(stamp, k, frame, size, FX, FY, CX, CY)
 
     msgs = []  # (bag time, topic, msgtype, msg)
     for k in range(n):

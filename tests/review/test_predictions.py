@@ -32,21 +32,12 @@ BASE = "http://127.0.0.1:8765"
 H, W = 480, 640
 
 
-@pytest.fixture(scope="module")
-def synth(tmp_path_factory) -> Path:
-    from tomatovision.synth.generator import generate
-
-    out = tmp_path_factory.mktemp("review-pred") / "ds"
-    generate(out, 2, seed=1, workers=1, progress=False)
-    return out
-
-
 @pytest.fixture()
-def ds(synth, tmp_path) -> Path:
+def ds(synth_dir, tmp_path) -> Path:
     """The synthetic frames with every annotation removed: an unlabelled RGB-D dataset (as `dataset import bag`
     writes one), saved compactly as the review store writes it."""
     dst = tmp_path / "ds"
-    shutil.copytree(synth, dst)
+    shutil.copytree(synth_dir, dst)
     doc = json.loads((dst / "annotations.json").read_text())
     doc["annotations"] = []
     (dst / "annotations.json").write_text(json.dumps(doc, separators=(",", ":")))
@@ -54,8 +45,8 @@ def ds(synth, tmp_path) -> Path:
 
 
 @pytest.fixture()
-def truth(synth) -> dict:
-    return json.loads((synth / "annotations.json").read_text())
+def truth(synth_dir) -> dict:
+    return json.loads((synth_dir / "annotations.json").read_text())
 
 
 @pytest.fixture()
@@ -278,9 +269,9 @@ def test_loader_validates_the_new_fields(ds, preds):
         create_app(ds, predictions=preds)
 
 
-def test_model_runs_lazily_per_frame(synth, tmp_path):
+def test_model_runs_lazily_per_frame(synth_dir, tmp_path):
     ds = tmp_path / "ds"
-    shutil.copytree(synth, ds)
+    shutil.copytree(synth_dir, ds)
     c = _client(ds, model="cr-threshold")
     assert c.get("/api/info").json()["predictions"]["model"] == "cr-threshold"
     assert [f["predicted"] for f in c.get("/api/frames").json()["frames"]] == [False, False]

@@ -35,15 +35,6 @@ CHROMIUM = "/usr/bin/chromium"
 BASE = "http://127.0.0.1:8765"  # the Host the app accepts (TestClient's default 'testserver' is refused)
 
 
-@pytest.fixture(scope="module")
-def synth_dir(tmp_path_factory) -> Path:
-    from tomatovision.synth.generator import generate
-
-    out = tmp_path_factory.mktemp("review") / "ds"
-    generate(out, 2, seed=1, workers=1, progress=False)
-    return out
-
-
 @pytest.fixture()
 def ds(synth_dir, tmp_path) -> Path:
     """A fresh copy per test (tests write annotations.json)."""
