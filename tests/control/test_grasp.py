@@ -91,3 +91,40 @@ def test_procedures_grasp_with_oracle_perception(proc):
         assert "grasp" in phases and ("observe1" in phases) == (proc != "l1va")
         if proc == "b2va":
             assert out.final["from_below"]
+
+
+def _grasp_trial(turn_away: bool = False):
+    from tomatovision.control.episode_factory import make_episode
+    from tomatovision.control.scenarios import build
+
+    sc = build("grasp", "center", 5, 0)
+    if turn_away:  # the camera half a turn about its y axis: the target behind it
+        sc.T_start = sc.T_start @ np.diag([-1.0, 1.0, -1.0, 1.0])
+    return sc, make_episode(TrialConfig("l1va", perception="oracle"), sc, 5)
+
+
+def test_a_lost_grasp_records_whether_the_target_was_in_view():
+    """A grasp lost with the target behind the camera is ``out of view``, not a perception miss: GraspServo
+    records ``in_view`` as HarvestServo does (without it the row's in_view is None, read as ``missed fruit``)."""
+    from tomatovision.control.evaluate import trial_row
+
+    sc, ep = _grasp_trial(turn_away=True)
+    out = ep.run()
+    assert out.failure == "lost" and out.final["in_view"] is False
+    row = trial_row(0, "center", sc, out)
+    assert row["in_view"] is False and row["cause"] == "out of view"
+
+
+def test_a_grasp_stopped_at_a_joint_limit_times_out_on_the_joint_limit(monkeypatch):
+    """A grasp move whose arm stays stopped at a joint limit times out with ``limit_steps`` counted
+    (``joint limit``, not ``time limit``)."""
+    from tomatovision.control.arm import StepInfo
+    from tomatovision.control.evaluate import trial_row
+
+    sc, ep = _grasp_trial()
+    monkeypatch.setattr(ep.arm, "step", lambda twist: StepInfo(np.zeros(6), 1.0, True))  # the arm never moves
+    out = ep.run()
+    assert out.failure == "timeout" and "arm limits" in out.detail
+    assert out.final["limit_steps"] > 0
+    row = trial_row(0, "center", sc, out)
+    assert row["limit_steps"] == out.final["limit_steps"] and row["cause"] == "joint limit"

@@ -19,7 +19,7 @@ from ..engine import Job, execute
 from ..evaluation.control import ATTRIBUTION_KEYS, ControlResult, TrialEvaluator, attribute, summarise
 from ..engine.options import LOCAL, EngineOptions
 from ..environment import environment_record
-from .episode_factory import CONTROLLERS, TrialConfig, default_set, run_trial
+from .episode_factory import TrialConfig, default_set, run_trial
 from .scenarios import scenario_set
 from .sim import MODES, PERCEPTIONS
 
@@ -120,8 +120,6 @@ def run_control(cfg: TrialConfig, trials: int, seed: int, out, *, set_name: str 
                 progress: bool = False) -> "ControlResult":
     """``trials`` trials of ``cfg`` (controller, mode, perception, noise, model ...) on its scenario set, with the
     paper's figures beside ours, example plots and the sweeps; writes its files to ``out``."""
-    if cfg.controller not in CONTROLLERS:
-        raise ValueError(f"unknown controller {cfg.controller!r}; known: {CONTROLLERS}")
     if cfg.mode not in MODES or cfg.perception not in PERCEPTIONS:
         raise ValueError(f"mode must be one of {MODES} and perception one of {PERCEPTIONS}")
     if int(trials) < 1:
@@ -202,21 +200,21 @@ def sweep(cfg: TrialConfig, set_name: str, name: str, trials: int, seed: int, ou
     if name == "noise":
         for s in NOISE_SCALES:
             c = TrialConfig(**{**cfg.__dict__, "noise_scale": s, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, options=options))
+            r = trials_result(c, set_name, trials, seed, options=options).metrics
             rows.append({"noise_scale": s, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "noise_scale", "depth-noise scale (x the camera's RMS)"
     elif name == "distance":
         key = "depth_range" if set_name == "growth-angle" else "distance_range"
         for lo, hi in DISTANCE_BINS[set_name]:
             c = TrialConfig(**{**cfg.__dict__, "scenario_kw": {**cfg.scenario_kw, key: (lo, hi)}, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, options=options))
+            r = trials_result(c, set_name, trials, seed, options=options).metrics
             rows.append({"distance_m": round(0.5 * (lo + hi), 3), "range_m": [lo, hi],
                          **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "distance_m", "start distance (m)" if set_name == "grasp" else "start depth (m)"
     elif name == "handeye":
         for d in HANDEYE_DEG:
             c = TrialConfig(**{**cfg.__dict__, "handeye_deg": d, "arms": cfg.arms})
-            r = summarise(run_trials(c, set_name, trials, seed, options=options))
+            r = trials_result(c, set_name, trials, seed, options=options).metrics
             rows.append({"handeye_deg": d, **{k: r[k] for k in ("n", "success_rate", "ci95", "mean_time_s")}})
         x_key, xlabel = "handeye_deg", "hand-eye rotation error (deg)"
     else:

@@ -25,6 +25,7 @@ import numpy as np
 from .arm import pose_error, rigid_inv, saturate
 from .cup import SoftCup, stem_contact
 from .episode import Outcome, VisualServo
+from .perception import fast_measurement
 
 PROCEDURES = ("l1va", "l2va", "b2va")
 
@@ -120,6 +121,7 @@ class GraspServo(VisualServo):
         self.final: dict = {}
         self.detail = ""
         self.v_grasp: np.ndarray | None = None
+        self.limit_steps = 0  # steps a joint spent stopped at its limit (a timeout's cause)
 
     def believed(self) -> np.ndarray:
         return self.arm.camera_pose() @ self.T_cam_error
@@ -147,8 +149,17 @@ class GraspServo(VisualServo):
             return est
         if self.t - self.phase_t0 >= self.obs_timeout:
             self.detail = f"target not acquired in {self.phase} ({m.reason or 'inconsistent estimates'})"
+            self.final["in_view"] = self._in_view()  # the failure's cause: was the target truly measurable?
             return "lost"
         return None
+
+    def _in_view(self) -> bool:
+        """Whether the target is truly in view (in the image, in the sensor's range): the oracle's measurement
+        from the true camera pose."""
+        w = self.camera.world
+        c, R = w.target_in(self.arm.camera_pose())
+        return bool(fast_measurement(c, R, w.fruit.semi_axes, self.camera.intrinsics, self.camera.noise, None,
+                                     oracle=True).ok)
 
     def _camera_goal_of_gripper(self, T_G: np.ndarray) -> np.ndarray:
         return T_G @ self.T_gc
@@ -203,7 +214,7 @@ class GraspServo(VisualServo):
         if self.t - self.phase_t0 > self.move_timeout:
             self.detail = f"{name} not finished in {self.move_timeout:.0f} s (arm limits)"
             return "timeout"
-        self.arm.step(tw)
+        self.limit_steps += int(bool(getattr(self.arm.step(tw), "at_limit", False)))
         return None
 
     def _close(self) -> str:
@@ -227,5 +238,6 @@ class GraspServo(VisualServo):
         out = super().outcome(status)
         out.detail = self.detail or status
         out.final = dict(self.final)
+        out.final["limit_steps"] = self.limit_steps
         out.extra_time_s = self.cup.close_time_s if status in ("success", "missed") else 0.0
         return out

@@ -70,11 +70,7 @@ class HarvestServo(VisualServo):
     def _truth(self, T_true):
         if not self.record_truth:
             return None
-        from .ibvs import harvest_errors
-
-        c, R = self.camera.world.target_in(T_true)
-        m = fast_measurement(c, R, self.camera.world.fruit.semi_axes, self.camera.intrinsics, self.camera.noise,
-                             None, oracle=True)
+        m = self._oracle(T_true)
         return harvest_errors(m, self.controller_goal()) if m.ok else None
 
     def controller_goal(self) -> HarvestGoal:
@@ -140,9 +136,10 @@ class HarvestServo(VisualServo):
         info = self.arm.step(twist)
         self.limit_steps += int(bool(getattr(info, "at_limit", False)))
 
-    def _oracle(self, T_true, t: float | None = None):
+    def _oracle(self, T_true):
+        """The ground truth's measurement from the true camera pose (in the image, in the sensor's range)."""
         w = self.camera.world
-        c, R = w.target_in(T_true, t)
+        c, R = w.target_in(T_true)
         return fast_measurement(c, R, w.fruit.semi_axes, self.camera.intrinsics, self.camera.noise, None,
                                 oracle=True)
 
@@ -160,7 +157,7 @@ class HarvestServo(VisualServo):
 
     def controller_goal_tol(self):
         inner = getattr(self.controller, "ibvs", None) or getattr(self.controller, "inner", None)
-        return getattr(inner, "tol", (4.0, 4.0, 0.006, 3.0, 3.0))
+        return getattr(inner, "tol", HarvestIBVS.tol)
 
     def _acting(self):
         """The measurement the controller acts on: the first estimate while point-to-point PBVS drives (its
@@ -208,8 +205,7 @@ class HarvestServo(VisualServo):
             out.update({"est_pos_err_mm": 1000 * float(np.linalg.norm(e_est[axes])),
                         "motion_mm": 1000 * float(np.linalg.norm(mot[axes])),
                         "control_pos_mm": 1000 * float(np.linalg.norm(ctl[axes]))})
-        pbvs = isinstance(getattr(self.controller, "inner", None), PBVS) and self.controller.inner.update == "once"
-        ma, t_a, T_a = self._first if (pbvs and self._first is not None) else self._last_at
+        ma, t_a, T_a = self._acting()  # a miss comes after the cut: HVSC is in its IBVS phase
         _, R_true_a = w.target_in(T_a, t_a)
         phi_a, th_a = phi_theta_from_axis(R_true_a[:, 0])
         _, R_end_a = w.target_in(T_end, t_a)  # the fruit as it was then, seen from the final camera

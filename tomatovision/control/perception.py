@@ -101,16 +101,18 @@ def fast_measurement(center: np.ndarray, rotation: np.ndarray, semi_axes, intr: 
             pix = pix[inside]
     leaf = None if (oracle or rng is None) else leaf
     faults = None if (oracle or rng is None) else faults
-    occluded = False
+    occluded, z = False, None
     if leaf is not None:  # the samples a leaf hides are not on the mask
-        vis = ~(_leaf_z(pix, leaf, intr) < ray_depth(pix, c, M, intr))
+        z = ray_depth(pix, c, M, intr)
+        vis = ~(_leaf_z(pix, leaf, intr) < z)
         if not vis.all():
-            occluded, pix = True, pix[vis]
+            occluded, pix, z = True, pix[vis], z[vis]
             n_in = int(vis.sum())
     n_pix = area * n_in / n_samples
     if n_pix < MIN_AREA_PX or n_in < 3:
         return _fail("target occluded" if occluded else "target not in view", source)
-    z = ray_depth(pix, c, M, intr)
+    if z is None:
+        z = ray_depth(pix, c, M, intr)
     ok = np.isfinite(z)
     if not ok.all():
         pix, z = pix[ok], z[ok]
