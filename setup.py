@@ -9,7 +9,7 @@ from setuptools import setup
 from setuptools.command.build_py import build_py
 
 HERE = Path(__file__).resolve().parent
-SHIPPED = ("datasets", "eval/configs", "eval/suites", "eval/baselines", "eval/heldout", "weights")
+SHIPPED = ("datasets", "eval", "weights")
 
 
 class BuildWithData(build_py):

@@ -68,3 +68,13 @@ def test_the_engines_are_named_once():
     assert importlib.import_module("tomatovision.engine.execute").ENGINES is ENGINES
     engine_opt = next(p for p in evaluate_all_cmd.params if p.name == "engine")
     assert tuple(engine_opt.type.choices) == ENGINES
+
+
+def test_the_match_modes_and_the_default_threshold_are_named_once():
+    """--match-by's choices and the default score threshold live in engine.options; the predictions file and
+    the weights manifest take them from there."""
+    from tomatovision.engine import options
+    from tomatovision.models import predictions, weights
+
+    assert predictions.MATCH_BY is options.MATCH_BY
+    assert predictions.DEFAULT_THRESHOLD == weights.DEFAULT_SCORE_THRESHOLD == options.DEFAULT_SCORE_THRESHOLD

@@ -20,7 +20,8 @@ import numpy as np
 
 from .data.draw import CLASS_COLOURS
 from .engine.base import Evaluator, Result
-from .estimators.fruit import STEM_CLASSES, estimate_fruit, frame_has_depth, stem_observation
+from .estimators.fruit import (STEM_CLASSES, dataset_settings, estimate_fruit, frame_has_depth, place_fruits,
+                               stem_observation)
 from .instances import coco_rle
 
 CSV_FIELDS = ("image_id", "file_name", "instance", "score", "bbox_x", "bbox_y", "bbox_w", "bbox_h", "area_px",
@@ -106,15 +107,8 @@ class Predictor(Evaluator):
             raise ValueError("predict needs a model (--model NAME) or a predictions file")
         self.threshold = float(score_threshold if score_threshold is not None else 0.5)
         self.cat_ids = {v: k for k, v in ds.cat_names.items()}
-        self.predicts_stems = None  # learnt per frame: does the model ever output a stem class?
-        self.protocol = None
-        try:
-            from . import sweep
-
-            self.protocol = sweep.protocol_of(ds.doc.get("info"))
-        except ValueError:
-            pass
-        self.noise_scale = float(ds.doc.get("info", {}).get("noise_scale", 1.0))
+        settings = dataset_settings(ds.doc.get("info"))
+        self.protocol, self.noise_scale = settings["protocol"], settings["noise_scale"]
         self.model_classes = tuple(getattr(model, "classes", ()) or ())
         self.context["has_depth"] = ds.has_depth
         self.context.setdefault("source", getattr(model, "name", None) or type(model).__name__)
@@ -139,6 +133,7 @@ class Predictor(Evaluator):
         depth = frame_has_depth(frame)
         masks = [i.mask for i in kept]
         stems = ped = None
+        placed = place_fruits(frame, masks) if depth and model_stems else [None] * len(masks)  # once a frame
         if depth and stems_pred:
             stem_mask = np.zeros(frame.depth.shape, bool)
             ped = np.zeros(frame.depth.shape, bool)
@@ -147,14 +142,16 @@ class Predictor(Evaluator):
                 stem_mask |= m
                 if i.class_name == "peduncle":
                     ped |= m
-            stems = stem_observation(frame, stem_mask, self.noise_scale, peduncle_mask=ped, fruit_masks=masks)
+            stems = stem_observation(frame, stem_mask, self.noise_scale, peduncle_mask=ped, fruit_masks=masks,
+                                     placed=placed)
         union = np.zeros(frame.depth.shape, bool)
         for m in masks:
             union |= m
         rows = []
         for k, (inst, m) in enumerate(zip(kept, masks)):
             est = estimate_fruit(frame, m, stems=stems, peduncle_mask=ped, other_fruits_mask=union & ~m,
-                                 protocol=self.protocol, noise_scale=self.noise_scale, with_stems=model_stems)
+                                 protocol=self.protocol, noise_scale=self.noise_scale, with_stems=model_stems,
+                                 placed=placed[k])
             rows.append({"image_id": rec_id, "file_name": file_name, "instance": k,
                          "score": round(float(inst.score if inst.score is not None else 1.0), 5),
                          "bbox": [round(float(v), 2) for v in inst.bbox], "area_px": int(m.sum()),

@@ -88,3 +88,11 @@ def test_an_unknown_rule_is_a_clear_error(tilted):
     mask, depth = tilted
     with pytest.raises(ValueError, match="on_conflict"):
         estimate_pose(mask, depth, INTR, theta_mode="conjugate", conjugate_kwargs={"on_conflict": "vote"})
+
+
+def test_an_unknown_rule_is_an_error_before_any_depth_is_read(tilted):
+    mask, depth = tilted
+    from tomatovision.estimators.pose_conjugate import conjugate_axis
+
+    with pytest.raises(ValueError, match="weak_vs_prior"):  # no depth at all: it would return None otherwise
+        conjugate_axis(mask, np.zeros_like(depth), INTR, weak_vs_prior="bogus")

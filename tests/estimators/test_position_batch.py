@@ -125,3 +125,11 @@ def test_noise_floor_basis_is_np_cross_s():
     rng = np.random.default_rng(2)
     for a, b in rng.normal(size=(200, 2, 3)):
         assert np.array_equal(_cross(a, b), np.cross(a, b))
+
+
+def test_a_misspelt_argument_is_an_error():
+    """estimate_positions takes estimate_position's arguments: an unknown one raises, naming it."""
+    from tomatovision.estimators.position import estimate_positions
+
+    with pytest.raises(TypeError, match="methd"):
+        estimate_positions([{"frame": None, "mask": None, "methd": "sphere-lsq"}])

@@ -56,6 +56,10 @@ def test_each_dataset_is_opened_once_per_run(run):
     assert opened["load"][ds] == 1 and opened["provenance"][ds] == 1, opened
     assert all(n == 1 for n in opened["load"].values()), opened["load"]
     assert all(n == 1 for n in opened["provenance"].values()), opened["provenance"]
+    from tomatovision.report.context import run_context
+
+    run_doc = run[2]["run"]  # the report knows the data is synthetic from provenance, without a further read
+    assert run_doc["dataset"]["generator"] == "tomatovision.synth" and run_context(run_doc).synthetic
 
 
 def test_report_folder_is_complete_and_moved_into_place(run):

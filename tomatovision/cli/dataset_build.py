@@ -68,7 +68,7 @@ def build(card: str, force: bool, progress: bool) -> None:
 
     import warnings
 
-    _user_error(read_card, card)
+    spec = _user_error(read_card, card)
     with warnings.catch_warnings(record=True) as caught:  # the generator's z-range warning, said plainly
         warnings.filterwarnings("always", message="z_range starts at")
         path, built = _user_error(build_card, card, force=force, progress=progress)
@@ -78,7 +78,7 @@ def build(card: str, force: bool, progress: bool) -> None:
         else:
             warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     click.echo(f"{card}: {path} ({'built' if built else 'already built; --force rebuilds'})")
-    if "source" in read_card(card):  # real photos: verified by their bytes, not by a fingerprint
+    if "source" in spec:  # real photos: verified by their bytes, not by a fingerprint
         click.echo(f"{card}: real photos; every file's sha256 was checked against its split file when built")
         return
     ref = fingerprint_path(card)

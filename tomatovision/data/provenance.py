@@ -14,12 +14,20 @@ from .errors import DatasetError
 from .schema import ANNOTATIONS
 
 
-def card_of(root: Path) -> str | None:
-    try:
-        info = json.loads((root / ANNOTATIONS).read_text()).get("info", {})
-    except (OSError, ValueError, AttributeError):
-        return None
-    card = info.get("card") if isinstance(info, dict) else None
+def _info(root: Path, dataset=None) -> dict:
+    """annotations.json's ``info`` (the loaded dataset's when given: not read again); {} when unreadable."""
+    if dataset is not None:
+        info = dataset.doc.get("info", {})
+    else:
+        try:
+            info = json.loads((root / ANNOTATIONS).read_text()).get("info", {})
+        except (OSError, ValueError, AttributeError):
+            return {}
+    return info if isinstance(info, dict) else {}
+
+
+def card_of(root: Path, dataset=None) -> str | None:
+    card = _info(root, dataset).get("card")
     return card if isinstance(card, str) else None
 
 
@@ -69,8 +77,11 @@ def dataset_provenance(root: str | Path, name: str | None = None, warn: bool = T
     from .fingerprint import fingerprint
 
     root = Path(root)
+    info = _info(root, dataset)
+    card = info.get("card") if isinstance(info.get("card"), str) else None
     rec: dict = {"name": name or root.name, "path": str(root.resolve()),
-                 "annotations_sha256": sha256(root / ANNOTATIONS), "card": card_of(root), "card_match": None}
+                 "annotations_sha256": sha256(root / ANNOTATIONS), "card": card, "card_match": None,
+                 "generator": info.get("generator")}
     ref = None
     if rec["card"]:
         try:

@@ -189,10 +189,8 @@ def continue_behind(obs: StemObservation, peduncle: np.ndarray, fruits, depth: n
     idx = idx[ped[v[idx], u[idx]]]
     if not len(idx):
         return obs
-    py0, px0 = int(v[idx].min()), int(u[idx].min())  # the pieces' labels on the box of their pixels
-    py1, px1 = int(v[idx].max()) + 1, int(u[idx].max()) + 1
-    rows, cols = np.flatnonzero(ped.any(1)), np.flatnonzero(ped.any(0))
-    py0, px0, py1, px1 = min(py0, rows[0]), min(px0, cols[0]), max(py1, rows[-1] + 1), max(px1, cols[-1] + 1)
+    rows, cols = np.flatnonzero(ped.any(1)), np.flatnonzero(ped.any(0))  # the pieces' labels on the mask's box
+    py0, px0, py1, px1 = int(rows[0]), int(cols[0]), int(rows[-1]) + 1, int(cols[-1]) + 1
     _, lab = cv2.connectedComponents(ped[py0:py1, px0:px1].astype(np.uint8), connectivity=8)
     comp = lab[v[idx] - py0, u[idx] - px0]
     kernel = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)

@@ -28,35 +28,54 @@ def frame_has_depth(frame: RGBDFrame) -> bool:
     return bool(np.any(frame.depth > 0))
 
 
+def dataset_settings(info: dict | None) -> dict:
+    """What the estimators take from a dataset's ``info``: the label protocol (``ee_radius_m``,
+    ``sweep_length_m``; None where it has none or a bad one: the defaults) and the depth noise scale."""
+    info = info or {}
+    try:
+        protocol = sweep.protocol_of(info)
+    except ValueError:
+        protocol = None
+    return {"protocol": protocol, "noise_scale": float(info.get("noise_scale", 1.0))}
+
+
+def place_fruits(frame: RGBDFrame, fruit_masks) -> list:
+    """:func:`approach_sweep.place_fruit` of each mask (None for an empty one), once per frame: the peduncle
+    continuation and each fruit's sweep share it."""
+    from .approach_sweep import place_fruit
+
+    return [place_fruit(m, frame.depth, frame.intrinsics) if m.any() else None
+            for m in (np.asarray(m, bool) for m in fruit_masks)]
+
+
 def stem_observation(frame: RGBDFrame, stem_mask: np.ndarray | None, noise_scale: float = 1.0, *,
-                     peduncle_mask: np.ndarray | None = None, fruit_masks=()):
+                     peduncle_mask: np.ndarray | None = None, fruit_masks=(), placed: list | None = None):
     """The frame's stem pixels with cleaned depth, once per frame (:func:`approach_sweep.observe_stems`), each
     peduncle hidden behind one of ``fruit_masks`` continued to that fruit's surface
-    (:func:`approach_sweep.continue_behind`, as ``evaluate approach`` does); None without stem pixels or depth."""
-    from .approach_sweep import continue_behind, observe_stems, place_fruit
+    (:func:`approach_sweep.continue_behind`, as ``evaluate approach`` does); None without stem pixels or depth.
+    placed: :func:`place_fruits` of ``fruit_masks`` when the caller has it."""
+    from .approach_sweep import continue_behind, observe_stems
 
     if stem_mask is None or not stem_mask.any() or not frame_has_depth(frame):
         return None
     obs = observe_stems(stem_mask, frame.depth, frame.intrinsics, noise_scale=noise_scale)
     if peduncle_mask is None or not peduncle_mask.any():
         return obs
-    fruits = []
-    for m in fruit_masks:  # each fruit placed as sweep-3d places it (the whole frame: no offset)
-        m = np.asarray(m, bool)
-        est = place_fruit(m, frame.depth, frame.intrinsics)[0] if m.any() else None
-        if est is not None:
-            fruits.append((m, est[0], est[1], (0, 0)))
+    placed = place_fruits(frame, fruit_masks) if placed is None else placed
+    fruits = [(np.asarray(m, bool), p[0][0], p[0][1], (0, 0))  # the whole frame: no offset
+              for m, p in zip(fruit_masks, placed) if p is not None and p[0] is not None]
     return continue_behind(obs, peduncle_mask, fruits, frame.depth, frame.intrinsics, noise_scale=noise_scale)
 
 
 def estimate_fruit(frame: RGBDFrame, fruit_mask: np.ndarray, *, stems=None, peduncle_mask: np.ndarray | None = None,
                    other_fruits_mask: np.ndarray | None = None, protocol: dict | None = None,
-                   noise_scale: float = 1.0, with_stems: bool = True) -> dict:
+                   noise_scale: float = 1.0, with_stems: bool = True, placed=None) -> dict:
     """Centre, pose and approach of one fruit mask (bool (H, W)) in ``frame``; a JSON-able dict.
 
     stems: :func:`stem_observation` of the frame (None: no stem seen; the sweep then has nothing to avoid and
     says so). with_stems False: the model predicts no stems, so the approach is refused with that reason.
     protocol: the label protocol (``ee_radius_m``, ``sweep_length_m``; default the dataset default).
+    placed: this mask's entry of :func:`place_fruits` when the caller has it (not placed again).
     Keys: ``center_m`` [x, y, z] | None, ``radius_m``, ``phi_deg``, ``theta_deg``, ``approach``, and
     ``reasons`` {position, pose, approach}: None where the estimate was made, else why not.
     """
@@ -91,16 +110,9 @@ def estimate_fruit(frame: RGBDFrame, fruit_mask: np.ndarray, *, stems=None, pedu
         out["reasons"]["approach"] = "the model predicts no peduncle or main stem: the sweep has nothing to test"
         return out
     prot = protocol or {"ee_radius_m": sweep.EE_RADIUS_M, "sweep_length_m": sweep.SWEEP_LENGTH_M}
-    if stems is None:
-        stem_mask = np.zeros(fruit_mask.shape, bool)
-        stems = None
-        res = classify_approach_sweep(fruit_mask, stem_mask, frame.depth, frame.intrinsics,
-                                      radius=prot["ee_radius_m"], length=prot["sweep_length_m"],
-                                      noise_scale=noise_scale)
-    else:
-        res = classify_approach_sweep(fruit_mask, None, frame.depth, frame.intrinsics, points=stems,
-                                      radius=prot["ee_radius_m"], length=prot["sweep_length_m"],
-                                      noise_scale=noise_scale)
+    res = classify_approach_sweep(fruit_mask, None, frame.depth, frame.intrinsics, points=stems,
+                                  radius=prot["ee_radius_m"], length=prot["sweep_length_m"],
+                                  noise_scale=noise_scale, placed=placed)  # stems None: nothing to avoid
     if res.ok:
         out["approach"] = res.label
         if stems is None:

@@ -89,6 +89,9 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
     neither cue, refuse a silhouette of anisotropy above this (inf: the prior decides). weak_vs_prior:
     "refuse" (a significant gradient below the floor against the prior) or "off". Module doc.
     """
+    if on_conflict not in ON_CONFLICT or weak_vs_prior not in ("refuse", "off"):
+        raise ValueError(f"on_conflict must be one of {ON_CONFLICT} and weak_vs_prior 'refuse' or 'off', got "
+                         f"{on_conflict!r}, {weak_vs_prior!r}")
     m = np.asarray(mask, bool)
     k = 2 * erode_px + 1
     inner = cv2.erode(m.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (k, k))).astype(bool)
@@ -142,9 +145,6 @@ def conjugate_axis(mask: np.ndarray, depth: np.ndarray, intrinsics: CameraIntrin
                 hyps[name]["attach_cos"] = abs(float(att @ e))
     aniso = float((lam[1] - lam[0]) / (lam[1] + lam[0]))
     g_angle = _angle_to_major(g, e_major)
-    if on_conflict not in ON_CONFLICT or weak_vs_prior not in ("refuse", "off"):
-        raise ValueError(f"on_conflict must be one of {ON_CONFLICT} and weak_vs_prior 'refuse' or 'off', got "
-                         f"{on_conflict!r}, {weak_vs_prior!r}")
     grad_sig = g_norm > min_sigmas * g_sd and abs(hyps["prolate"]["perp"] - hyps["oblate"]["perp"]) > decide_sigmas * g_sd
     grad_clear = grad_sig and g_norm >= min_slope
     choice, why, ambiguous = _decide(hyps, att is not None, grad_sig, grad_clear, aniso, prior, on_conflict,

@@ -701,6 +701,10 @@ def estimate_positions(requests: list[dict]) -> list[PositionEstimate]:
     """:func:`estimate_position` of many fruits, each request a dict of its arguments (``frame`` included, the
     rest defaulting as there): the same estimates, every sphere refinement among them solved together
     (:func:`refine_spheres_ray`: one vectorised iteration for a frame's fits instead of one per fit)."""
+    for req in requests:  # a misspelt argument is an error, as in estimate_position, not silently a default
+        unknown = sorted(set(req) - set(_DEFAULTS) - {"frame"})
+        if unknown:
+            raise TypeError(f"estimate_positions: unknown argument(s) {unknown}; known: frame, {sorted(_DEFAULTS)}")
     out: list = [_start(**{**_DEFAULTS, **req}) for req in requests]
     fits = [k for k, o in enumerate(out) if isinstance(o, _Fit)]
     groups: dict[tuple, list[int]] = {}  # the batchable fits, by the loss and scale they share

@@ -27,8 +27,8 @@ from ..data.importers import segmentation_to_rle
 from ..instances import CLASSES, Instance, Instances, coco_rle, stored_rle
 from .base import Model
 
-DEFAULT_THRESHOLD = 0.5
-MATCH_BY = ("id", "file_name")  # --match-by: the dataset's image ids, or the images' file names
+from ..engine.options import DEFAULT_SCORE_THRESHOLD as DEFAULT_THRESHOLD
+from ..engine.options import MATCH_BY  # --match-by: the dataset's image ids, or the images' file names
 
 
 def parse_classes(spec: str | None) -> dict[str, str] | None:

@@ -10,6 +10,7 @@ import json
 import os
 from pathlib import Path
 
+from ..engine.options import DEFAULT_SCORE_THRESHOLD
 from ..paths import checkout, resource
 from ..paths import file_sha256 as sha256  # noqa: F401  (W.sha256: the file digest)
 from .base import ModelError
@@ -152,9 +153,9 @@ def operating_threshold(path: Path | None, entry: dict | None, meta: dict, given
         import warnings
 
         warnings.warn(f"{path} (sha256 {sha256(path)[:12]}) matches no manifest entry and records no operating "
-                      f"threshold: using the default score threshold 0.5 (pass --score-threshold / score_threshold)",
-                      stacklevel=3)
-    return 0.5, "default"
+                      f"threshold: using the default score threshold {DEFAULT_SCORE_THRESHOLD:g} "
+                      f"(pass --score-threshold / score_threshold)", stacklevel=3)
+    return DEFAULT_SCORE_THRESHOLD, "default"
 
 
 def verify(path: Path, entry: dict | None) -> None:

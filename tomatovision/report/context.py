@@ -1,10 +1,8 @@
 """What a report's sections need to know about the run: the dataset argument, the split, whether it is synthetic."""
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from functools import partial
-from pathlib import Path
 
 from . import steps
 
@@ -23,11 +21,6 @@ class Ctx:
 def run_context(run: dict) -> Ctx:
     """The Ctx of a run record (tomatovision.pipeline.evaluate_all's ``run``)."""
     ds = run.get("dataset") or {}
-    info = {}
-    try:  # the generator's mark in annotations.json's info; a dataset that cannot be read is simply not synthetic
-        info = json.loads((Path(ds["path"]) / "annotations.json").read_text()).get("info") or {}
-    except (KeyError, TypeError, OSError, ValueError, AttributeError):
-        pass
     data = (run.get("config") or {}).get("data") or ds.get("name") or "DATA"
-    return Ctx(str(data), str(run.get("split") or "test"),
-               isinstance(info, dict) and info.get("generator") == "tomatovision.synth")
+    # the generator's mark in annotations.json's info, as provenance recorded it (data.provenance)
+    return Ctx(str(data), str(run.get("split") or "test"), ds.get("generator") == "tomatovision.synth")

@@ -157,9 +157,10 @@ def control_section(control: dict, root: Path) -> Section:
     if note:
         sec.text, sec.notes = note, [note]
     else:
-        text = " ".join(t for t in (separation_text(rows), costliest_text(rows)) if t)
+        cost = costliest_text(rows)
+        text = " ".join(t for t in (separation_text(rows), cost) if t)
         if text:
             sec.text = text
-            sec.notes = [t for t in (costliest_text(rows),) if t]
+            sec.notes = [cost] if cost else []
     sec.images = pngs(root / "control")
     return sec

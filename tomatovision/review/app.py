@@ -20,6 +20,7 @@ from fastapi.staticfiles import StaticFiles
 from pydantic import BaseModel, ConfigDict
 
 from ..data import DatasetError, load
+from ..estimators.fruit import dataset_settings
 from ..instances import decode_mask
 from ..labels import APPROACH_LABELS, CATEGORIES
 from . import candidates as cd
@@ -73,7 +74,6 @@ class Review:
         self.fruit_cats = {k for k, v in ds.cat_names.items() if v == "fruit"}
         self.store = LabelStore(ds.annotations_path, self.fruit_cats, labeller)  # the raw file: writes go there
         self.source = _source(ds, predictions, classes, score_threshold, model, weights, match_by)
-        self.predictions = self.source.file if self.source is not None else None
         self._matches: dict[int, fr.FrameMatch] = {}
         self._cands: dict[int, list[dict]] = {}
         self.set_dataset(ds)
@@ -523,11 +523,11 @@ def _prediction_routes(app: FastAPI, rv: Review) -> None:
             except cd.BadMask as e:
                 raise HTTPException(422, f"image {image_id}, prediction {key}: {e}") from None
         others = [x["_inst"] for x in rv.candidates(image_id) if x["key"] != key
-                  and x["score"] >= rv.source.score_threshold and x["status"] in ("candidate", "accepted")]
-        others += [fr.gt_instance(a, rv.ds.cat_names) for a in rv.fruits(image_id)]
+                  and x["score"] >= rv.source.score_threshold and x["status"] == "candidate"]
+        others += [fr.gt_instance(a, rv.ds.cat_names) for a in rv.fruits(image_id)]  # the accepted ones too
         ann = cd.fruit_annotation(rv.sample(image_id), mask, inst, key, rv.source, rv.instances(image_id), others,
                                   rv.fruit_category(), not np.array_equal(mask, predicted), rv.store.labeller,
-                                  now_iso())
+                                  now_iso(), dataset_settings(rv.ds.doc.get("info")))
         try:
             ann = rv.store.add_fruit(ann, body.version)
         except StaleFile as e:

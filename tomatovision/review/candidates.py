@@ -15,10 +15,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ..estimators.fruit import STEM_CLASSES
 from ..instances import Instance, Instances, decode_mask, encode_mask, mask_bbox, stored_rle
 from ..matching import IOU_THRESHOLD, mask_iou
-
-STEM_CLASSES = ("peduncle", "main_stem")
 
 
 class BadMask(ValueError):
@@ -148,11 +147,11 @@ def union(instances, shape) -> np.ndarray:
 
 def fruit_annotation(sample, mask: np.ndarray, pred: Instance, key: str, source: PredictionSource,
                      preds: Instances, other_fruits: list[Instance], category_id: int, corrected: bool,
-                     labeller: str, time: str) -> dict:
+                     labeller: str, time: str, settings: dict | None = None) -> dict:
     """The annotation an accepted prediction becomes (without its id): mask RLE, box, area, where it came from,
     and the estimators' centre / pose / approach under ``estimated_3d`` (never ``fruit_3d``, the geometry label
     the estimators are scored against)."""
-    from ..estimators.fruit import estimate_fruit, stem_observation
+    from ..estimators.fruit import dataset_settings, estimate_fruit, frame_has_depth, place_fruits, stem_observation
 
     frame = sample.frame
     shape = mask.shape
@@ -160,13 +159,17 @@ def fruit_annotation(sample, mask: np.ndarray, pred: Instance, key: str, source:
     kept = [p for p in preds if (p.score if p.score is not None else 1.0) >= thr]
     stem_mask = union([p for p in kept if p.class_name in STEM_CLASSES], shape)
     ped = [p for p in kept if p.class_name == "peduncle"]
-    others = union([p for p in other_fruits], shape) & ~mask
-    ped_mask = union(ped, shape) if ped else None
     fruit_masks = [mask, *(decode_mask(p.rle) for p in other_fruits)]
-    est = estimate_fruit(frame, mask, stems=stem_observation(frame, stem_mask, peduncle_mask=ped_mask,
-                                                             fruit_masks=fruit_masks),
-                         peduncle_mask=ped_mask,
-                         other_fruits_mask=others if others.any() else None, with_stems=source.predicts_stems)
+    others = np.logical_or.reduce(fruit_masks[1:], initial=False) & ~mask if other_fruits else np.zeros(shape, bool)
+    ped_mask = union(ped, shape) if ped else None
+    placed = (place_fruits(frame, fruit_masks) if frame_has_depth(frame)  # once: the continuation and the sweep
+              else [None] * len(fruit_masks))
+    settings = settings or dataset_settings(None)
+    stems = stem_observation(frame, stem_mask, settings["noise_scale"], peduncle_mask=ped_mask,
+                             fruit_masks=fruit_masks, placed=placed)
+    est = estimate_fruit(frame, mask, stems=stems, peduncle_mask=ped_mask,
+                         other_fruits_mask=others if others.any() else None, with_stems=source.predicts_stems,
+                         placed=placed[0], **settings)
     return {"image_id": int(frame.frame_id),
             "category_id": int(category_id), "segmentation": stored_rle(encode_mask(mask)),
             "bbox": [round(float(b), 2) for b in mask_bbox(mask)], "area": int(mask.sum()), "iscrowd": 0,

@@ -152,7 +152,7 @@ def publish(model: str, checkpoint: str | Path, name: str, data: str = "tomato-s
     # where it is: zip CRCs, kind, classes), then the datasets and their splits
     m = get(model, weights=src)
     names = (data, *also)
-    opened = [open_run_dataset(resolve(d)) for d in names]  # every dataset is there, opened once for the run...
+    opened = [open_run_dataset(d) for d in names]  # every dataset is there, opened once for the run...
     for d, o in zip(names, opened):  # ...with the splits it is scored on (the scoring reads and checks the images)
         for sp in (("val", "test") if d == data else ("test",)):
             o.whole.split(sp)  # DatasetError naming the missing split
