@@ -17,7 +17,7 @@ from tomatovision.cli import main  # noqa: E402
 from tomatovision.data import DatasetError, load  # noqa: E402
 from tomatovision.data.bag import import_bag  # noqa: E402
 
-from .bag_messages import message_builders  # noqa: E402
+from tests.data.bag_messages import message_builders  # noqa: E402
 
 W, H = 64, 48
 FX, FY, CX, CY = 60.0, 61.0, 31.5, 23.5
